@@ -236,7 +236,6 @@ class ModeManager:
         self.threat_log: list[tuple[float, int, int]] = []
         #: (t_s, UAV index) when a UAV joins the single file through a narrow passage.
         self.single_file_log: list[tuple[float, int]] = []
-        self._lane0 = None
 
     @property
     def mode(self) -> Mode:
@@ -394,12 +393,6 @@ class ModeManager:
             graph = graph.add_obstacle(poly)
         return plan(graph, pi, target, self.planner)
 
-    def _lane0_length(
-        self, i: int, pi: FloatArray, u: "_UavDanger", world: ObstacleMap, dynamic: Sequence[ConvexPolygon]
-    ) -> float:
-        self._lane0 = self._plan_on_lane(i, 0, pi, u.target_m, world, dynamic)
-        return float(self._lane0.length_m) if self._lane0.ok else float("inf")
-
     def _replan(
         self, i: int, pi: FloatArray, t_s: float, world: ObstacleMap, avoid: tuple[int, ...], p: FloatArray, v: FloatArray
     ) -> None:
@@ -410,12 +403,16 @@ class ModeManager:
             u.target_m = self._target(i, pi, world, dynamic, keep_lateral_of=u.target_m)  # the field changed
         map_changed = u.plan_version >= 0 and (world.version != u.plan_version or avoid != u.avoiding)
         res = self._plan_on_lane(i, i, pi, u.target_m, world, dynamic)
-        if i > 0 and (u.single_file or not res.ok or res.length_m > self.settings.narrow_detour_ratio * self._lane0_length(i, pi, u, world, dynamic)):
+        if i > 0:
             # Narrow passage (Section IV-C-1): this UAV's lane is closed or makes a long
             # detour where the innermost lane passes, i.e. the gap is narrower than the
             # formation.  Fly single file on lane 0; the deconfliction orders the UAVs.
-            res0 = self._lane0
-            if res0 is not None and res0.ok:
+            # Lane 0 is planned afresh from this UAV's own position on every re-plan
+            # (once a shared, stale lane-0 result was reused: a UAV in single file
+            # kept a path planned before a pop-up obstacle, or from another UAV's position).
+            res0 = self._plan_on_lane(i, 0, pi, u.target_m, world, dynamic)
+            len0 = float(res0.length_m) if res0.ok else float("inf")
+            if res0.ok and (u.single_file or not res.ok or res.length_m > self.settings.narrow_detour_ratio * len0):
                 if not u.single_file:
                     log.info("t=%.1f s: UAV %d: narrow passage, single file", t_s, i)
                     self.single_file_log.append((t_s, i))
