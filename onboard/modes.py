@@ -127,6 +127,7 @@ class _UavDanger:
 def deconflict(
     members: Sequence[int], paths: Sequence[object | None], p: FloatArray, v: FloatArray, course_dirs: FloatArray,
     priorities: Sequence[int], speeds_m_s: FloatArray, slow_speed_m_s: float | None, settings: DangerSettings,
+    in_danger: Sequence[bool] | None = None,
 ) -> None:
     """Speed deconfliction between UAVs of one group flying their own paths (danger mode, 2-D or 3-D).
 
@@ -135,8 +136,12 @@ def deconflict(
     ``deconflict_horizon_s`` is below ``separation_min_m`` flies its path at
     the slow speed until the conflict is gone, so the two pass one behind the
     other.  ``paths[i].speed_m_s`` is set for every member with a path.
+    ``in_danger[j]`` says whether member ``j`` flies its own path (default:
+    it has one in ``paths``); the onboard process holds only its own UAV's
+    path, yet must still give way to the others.
     """
     st = settings
+    flying = [q is not None for q in paths] if in_danger is None else list(in_danger)
     for i in members:
         path = paths[i]
         if path is None:
@@ -144,7 +149,7 @@ def deconflict(
         slow = False
         ahead_i = (-float(np.dot(p[i], course_dirs[i])), priorities[i])
         for j in members:
-            if j == i or paths[j] is None:
+            if j == i or not flying[j]:
                 continue
             if (-float(np.dot(p[j], course_dirs[i])), priorities[j]) >= ahead_i:
                 continue  # j is not ahead of i along the course: i has the right of way
@@ -349,7 +354,8 @@ class ModeManager:
 
     def _deconflict(self, members: list[int], p: FloatArray, v: FloatArray) -> None:
         deconflict(members, [u.path if u is not None else None for u in self._uav], p, v, self.course_dirs,
-                   self.priorities, self.speeds_m_s, self.slow_speed_m_s, self.settings)
+                   self.priorities, self.speeds_m_s, self.slow_speed_m_s, self.settings,
+                   in_danger=[u is not None for u in self._uav])
 
     def _target(
         self, i: int, p: FloatArray, world: ObstacleMap, dynamic: Sequence[ConvexPolygon] = (),

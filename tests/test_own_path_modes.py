@@ -43,22 +43,29 @@ def _managers(sc, own: int | None):
     return _own_path_mode_manager()(own, *args, **kw)
 
 
-def _replay(sc, res, manager):
-    """Step ``manager`` along the recorded flight; the pop-up enters the map when the flight saw it."""
+def _replay(sc, res, manager, own):
+    """Step ``manager`` along the recorded flight; the pop-up enters the map when the flight saw it.
+
+    Returns the final map and UAV ``own``'s commanded path speed at every step (nan in safe mode).
+    """
     dz = sc.danger
     polys = sc.obstacle_polygons()
     world = build_map([p for p, o in zip(polys, sc.obstacles) if not o.popup], dz, dz.buffer_m, sc.n_vehicles)
     popups = {o.id: p for p, o in zip(polys, sc.obstacles) if o.popup}
     seen = sorted((t, oid) for oid, t, _ in res.popups_seen)
+    speeds: list[float] = []
     for k, t in enumerate(res.t_s[:-1]):
         while seen and seen[0][0] <= t + 1e-9:
             world = add_obstacle(world, popups[seen.pop(0)[1]], dz, dz.buffer_m)
         manager.step(res.position_m[k, :, :2], float(t), world, res.velocity_m_s[k, :, :2])
-    return world
+        path = manager.paths()[own]
+        speeds.append(np.nan if path is None else path.speed_m_s)
+    return world, np.array(speeds)
 
 
 def test_popup_seen_and_single_file_flown(flight):
     sc, res = flight
+    assert any(e.uav_index == 1 for e in res.plan_events)
     assert [oid for oid, _, _ in res.popups_seen] == ["D"]
     t_pop = res.popups_seen[0][1]
     assert res.single_file and min(t for t, _ in res.single_file) < t_pop  # a UAV is in single file when D appears
@@ -69,8 +76,12 @@ def test_own_path_equals_fleet_wide_plan(flight, own):
     sc, res = flight
     full = _managers(sc, None)
     mine = _managers(sc, own)
-    _replay(sc, res, full)
-    world = _replay(sc, res, mine)
+    _, speed_full = _replay(sc, res, full, own)
+    world, speed_mine = _replay(sc, res, mine, own)
+    # the speed deconfliction (slow down behind a UAV ahead) is the fleet-wide one
+    np.testing.assert_array_equal(speed_mine, speed_full)
+    if own == 1:  # UAV 2 crosses behind UAV 1 to its lane: it slows down
+        assert np.nanmin(speed_full) < sc.formation_model().speed_m_s - 1.0
     a = [e for e in full.events if e.uav_index == own]
     b = [e for e in mine.events if e.uav_index == own]
     assert len(a) == len(b) > 10
