@@ -14,4 +14,4 @@ autopilot_timeout_s: 30.0
 log_dir: /var/log/uavf             # uav<ID>.tlog, uav<ID>_metrics.json
 duration_s: 0.0                    # 0: fly until stopped
 simulate_sensor: false             # true only in simulation (pop-up obstacles of the mission file)
-mpc_profile: "486"                 # mission (the mission file's controller.mpc) | 486: horizon 10, 8-sided polygons (the PC-104 486 budget)
+mpc_profile: "486"                 # mission (the mission file's controller.mpc) | 486: horizon 8, 8-sided polygons, <= 15 QP iterations (the PC-104 486 budget)

@@ -93,11 +93,25 @@ class MpcSettings:
     polyhedron_faces:
         Faces of the inscribed polyhedra approximating them in 3-D.
     max_iter:
-        OSQP iteration cap.
+        OSQP iteration cap (the bound on the QP's work per step: a 486-class
+        onboard computer needs it small, see ``onboard.process.MPC_PROFILES``).
+    inexact_residual:
+        A QP stopped by ``max_iter`` is still used when OSQP's primal
+        residual (its largest constraint violation, in each row's unit:
+        m/s^2, m/s, m) is at most this; 0 = never (the step falls back).
+        The inscribed polygons keep ``(1 - cos(pi / sides))`` of each limit
+        in reserve (8 sides: 0.37 m/s^2 of 4.9, 2.7 m/s of 35.7), so a small
+        residual still respects the true limits; the first command is
+        saturated at ``a_max`` and checked against the speed band.
     eps_abs, eps_rel:
         OSQP tolerances.
     check_termination:
         OSQP checks convergence every this many iterations.
+    rho_update_interval:
+        OSQP's ``adaptive_rho_interval``: iterations between step-size (rho)
+        updates, each a refactorisation; 0 = OSQP's automatic choice.  With a
+        small ``max_iter`` it must be below it, or rho never adapts and a cold
+        start never converges (every later step then stops at the cap).
     speed_margin_m_s:
         Added to ``v_min`` in the QP so OSQP's tolerance never lets the
         speed fall below the true limit (the polygons already give margin
@@ -111,21 +125,24 @@ class MpcSettings:
     polygon_sides: int = 16
     polyhedron_faces: int = 32
     max_iter: int = 4000
+    inexact_residual: float = 0.0
     eps_abs: float = 1e-3
     eps_rel: float = 1e-3
     check_termination: int = 5
+    rho_update_interval: int = 0
     speed_margin_m_s: float = 0.05
     obstacle_slack_weight: float = 1.0e4
 
     def __post_init__(self) -> None:
         require_int_range(self, "horizon_steps", 1, 500)
         require_positive(self, "q_position", "q_velocity", "r_delta_u", "eps_abs", "eps_rel")
-        require_nonnegative(self, "speed_margin_m_s")
+        require_nonnegative(self, "speed_margin_m_s", "inexact_residual")
         require_positive(self, "obstacle_slack_weight")
         require_int_range(self, "polygon_sides", 6, 64)
         require_int_range(self, "polyhedron_faces", 8, 200)
         require_int_range(self, "max_iter", 1, 1_000_000)
         require_int_range(self, "check_termination", 1, 1000)
+        require_int_range(self, "rho_update_interval", 0, 1_000_000)
 
 
 @dataclass(frozen=True)
@@ -142,12 +159,16 @@ class MpcResult:
         OSQP status string, or the reason for the fallback.
     iterations:
         OSQP iterations used.
+    inexact:
+        True when the QP stopped at ``max_iter`` and its iterate was used
+        (``solved`` is then True too; see ``MpcSettings.inexact_residual``).
     """
 
     accel_m_s2: FloatArray
     solved: bool
     status: str
     iterations: int
+    inexact: bool = False
 
 
 def prediction_matrices(
@@ -198,6 +219,8 @@ class MpcTracker:
         self.obstacle_constraints = obstacle_constraints
         self._solver = None
         self.fallbacks = 0
+        #: Steps whose QP stopped at ``max_iter`` and whose iterate was used.
+        self.inexact = 0
         self._reasons_logged: set[str] = set()
 
     def setup(self) -> None:
@@ -293,6 +316,7 @@ class MpcTracker:
             eps_abs=st.eps_abs,
             eps_rel=st.eps_rel,
             check_termination=st.check_termination,
+            **({"adaptive_rho_interval": st.rho_update_interval} if st.rho_update_interval else {}),
         )
         self._du_prev: FloatArray | None = None
         self._v_pred: FloatArray | None = None
@@ -375,10 +399,24 @@ class MpcTracker:
         res = self._solver.solve()
         status = str(res.info.status)
         iters = int(res.info.iter)
-        if status != "solved" or res.x is None or not np.all(np.isfinite(res.x)):
+        finite = res.x is not None and bool(np.all(np.isfinite(res.x)))
+        inexact = (status in ("maximum iterations reached", "solved inaccurate") and finite and st.inexact_residual > 0.0
+                   and float(res.info.prim_res) <= st.inexact_residual)
+        if inexact:
+            # the bounded-time iterate: usable only if its first command keeps the speed band
+            du0 = np.asarray(res.x)[:d]
+            u0 = u_prev + du0
+            mag0 = float(np.linalg.norm(u0))
+            if mag0 > lim.accel_max_m_s2:
+                u0 = u0 * (lim.accel_max_m_s2 / mag0)
+            nxt = float(np.linalg.norm(x[d:] + self.dt_s * u0))
+            inexact = lim.speed_min_m_s <= nxt <= lim.speed_max_m_s
+        if (status != "solved" and not inexact) or not finite:
             self._du_prev = None
             self._v_pred = None
             return self._fallback(x, f"QP not solved: {status}", iters)
+        if inexact:
+            self.inexact += 1
         sol = np.asarray(res.x)
         self._du_prev = sol
         du = sol[: self._n_du]
@@ -390,7 +428,7 @@ class MpcTracker:
         mag = float(np.linalg.norm(u_cmd))
         if mag > lim.accel_max_m_s2:  # only OSQP's tolerance (eps) can put it here: saturate
             u_cmd = u_cmd * (lim.accel_max_m_s2 / mag)
-        return MpcResult(accel_m_s2=u_cmd, solved=True, status=status, iterations=iters)
+        return MpcResult(accel_m_s2=u_cmd, solved=True, status=status, iterations=iters, inexact=inexact)
 
     def _linearisation_directions(self, v_now: FloatArray) -> FloatArray:
         """Directions ``(H_z, dim)`` about which ``|v| >= v_min`` is linearised at each step.

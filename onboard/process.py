@@ -77,12 +77,15 @@ MISSION_START = mavlink.MAV_CMD_MISSION_START
 #: A neighbour state older than this is reported stale (it is still extrapolated), s.
 NEIGHBOUR_STALE_S = 1.0
 #: Onboard MPC profiles: fields of :class:`onboard.mpc.MpcSettings` replaced in the mission
-#: file's ``controller.mpc``.  ``486``: horizon 10 steps (1 s) and 8-sided polygons, the
-#: QP that fits a 486 DX4-100 at 10 Hz (bench/bench_onboard_footprint.py counts it; its
-#: cost in tracking accuracy on paper_square / paper_obstacles is in docs/processes.md).
+#: file's ``controller.mpc``.  ``486``: the QP that fits a 486 DX4-100 at 10 Hz in every
+#: cycle, not only on average: horizon 8 steps (0.8 s), 8-sided polygons, at most 15 OSQP
+#: iterations (an iterate stopped there is used when its constraint violation is at most
+#: 0.1, inside the polygons' reserve), at most one rho update per solve
+#: (bench/bench_onboard_footprint.py counts it and bounds the worst cycle; its cost in
+#: tracking accuracy on paper_square / paper_obstacles is in docs/processes.md).
 MPC_PROFILES: dict[str, dict[str, Any]] = {
     "mission": {},
-    "486": {"horizon_steps": 10, "polygon_sides": 8},
+    "486": {"horizon_steps": 8, "polygon_sides": 8, "max_iter": 15, "inexact_residual": 0.1, "rho_update_interval": 10},
 }
 
 

@@ -26,12 +26,9 @@ danger:
   planner: gnn
   sensor_range_m: 200.0
   lookahead_m: 400.0
-  # Plan 12 m (not the default 6 m) beyond the 4 m buffer: flown in real time
-  # (uavf run) the fixed-wing's bank-angle lag and 10 Hz telemetry cut the
-  # corners by up to ~8 m more than in fast time (docs/runner.md).
-  path_margin_m: 12.0
 criteria:
   form_by_s: 45.0
   regroup_by_s: 150.0
   rms_formation_error_max_m: 0.5
   obstacle_clearance_min_m: 4.0
+  separation_min_m: 8.0

@@ -122,3 +122,64 @@ def test_settings_are_validated() -> None:
         VehicleLimits(30.0, 20.0, 4.9)
     with pytest.raises(SettingError, match="accel_max_m_s2"):
         VehicleLimits(17.9, 35.7, -1.0)
+
+
+BOUNDED = MpcSettings(horizon_steps=8, polygon_sides=8, max_iter=15, inexact_residual=0.1, rho_update_interval=10)
+
+
+def _fly_turn(settings: MpcSettings, steps: int = 300, turn_m_s2: float = 3.0, offset_m: float = 10.0):
+    """Track a 25 m/s reference circle (``turn_m_s2``) from a cold start ``offset_m`` off it."""
+    m = MpcTracker(2, 0.1, LIM, settings)
+    m.setup()
+    a, b = discrete_model(2, 0.1)
+    h = settings.horizon_steps
+    x, u = np.array([0.0, offset_m, 25.0, 0.0]), np.zeros(2)
+    out = []
+    for k in range(steps):
+        t = 0.1 * (k + np.arange(1, h + 1))
+        w = turn_m_s2 / 25.0 * t  # heading along the circle
+        r = 25.0 ** 2 / turn_m_s2
+        ref = np.column_stack([r * np.sin(w), r * (1 - np.cos(w)), 25 * np.cos(w), 25 * np.sin(w)])
+        res = m.step(x, u, ref)
+        out.append((res, x.copy()))
+        u = res.accel_m_s2
+        x = a @ x + b @ u
+    return m, out, x, ref[0]
+
+
+def test_bounded_iterations_use_the_iterate_and_recover() -> None:
+    # The 486 profile's QP: at most 15 OSQP iterations per step.  The cold start stops at the
+    # cap; iterates within the residual are used, a few others fall back, and once the
+    # warm-started QP has caught up it converges within the cap again.
+    m, out, x, _ = _fly_turn(BOUNDED)
+    iters = np.array([r.iterations for r, _ in out])
+    assert iters.max() <= 15
+    assert out[0][0].inexact and out[0][0].solved
+    assert m.fallbacks <= 0.05 * len(out) and 0 < m.inexact < 0.15 * len(out)
+    assert all(r.solved and not r.inexact for r, _ in out[100:]), "the warm-started QP should converge within the cap"
+    for r, xs in out:  # the applied commands keep the true limits
+        assert np.linalg.norm(r.accel_m_s2) <= LIM.accel_max_m_s2 + TOL
+        assert LIM.speed_min_m_s - TOL <= np.linalg.norm(xs[2:] + 0.1 * r.accel_m_s2) <= LIM.speed_max_m_s + TOL
+
+
+def test_bounded_iterations_track_like_the_converged_qp() -> None:
+    _, _, x_capped, ref = _fly_turn(BOUNDED)
+    _, _, x_full, _ = _fly_turn(MpcSettings(horizon_steps=8, polygon_sides=8))
+    assert np.linalg.norm(x_capped[:2] - x_full[:2]) < 0.5
+    assert np.linalg.norm(x_full[:2] - ref[:2]) < 3.0  # both are on the circle (one step ahead)
+
+
+def test_without_inexact_acceptance_a_capped_qp_falls_back() -> None:
+    m, out, _, _ = _fly_turn(MpcSettings(horizon_steps=8, polygon_sides=8, max_iter=15, rho_update_interval=10), steps=5)
+    first = out[0][0]
+    assert not first.solved and ("maximum iterations" in first.status or "inaccurate" in first.status)
+    assert m.fallbacks >= 1 and m.inexact == 0
+
+
+def test_bounded_settings_are_validated() -> None:
+    from onboard.settings import SettingError
+
+    with pytest.raises(SettingError, match="inexact_residual"):
+        MpcSettings(inexact_residual=-0.1)
+    with pytest.raises(SettingError, match="rho_update_interval"):
+        MpcSettings(rho_update_interval=-1)

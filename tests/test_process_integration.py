@@ -145,11 +145,17 @@ def test_no_obstacle_was_entered(flown: dict[str, Any]) -> None:
         xy = tr[:, 1:3]
         for poly, ob in zip(polys, mission.obstacles):
             closest = min(distance_point_polygon(p, poly) for p in xy)
-            # no obstacle entered (the check), with a 2 m margin; the 4 m buffer itself was entered
-            # once in real time on a loaded 2-core machine (3.9 m; uavf sim keeps >= 8 m): docs/runner.md
-            assert closest > 2.0, f"UAV {sid} came within {closest:.1f} m of obstacle {ob.id}"
+            # no obstacle entered (the check), nor its buffer (uavf sim: 10.0 m)
+            assert closest > mission.danger.buffer_m, f"UAV {sid} came within {closest:.1f} m of obstacle {ob.id}"
         # the pop-up obstacle was flown around, not merely never reached
         assert tr[-1, 1] > 950.0
+
+
+def test_uavs_kept_apart(flown: dict[str, Any]) -> None:
+    # the deconfliction runs on the relayed neighbour states (uavf sim: 11.1 m minimum separation)
+    st = flown["states"]
+    gaps = [np.linalg.norm(st[:, i, :2] - st[:, j, :2], axis=1).min() for i in range(len(IDS)) for j in range(i + 1, len(IDS))]
+    assert min(gaps) > 8.0, f"two UAVs came within {min(gaps):.1f} m"
 
 
 def test_onboard_control_was_healthy(flown: dict[str, Any]) -> None:

@@ -8,18 +8,18 @@ detect one pop-up obstacle (the paper's D, x = 850 m, unknown until a UAV's
 200 m sensor reaches it; the map update goes over the ground link) and regroup.
 Oracles: the same criteria ``uavf sim`` evaluates on the same scenario,
 exit status 0, the pop-up detected in flight, no obstacle entered, from the
-vehicles' own telemetry.  ``uavf sim`` measures formed 7.5 s, regrouped 50.4 s, closest approach
-9.6 m.  In real time on the built-in fixed-wing, three runs measured formed
-8.2-9.0 s, regrouped 51.0-60.0 s and a closest approach to the pop-up of
-3.4, 3.1 and 1.9 m, i.e. inside the 4 m buffer: UAV 2 cuts D's north-west
-corner ~8 m inside its ``uavf sim`` track (fixed-wing lateral tracking lag:
-bank-angle dynamics, 10 Hz telemetry, late/skipped onboard cycles on 2
-shared cores).  The scenarios therefore plan with ``path_margin_m: 12``
-(instead of 6) beyond the 4 m buffer; with it two real-time runs measured
-4.99 and 4.98 m to D (``uavf sim``: 16 m).  This test's clearance criterion
-is 2 m (never inside an obstacle, with margin), not the buffer, so a loaded
-machine does not fail it; the thin real-time margin is a known open item
-(docs/runner.md).
+vehicles' own telemetry.  ``uavf sim`` measures formed 7.5 s, regrouped 50.3 s,
+closest approach 10.0 m, minimum separation 11.1 m; the real-time flight must
+keep the 4 m buffer and 8 m between UAVs, as the full scenario's criteria do.
+
+History: real-time runs used to cut D's corner (1.9-3.4 m, once 0 m in the
+full scenario) and fly 2.3 m from each other while ``uavf sim`` kept 10 m.
+The cause was not tracking lag but two danger-mode bugs that only the
+onboard process (which plans its own UAV only) exposed: a stale shared
+lane-0 plan kept a UAV in single file on a path planned before the pop-up,
+and the speed deconfliction skipped every UAV it held no path for
+(``tests/test_own_path_modes.py``).  With both fixed the real-time tracks
+match ``uavf sim`` within about 1 m (docs/runner.md).
 """
 
 from __future__ import annotations
@@ -61,11 +61,11 @@ danger:
   lookahead_m: 250.0
   clear_hold_s: 1.0
   regroup_clearance_m: 40.0
-  path_margin_m: 12.0
 criteria:
   form_by_s: 15.0
   regroup_by_s: 66.0
-  obstacle_clearance_min_m: 2.0
+  obstacle_clearance_min_m: 4.0
+  separation_min_m: 8.0
 """
 
 
@@ -85,7 +85,7 @@ def test_short_obstacle_scenario_passes_its_criteria(flown: dict[str, object]) -
     assert flown["status"] == 0, (flown["stdout"], flown["stderr"])
     m = flown["metrics"]
     assert isinstance(m, dict) and m["passed"]
-    assert {c["name"] for c in m["criteria"]} >= {"form_by_s", "regroup_by_s", "obstacle_clearance_min_m", "limits"}
+    assert {c["name"] for c in m["criteria"]} >= {"form_by_s", "regroup_by_s", "obstacle_clearance_min_m", "separation_min_m", "limits"}
     assert m["run"]["profile"] == "px4-plane"
 
 
@@ -101,4 +101,4 @@ def test_popup_was_detected_in_flight_and_no_buffer_entered(flown: dict[str, obj
     assert obs["D"]["popup"] and obs["D"]["detected_time_s"] is not None
     assert 0.0 < obs["D"]["detected_time_s"] < 68.0
     for o in obs.values():
-        assert o["min_distance_m"] >= 2.0, o  # measured ~5 m in real time with path_margin_m 12 (buffer 4 m): see the module docstring
+        assert o["min_distance_m"] >= 4.0, o  # the 4 m buffer (uavf sim: 10.0 m)
