@@ -137,10 +137,15 @@ def op_counts(overrides: dict[str, Any]) -> dict[str, Any]:
     ref = 2 * h2d * (n_veh * 2 * d)
     iters = np.array(rec["iters"], dtype=float)
     checks = np.ceil(iters / st.check_termination)
-    refac = ((np.array(rec["mat_updates"]) + np.array(rec["rho"])) > 0).astype(float)
+    refac = (np.array(rec["mat_updates"]) > 0).astype(float) + np.array(rec["rho"], dtype=float)
     mpc = dense + iters * per_iter + checks * per_check + refac * refactor
-    # GNN on lane 0's actual graph (3 known obstacles), UAV 1's plans in the flight
-    polys = [p for p, o in zip(sc.obstacle_polygons(), sc.obstacles) if not o.popup]
+    # the bound by construction: max_iter iterations, their checks, one matrix update and one
+    # refactorisation per rho update (at most max_iter // rho_update_interval of them)
+    rho_max = st.max_iter // st.rho_update_interval if st.rho_update_interval else None
+    mpc_bound = (dense + st.max_iter * per_iter + np.ceil(st.max_iter / st.check_termination) * per_check
+                 + (1 + rho_max) * refactor) if rho_max is not None else None
+    # GNN on lane 0's graph with every obstacle (the 3 known ones and the pop-up), UAV 1's plans in the flight
+    polys = list(sc.obstacle_polygons())
     world = build_map(polys, sc.danger, sc.danger.buffer_m, n_veh)
     g = world.lanes[0].graph
     res = plan(g, [1100.0, 0.0], [2100.0, 0.0], sc.danger.planner)
@@ -151,7 +156,10 @@ def op_counts(overrides: dict[str, Any]) -> dict[str, Any]:
     gnn_mean = gnn_plan * plans_uav1 / max(steps, 1)
     total = ref + mpc + gnn_mean
     return {
-        "mpc_settings": {"horizon_steps": h, "polygon_sides": st.polygon_sides, "check_termination": st.check_termination},
+        "mpc_settings": {"horizon_steps": h, "polygon_sides": st.polygon_sides, "check_termination": st.check_termination,
+                         "max_iter": st.max_iter, "inexact_residual": st.inexact_residual,
+                         "rho_update_interval": st.rho_update_interval},
+        "mpc_inexact_steps": int(tr.inexact), "mpc_fallback_steps": int(tr.fallbacks),
         "reference_flops": float(ref),
         "mpc_variables": n, "mpc_constraints": m, "mpc_nnz_a": nnz_a, "mpc_nnz_triu_p": nnz_p, "mpc_nnz_l_model": float(nnz_l),
         "mpc_steps": steps,
@@ -165,6 +173,8 @@ def op_counts(overrides: dict[str, Any]) -> dict[str, Any]:
         "gnn_plans_uav1": plans_uav1, "gnn_flops_per_cycle_mean": float(gnn_mean),
         "ops_per_cycle_median": float(np.median(total)), "ops_per_cycle_p99": float(np.percentile(total, 99)),
         "ops_per_cycle_worst": float(ref + mpc.max() + gnn_plan),
+        # a UAV other than the leader plans twice per re-plan (its lane and lane 0, for single file)
+        "ops_per_cycle_bound": float(ref + mpc_bound + 2 * gnn_plan) if mpc_bound is not None else None,
     }
 
 
@@ -211,6 +221,7 @@ def measured(profile: str, duration_s: float) -> dict[str, Any]:
         "peak_rss_mb": rss, "peak_rss_max_mb": max(rss.values()),
         "mpc_iterations_median_onboard": float(np.median(iters)) if iters else None,
         "mpc_fallbacks": {sid: m["mpc_fallbacks"] for sid, m in uav.items()},
+        "mpc_inexact": {sid: m.get("mpc_inexact", 0) for sid, m in uav.items()},
         "ground_precompute_s": gcs["precompute_s"],
     }
 
@@ -243,6 +254,7 @@ def main() -> None:
             "ratio_ops_to_budget_median": ops["ops_per_cycle_median"] / budget,
             "ratio_ops_to_budget_p99": ops["ops_per_cycle_p99"] / budget,
             "ratio_ops_to_budget_worst": ops["ops_per_cycle_worst"] / budget,
+            "ratio_ops_to_budget_bound": ops["ops_per_cycle_bound"] / budget if ops["ops_per_cycle_bound"] else None,
             "ratio_ops_to_budget_p99_at_1_5_mflops": ops["ops_per_cycle_p99"] / (budget / 2),
         }
         print(f"[{prof}] CPU per cycle median {meas['cpu_median_ms']:.2f} ms, p99 {meas['cpu_p99_ms']:.2f} ms (target 1 ms); "
@@ -250,6 +262,10 @@ def main() -> None:
         print(f"[{prof}] ops per cycle median {ops['ops_per_cycle_median']:,.0f}, p99 {ops['ops_per_cycle_p99']:,.0f}, "
               f"worst {ops['ops_per_cycle_worst']:,.0f} flops vs {budget:,.0f} ({MFLOPS_486} MFLOPS at {RATE_HZ:.0f} Hz): "
               f"ratio {ops['ops_per_cycle_median'] / budget:.2f} / {ops['ops_per_cycle_p99'] / budget:.2f} / {ops['ops_per_cycle_worst'] / budget:.2f}")
+        bound = ops["ops_per_cycle_bound"]
+        print(f"[{prof}] worst cycle by construction: " + (f"{bound:,.0f} flops, ratio {bound / budget:.2f}" if bound else
+              "unbounded (max_iter without a rho interval)") + f"; QP steps stopped at the cap and used: {ops['mpc_inexact_steps']}, "
+              f"fallbacks {ops['mpc_fallback_steps']} of {ops['mpc_steps']}")
         print(f"[{prof}] MPC {ops['mpc_variables']} variables, {ops['mpc_constraints']} rows, nnz(A) {ops['mpc_nnz_a']}, "
               f"{ops['mpc_iterations_median']:.0f}/{ops['mpc_iterations_p99']:.0f} iterations, {ops['mpc_refactorisations']} refactorisations")
         for name, t in trk.items():

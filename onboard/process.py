@@ -310,6 +310,8 @@ class OnboardProcess:
         self.trajectory: list[list[float]] = []
         self.events: list[dict[str, Any]] = []
         self.mpc_fallbacks = 0
+        #: cycles whose QP stopped at max_iter and whose iterate was flown (MpcSettings.inexact_residual)
+        self.mpc_inexact = 0
         self.stale_neighbour_cycles = 0
 
     # ------------------------------------------------------------ set-up
@@ -579,6 +581,7 @@ class OnboardProcess:
             accel, solved, iters = out.accel_m_s2, bool(out.mpc.solved), int(out.mpc.iterations)
             if not solved:
                 self.mpc_fallbacks += 1
+            self.mpc_inexact += int(out.mpc.inexact)
             self.vehicle.send_acceleration(accel, t)
         else:
             mode = "waiting"
@@ -709,6 +712,7 @@ class OnboardProcess:
             "cycles": self.stats.summary(),
             "peak_rss_mb": _peak_rss_mb(),
             "mpc_fallbacks": self.mpc_fallbacks,
+            "mpc_inexact": self.mpc_inexact,
             "stale_neighbour_cycles": self.stale_neighbour_cycles,
             "link": self.codec.counters.as_dict(),
             "map_receiver": self.maps.counters.as_dict(),

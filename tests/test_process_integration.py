@@ -12,7 +12,9 @@ cycle) and the relay's byte counters.
 
 ``uavf sim`` flies the same mission file (fast time, one process):
 formed at 7.5 s, danger at 10.7 s, regrouped (error < 1 m for good) at 50.3 s,
-closest approach 10.1 m to A and 10.2 m to D.
+closest approach 10.1 m to A and 10.2 m to D, 11.1 m between UAVs.  (The onboard
+processes fly the mission file's MPC; with the ``486`` profile the regroup takes
+~3 s longer than this 51 s flight allows: 2.7 m error at the end in ``uavf sim``.)
 """
 
 from __future__ import annotations
