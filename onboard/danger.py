@@ -20,6 +20,7 @@ __all__ = [
     "Mode",
     "DangerSettings",
     "corridor_blocked",
+    "corridors_blocked",
     "choose_target",
     "push_out",
     "PathReference",
@@ -133,6 +134,16 @@ def corridor_blocked(position_m: FloatArray, direction: FloatArray, length_m: fl
         return False
     end = position_m + length_m * direction
     return bool(segments_blocked(position_m[None, :], end[None, :], polygons)[0])
+
+
+def corridors_blocked(
+    positions_m: FloatArray, directions: FloatArray, length_m: float, polygons: Sequence[ConvexPolygon]
+) -> list[bool]:
+    """:func:`corridor_blocked` for every row of ``positions_m`` / ``directions`` ``(N, 2)``, in one pass."""
+    p = np.asarray(positions_m, dtype=float)
+    if not polygons:
+        return [False] * len(p)
+    return [bool(b) for b in segments_blocked(p, p + length_m * np.asarray(directions, dtype=float), polygons)]
 
 
 def clear_of(position_m: FloatArray, polygons: Sequence[ConvexPolygon], clearance_m: float) -> bool:

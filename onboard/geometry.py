@@ -518,8 +518,15 @@ def segments_blocked(
     q = np.atleast_2d(np.asarray(ends_m, dtype=np.float64))
     p, q = np.broadcast_arrays(p, q)
     blocked = np.zeros(len(p), dtype=bool)
+    if not len(p):
+        return blocked
+    # the segments' joint bounding box, as floats: a polygon outside it costs no array work
+    lo_x, hi_x = float(min(p[:, 0].min(), q[:, 0].min())), float(max(p[:, 0].max(), q[:, 0].max()))
+    lo_y, hi_y = float(min(p[:, 1].min(), q[:, 1].min())), float(max(p[:, 1].max(), q[:, 1].max()))
     for poly in polygons:
         bb = poly.bbox_m
+        if hi_x <= bb[0] or lo_x >= bb[2] or hi_y <= bb[1] or lo_y >= bb[3]:
+            continue
         cand = ~(
             (np.maximum(p[:, 0], q[:, 0]) <= bb[0])
             | (np.minimum(p[:, 0], q[:, 0]) >= bb[2])

@@ -24,7 +24,7 @@ from typing import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from onboard.danger import DangerSettings, GuidanceReference, LoiterReference, Mode, choose_target, clear_of, corridor_blocked, push_out
+from onboard.danger import DangerSettings, GuidanceReference, LoiterReference, Mode, choose_target, clear_of, corridors_blocked, push_out
 from onboard.geometry import ConvexPolygon, buffer_polygon, convex_hull
 from onboard.planners import plan
 from onboard.visibility import StaticGraph
@@ -290,7 +290,7 @@ class ModeManager:
         st = self.settings
         p = np.asarray(positions_m, dtype=float)
         v = np.zeros_like(p) if velocities_m_s is None else np.asarray(velocities_m_s, dtype=float)
-        blocked = [corridor_blocked(p[i], self.course_dirs[i], st.lookahead_m, world.zone) for i in range(self.n)]
+        blocked = corridors_blocked(p, self.course_dirs, st.lookahead_m, world.zone)
         threats = self.threats(p, v)
         for i, th in enumerate(threats):
             for j in th:

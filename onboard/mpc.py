@@ -396,7 +396,7 @@ class MpcTracker:
         if self._du_prev is not None:
             du_prev = self._du_prev[: self._n_du]
             self._solver.warm_start(x=np.concatenate([du_prev[d:], np.zeros(d), np.zeros(self._ho)]))
-        res = self._solver.solve()
+        res = self._solver.solve(raise_error=False)
         status = str(res.info.status)
         iters = int(res.info.iter)
         finite = res.x is not None and bool(np.all(np.isfinite(res.x)))

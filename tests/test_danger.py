@@ -1,8 +1,9 @@
-"""Danger-mode building blocks (work in progress: the closed loop does not pass yet, see docs/danger_mode.md)."""
+"""Danger-mode building blocks (the closed loop: tests/test_closed_loop.py, docs/danger_mode.md)."""
 
 import numpy as np
 
-from onboard.danger import PathReference, choose_target, corridor_blocked, separating_halfplanes
+from onboard.danger import PathReference, choose_target, corridor_blocked, corridors_blocked, separating_halfplanes
+from onboard.geometry import segment_intersects_interior
 from onboard.geometry import ConvexPolygon, buffer_polygon
 from onboard.mpc import MpcSettings, MpcTracker, VehicleLimits
 
@@ -26,6 +27,23 @@ def test_target_lies_past_the_whole_field() -> None:
     np.testing.assert_allclose(t, [550.0, 0.0])
     assert corridor_blocked(np.zeros(2), np.array([1.0, 0.0]), 250.0, field)
     assert not corridor_blocked(np.array([0.0, 100.0]), np.array([1.0, 0.0]), 1000.0, field[:2])
+
+
+def test_corridors_blocked_equals_the_exact_test_per_uav() -> None:
+    # the fleet-wide, vectorised test against the scalar segment/polygon oracle
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        polys = []
+        for _ in range(rng.integers(0, 6)):
+            c = rng.uniform(-300, 300, size=2)
+            polys.append(ConvexPolygon.from_rectangle(c, c + rng.uniform(5, 120, size=2)))
+        p = rng.uniform(-400, 400, size=(4, 2))
+        ang = rng.uniform(-np.pi, np.pi, size=4)
+        d = np.column_stack([np.cos(ang), np.sin(ang)])
+        got = corridors_blocked(p, d, 250.0, polys)
+        want = [any(segment_intersects_interior(p[i], p[i] + 250.0 * d[i], q) for q in polys) for i in range(4)]
+        assert got == want
+        assert got == [corridor_blocked(p[i], d[i], 250.0, polys) for i in range(4)]
 
 
 def test_separating_halfplane_contains_point_outside() -> None:
