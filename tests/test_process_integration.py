@@ -1,7 +1,7 @@
 """Acceptance of issue 6: ground station + 4 onboard processes + 4 simulated links as separate OS processes.
 
 The paper's obstacle scenario (Sec. IV-A/C, ``sitl_scenarios/paper_obstacles.yaml``)
-shortened to 51 s of flight (:data:`MISSION`): the UAVs start a few metres off
+shortened to 51 s of flight (the first 51 s of ``sitl_scenarios/paper_obstacles_short.yaml``): the UAVs start a few metres off
 their square slots, form, meet a known obstacle (the paper's A, switch to
 danger mode, break formation), detect a pop-up obstacle (the paper's D) with
 their simulated sensor, report it to the ground, receive the update, fly
@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+import yaml
 
 from onboard.geometry import distance_point_polygon
 from onboard.groundlink.mapsync import APPLIED
@@ -32,32 +33,8 @@ from sitl_scenarios.scenario import load_scenario
 
 pytestmark = pytest.mark.integration
 
-MISSION = """\
-name: process_obstacles
-description: paper_obstacles (Sec. IV-A/C) shortened for the process integration test
-duration_s: 51.0
-vehicles:
-  - {id: 1, position_m: [14.0, 13.0], velocity_m_s: [25.0, 0.0]}
-  - {id: 2, position_m: [6.0, -14.0], velocity_m_s: [25.0, 0.0]}
-  - {id: 3, position_m: [-14.0, -7.0], velocity_m_s: [25.0, 0.0]}
-  - {id: 4, position_m: [-7.0, 14.0], velocity_m_s: [25.0, 0.0]}
-formation: {shape: square, spacing_m: 20.0, course_deg: 90.0, speed_m_s: 25.0}
-limits: {speed_min_m_s: 17.9, speed_max_m_s: 35.7, accel_max_m_s2: 4.9}
-controller:
-  dt_s: 0.1
-  mpc: {horizon_steps: 20}
-  safe_mode: {q_position: 0.02, q_velocity: 0.1}
-obstacles:
-  - {id: A, rectangle_m: [550.0, 0.0, 620.0, 60.0]}
-  - {id: D, rectangle_m: [850.0, -40.0, 900.0, 0.0], popup: true}
-danger:
-  buffer_m: 4.0
-  planner: gnn
-  sensor_range_m: 200.0
-  lookahead_m: 250.0
-  clear_hold_s: 1.0
-  regroup_clearance_m: 40.0
-"""
+#: The 68 s shortened scenario's first 51 s, without its pass criteria (this test checks its own).
+SHORT = Path(__file__).resolve().parents[1] / "sitl_scenarios" / "paper_obstacles_short.yaml"
 FLIGHT_S = 51.0
 CAPACITY_B_S = 11_520.0
 IDS = [1, 2, 3, 4]
@@ -72,7 +49,10 @@ REGROUP_M = 2.0
 def flown(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     wd = tmp_path_factory.mktemp("process_obstacles")
     mission = wd / "mission.yaml"
-    mission.write_text(MISSION)
+    data = yaml.safe_load(SHORT.read_text())
+    data.update(name="process_obstacles", duration_s=FLIGHT_S)
+    data.pop("criteria")
+    mission.write_text(yaml.safe_dump(data, sort_keys=False))
     run = ProcessRun(wd, mission, IDS, duration_s=FLIGHT_S)
     try:
         run.start()

@@ -36,46 +36,14 @@ pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
 ROOT = Path(__file__).resolve().parents[1]
 UAVF = [sys.executable, "-m", "groundstation.cli"]
 
-SHORT = """\
-name: paper_obstacles_short
-description: paper_obstacles (Sec. IV-A/C) shortened for the runner test - square slots, known A, pop-up D
-duration_s: 68.0
-vehicles:
-  - {id: 1, position_m: [14.0, 13.0], velocity_m_s: [25.0, 0.0]}
-  - {id: 2, position_m: [6.0, -14.0], velocity_m_s: [25.0, 0.0]}
-  - {id: 3, position_m: [-14.0, -7.0], velocity_m_s: [25.0, 0.0]}
-  - {id: 4, position_m: [-7.0, 14.0], velocity_m_s: [25.0, 0.0]}
-formation: {shape: square, spacing_m: 20.0, course_deg: 90.0, speed_m_s: 25.0}
-limits: {speed_min_m_s: 17.9, speed_max_m_s: 35.7, accel_max_m_s2: 4.9}
-controller:
-  dt_s: 0.1
-  mpc: {horizon_steps: 20}
-  safe_mode: {q_position: 0.02, q_velocity: 0.1}
-obstacles:
-  - {id: A, rectangle_m: [550.0, 0.0, 620.0, 60.0]}
-  - {id: D, rectangle_m: [850.0, -40.0, 900.0, 0.0], popup: true}
-danger:
-  buffer_m: 4.0
-  planner: gnn
-  sensor_range_m: 200.0
-  lookahead_m: 250.0
-  clear_hold_s: 1.0
-  regroup_clearance_m: 40.0
-criteria:
-  form_by_s: 15.0
-  regroup_by_s: 66.0
-  obstacle_clearance_min_m: 4.0
-  separation_min_m: 8.0
-"""
+SCENARIO = ROOT / "sitl_scenarios" / "paper_obstacles_short.yaml"
 
 
 @pytest.fixture(scope="module")
 def flown(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
     tmp = tmp_path_factory.mktemp("runner_obstacles")
-    scenario = tmp / "paper_obstacles_short.yaml"
-    scenario.write_text(SHORT)
     out = tmp / "out"
-    p = subprocess.run(UAVF + ["run", str(scenario), "--out", str(out), "--no-plots"], cwd=ROOT,
+    p = subprocess.run(UAVF + ["run", str(SCENARIO), "--out", str(out), "--no-plots"], cwd=ROOT,
                        capture_output=True, text=True, timeout=200)
     return {"out": out, "status": p.returncode, "stdout": p.stdout, "stderr": p.stderr,
             "metrics": json.loads((out / "metrics.json").read_text()) if (out / "metrics.json").exists() else {}}

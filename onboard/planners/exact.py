@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from onboard.planners.result import PlanResult, PlanStatus, failure, path_result
+from onboard.planners.result import PlanResult, PlanStatus, failure, path_result, trivial_result
 from onboard.visibility import QueryGraph
 
 __all__ = ["DijkstraSettings", "dijkstra", "shortest_length_m"]
@@ -37,14 +37,11 @@ def dijkstra(query: QueryGraph, settings: DijkstraSettings | None = None) -> Pla
     """
     del settings
     name = "dijkstra"
-    if query.start_blocked:
-        return failure(PlanStatus.START_BLOCKED, name)
-    if query.target_blocked:
-        return failure(PlanStatus.TARGET_BLOCKED, name)
+    early = trivial_result(query, name)
+    if early is not None:
+        return early
     n = query.n_static
     s, t = query.start, query.target
-    if query.direct_visible:
-        return path_result(query, [s, t], name, 0)
     indptr, indices, weights = query.static.csr
     ip = indptr.tolist()
     ix = indices.tolist()

@@ -55,6 +55,7 @@ from onboard.planners.result import (
     path_result,
     reachable_from_start,
     shortcut_farthest_visible,
+    trivial_result,
 )
 from onboard.visibility import QueryGraph
 
@@ -240,13 +241,10 @@ def gnn_paper(query: QueryGraph, settings: GnnPaperSettings | None = None) -> Pl
     """
     st = settings or GnnPaperSettings()
     name = "gnn-paper"
-    if query.start_blocked:
-        return failure(PlanStatus.START_BLOCKED, name)
-    if query.target_blocked:
-        return failure(PlanStatus.TARGET_BLOCKED, name)
+    early = trivial_result(query, name)
+    if early is not None:
+        return early
     s, t = query.start, query.target
-    if query.direct_visible:
-        return path_result(query, [s, t], name, 0)
     x, iterations, converged = paper_activities(query, st)
     if not converged:
         _log.warning("gnn-paper: no steady state after %d iterations", iterations)
@@ -350,13 +348,10 @@ def gnn_exact(query: QueryGraph, settings: GnnExactSettings | None = None) -> Pl
     """
     st = settings or GnnExactSettings()
     name = "gnn"
-    if query.start_blocked:
-        return failure(PlanStatus.START_BLOCKED, name)
-    if query.target_blocked:
-        return failure(PlanStatus.TARGET_BLOCKED, name)
+    early = trivial_result(query, name)
+    if early is not None:
+        return early
     s, t = query.start, query.target
-    if query.direct_visible:
-        return path_result(query, [s, t], name, 0)
     u, iterations, converged = exact_potentials_m(query, st)
     if not converged:
         _log.warning("gnn: no steady state after %d iterations", iterations)

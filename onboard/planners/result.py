@@ -17,6 +17,7 @@ __all__ = [
     "PlanResult",
     "failure",
     "path_result",
+    "trivial_result",
     "shortcut_farthest_visible",
     "reachable_from_start",
     "check_positive",
@@ -95,6 +96,17 @@ def path_result(
     d = np.diff(pts, axis=0)
     length = float(np.hypot(d[:, 0], d[:, 1]).sum())
     return PlanResult(PlanStatus.OK, pts, length, planner, iterations, converged, tuple(node_path))
+
+
+def trivial_result(query: QueryGraph, planner: str) -> PlanResult | None:
+    """The answer every planner gives without searching: a blocked start or target, or a direct line; else None."""
+    if query.start_blocked:
+        return failure(PlanStatus.START_BLOCKED, planner)
+    if query.target_blocked:
+        return failure(PlanStatus.TARGET_BLOCKED, planner)
+    if query.direct_visible:
+        return path_result(query, [query.start, query.target], planner, 0)
+    return None
 
 
 def shortcut_farthest_visible(query: QueryGraph, node_path: list[int]) -> list[int]:
