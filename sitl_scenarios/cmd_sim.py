@@ -16,13 +16,17 @@ def register(sub: argparse._SubParsersAction, name: str, help_text: str) -> None
         help=help_text,
         description=(
             "Fly a scenario in fast time (simulated clock, deterministic) with the whole "
-            "control stack against the double-integrator vehicle model, and write "
+            "control stack against a vehicle model (the MPC's double integrator, or the "
+            "built-in fixed-wing dynamics behind the adapter's attitude conversion), and write "
             "DIR/metrics.json, DIR/trajectory.csv and PNG plots. Exit status: 0 when the "
             "scenario's pass criteria hold, 1 when one fails, 2 for bad input."
         ),
     )
     p.add_argument("scenario", type=Path, help="scenario YAML file (see docs/scenarios.md)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="report directory (created; an earlier report there is replaced)")
+    p.add_argument("--vehicle-model", choices=("double-integrator", "fixedwing"), default="double-integrator",
+                   help="vehicle dynamics: the MPC's own model (default), or the built-in fixed-wing (bank-angle lag, "
+                        "airspeed limits) commanded through the adapter's bank/pitch/thrust conversion, as `uavf run` flies it (2-D)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots (faster)")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no summary table")
     p.set_defaults(func=run)
@@ -35,6 +39,10 @@ def run(args: argparse.Namespace) -> int:
     from sitl_scenarios.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
+    if args.vehicle_model == "fixedwing" and scenario.dimension != 2:
+        from onboard.errors import ConfigError
+
+        raise ConfigError(str(args.scenario), "dimension", "--vehicle-model fixedwing flies 2-D scenarios only")
     check_out_dir(args.out)
     show = not args.quiet and sys.stderr.isatty()
     bar = None
@@ -43,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
 
         bar = tqdm(total=scenario.steps, unit="step", desc=scenario.name, file=sys.stderr, leave=False)
     try:
-        result = simulate(scenario, progress=bar.update if bar else None)
+        result = simulate(scenario, progress=bar.update if bar else None, vehicle_model=args.vehicle_model)
     finally:
         if bar is not None:
             bar.close()
@@ -52,6 +60,7 @@ def run(args: argparse.Namespace) -> int:
     metrics["criteria"] = [{"name": v.name, "passed": v.passed, "detail": v.detail} for v in verdicts]
     metrics["passed"] = all(v.passed for v in verdicts)
     write_report(args.out, scenario, result, metrics, plots=not args.no_plots)
+    metrics["vehicle_model"] = args.vehicle_model
     (args.out / "timing.json").write_text(json.dumps({
         "wall_time_s": result.wall_time_s,
         "simulated_s": float(result.t_s[-1]),

@@ -9,6 +9,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -23,7 +24,11 @@ from onboard.planner3d import Planner3dSettings
 from onboard.vehicle import DoubleIntegrator
 from sitl_scenarios.scenario import Scenario
 
-__all__ = ["SimResult", "simulate"]
+__all__ = ["SimResult", "simulate", "VEHICLE_MODELS"]
+
+#: ``vehicle_model`` names: the MPC's own double integrator, or the built-in fixed-wing
+#: dynamics behind the adapter's attitude conversion (:mod:`sitl_scenarios.fixedwing_model`).
+VEHICLE_MODELS = ("double-integrator", "fixedwing")
 
 FloatArray = NDArray[np.float64]
 
@@ -71,6 +76,7 @@ def simulate(
     scenario: Scenario,
     *,
     progress: Callable[[int], None] | None = None,
+    vehicle_model: str = "double-integrator",
 ) -> SimResult:
     """Fly ``scenario`` in fast time and return its histories.
 
@@ -80,11 +86,28 @@ def simulate(
         A validated scenario.
     progress:
         Called with the number of completed steps since the last call (for a progress bar).
+    vehicle_model:
+        One of :data:`VEHICLE_MODELS` (``fixedwing``: 2-D scenarios only).
     """
     dt = scenario.controller.dt_s
     n, dim, steps = scenario.n_vehicles, scenario.dimension, scenario.steps
     init = scenario.initial_states()
-    vehicles = [DoubleIntegrator(s[:dim], s[dim:]) for s in init]
+    if vehicle_model not in VEHICLE_MODELS:
+        raise ValueError(f"vehicle_model must be one of {VEHICLE_MODELS}, got {vehicle_model!r}")
+    vehicles: list[Any]
+    if vehicle_model == "fixedwing":
+        from onboard.mavlink.fixedwing import FixedWingSettings
+        from sitl_scenarios.fixedwing_model import FixedWingModel, airframe_limits
+
+        if dim != 2:
+            raise ValueError("vehicle_model 'fixedwing' flies 2-D scenarios only")
+        cruise = [float(np.linalg.norm(s[dim:])) for s in init]
+        if scenario.in_formation:
+            cruise = [scenario.formation_model().speed_m_s] * n
+        vehicles = [FixedWingModel(s[:dim], s[dim:], airframe_limits(c, scenario.limits.speed_min_m_s), FixedWingSettings())
+                    for s, c in zip(init, cruise)]
+    else:
+        vehicles = [DoubleIntegrator(s[:dim], s[dim:]) for s in init]
     obstacle_rows = bool(scenario.obstacles) or bool(scenario.space_matrix_m) or not scenario.in_formation
     lim, mpc = scenario.limits, scenario.controller.mpc
     if scenario.in_formation:

@@ -300,7 +300,9 @@ class ScenarioRun:
         extra: list[str] = []
         if self.airframe == "fixedwing":
             f = sc.formation_model()
-            extra = ["--cruise-speed", repr(float(f.speed_m_s)), "--stall-speed", repr(min(11.0, 0.7 * lim.speed_min_m_s))]
+            from sitl_scenarios.fixedwing_model import stall_speed_m_s
+
+            extra = ["--cruise-speed", repr(float(f.speed_m_s)), "--stall-speed", repr(stall_speed_m_s(lim.speed_min_m_s))]
         else:
             extra = ["--max-speed", repr(max(12.0, 1.2 * lim.speed_max_m_s)), "--max-accel", repr(max(5.0, 1.5 * lim.accel_max_m_s2))]
         addrs = []
