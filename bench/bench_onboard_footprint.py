@@ -9,27 +9,37 @@
    (median, p99).
 2. **Operation count per cycle** of the MPC and GNN *as implemented*, counted
    on a fast-time flight of ``paper_obstacles`` (``sitl_scenarios.fastsim``,
-   danger mode included) with the QP of UAV 1 instrumented (OSQP's own
-   iteration count, rho updates and matrix updates per solve, and the matrices
-   handed to ``OSQP.setup``):
+   danger mode included) with every UAV's QP instrumented (OSQP's own
+   iteration count, rho updates, matrix updates, constraint-type changes and
+   warm starts per solve, and the matrices handed to ``OSQP.setup``):
 
    * per OSQP iteration ``4 nnz(L) + 2 nnz(A) + 15 (n + m)`` (one KKT solve,
-     one product with A, the vector updates); per termination check (every
-     ``check_termination`` iterations) ``4 nnz(A) + 4 nnz(triu P) + 10 (n + m)``;
+     one product with A, the vector updates); per residual computation (at
+     iteration 1 and every ``check_termination`` iterations)
+     ``4 nnz(A) + 4 nnz(triu P) + 10 (n + m)``; per warm start ``2 nnz(A)``;
      ``nnz(L) = nnz(A) + n (n - 1) / 2`` (constraint rows eliminated first, the
      variables' Schur complement dense: the fill of the quasi-definite KKT
      matrix for this structure);
-   * a refactorisation (obstacle normals changed -> ``update(Ax=)``, or a rho
-     update) ``sum_rows r_j (r_j + 1) + n^3 / 3``;
+   * a refactorisation ``sum_rows r_j (r_j + 1) + n^3 / 3``: after an
+     ``update(Ax=)`` (obstacle normals changed), after a row's constraint type
+     changed (a half-plane turning active or inactive: OSQP's per-row rho), and
+     per rho update;
+   * the bound of one cycle: ``max_iter`` iterations, their residual checks, a
+     warm start, the three kinds of refactorisation (one rho update per
+     ``rho_update_interval`` iterations), the reference and two GNN plans of
+     ``nodes + 2`` relaxation sweeps each (the most the network needs);
    * the dense products of ``MpcTracker.step`` as written (free response,
      gradient, speed-row bounds ``big_n @ f_v`` with the dense Kronecker
      matrix, obstacle rows, linearisation, prediction);
    * the safe-mode reference ``2 (H 2d)(N 2d)``;
    * the GNN: ``iterations x 2 x edges`` relaxations plus the own node's
      visibility test ``(nodes + 2) x polygon edges x 10`` per plan, on lane 0's
-     actual graph, times the plans UAV 1 made in the flight (its own path only,
-     as the onboard process plans), spread over the cycles (mean) and, for the
-     worst cycle, one whole plan.
+     graph with all four obstacles, times the most plans one UAV made in the
+     flight (its own path only, as the onboard process plans), spread over the
+     cycles (mean) and, for the worst cycle, two whole plans (its lane and lane
+     0).  Not counted: the rest of the danger-mode logic (corridor and
+     collision tests, goals, the MPC's half-planes) and a map derivation after
+     a pop-up (~4 ms of Python once per pop-up).
 3. **486 budget**: 3 MFLOPS sustained double precision (assumed), budget per
    0.1 s cycle 300,000 flops; the ratio is also given at 1.5 MFLOPS (half).
    Where to verify the figure: the Linpack n = 100 tables, J. Dongarra,
@@ -85,24 +95,36 @@ def _instrumented_flight(overrides: dict[str, Any]) -> tuple[Any, dict[str, Any]
 
     def setup(self: Any) -> None:
         orig_setup(self)
-        rec: dict[str, list[int]] = {"iters": [], "rho": [], "mat_updates": []}
-        pending = [0]
+        rec: dict[str, list[int]] = {"iters": [], "rho": [], "mat_updates": [], "type_changes": [], "warm": []}
+        pending = [0, 0, 0]  # matrix updates, constraint-type changes, warm starts since the last solve
+        loose: list[Any] = [None]
         solver = self._solver
-        s_solve, s_update = solver.solve, solver.update
+        s_solve, s_update, s_warm = solver.solve, solver.update, solver.warm_start
 
         def update(**kw: Any) -> Any:
             pending[0] += int("Ax" in kw or "Px" in kw)
+            if "l" in kw and "u" in kw:
+                # OSQP (rho_is_vec) refactorises when a row turns loose (-inf..inf) or back
+                now = np.isneginf(kw["l"]) & np.isposinf(kw["u"])
+                pending[1] += int(loose[0] is not None and not np.array_equal(now, loose[0]))
+                loose[0] = now.copy()
             return s_update(**kw)
+
+        def warm_start(*a: Any, **kw: Any) -> Any:
+            pending[2] += 1
+            return s_warm(*a, **kw)
 
         def solve(*a: Any, **kw: Any) -> Any:
             r = s_solve(*a, **kw)
             rec["iters"].append(int(r.info.iter))
             rec["rho"].append(int(getattr(r.info, "rho_updates", 0)))
             rec["mat_updates"].append(pending[0])
-            pending[0] = 0
+            rec["type_changes"].append(pending[1])
+            rec["warm"].append(pending[2])
+            pending[:] = [0, 0, 0]
             return r
 
-        solver.update, solver.solve = update, solve
+        solver.update, solver.solve, solver.warm_start = update, solve, warm_start
         self._bench_rec = rec
         trackers.append(self)
 
@@ -111,15 +133,16 @@ def _instrumented_flight(overrides: dict[str, Any]) -> tuple[Any, dict[str, Any]
         result = simulate(sc)
     finally:
         osqp.OSQP.setup, MpcTracker.setup = orig_osqp_setup, orig_setup
-    return sc, trackers[0]._bench_rec, (trackers[0], result)
+    return sc, [t._bench_rec for t in trackers], (trackers, result)
 
 
 def op_counts(overrides: dict[str, Any]) -> dict[str, Any]:
-    """Flops per cycle of UAV 1's reference, MPC and GNN as implemented (model: see the docstring)."""
+    """Flops per cycle of the reference, MPC and GNN as implemented, every UAV (model: see the docstring)."""
     from onboard.modes import build_map
     from onboard.planners import plan
 
-    sc, rec, (tr, result) = _instrumented_flight(overrides)
+    sc, recs, (trackers, result) = _instrumented_flight(overrides)
+    tr = trackers[0]
     st = tr.settings
     h, d, n_veh = st.horizon_steps, tr.dim, sc.n_vehicles
     p_mat, a_mat = tr._solver._bench_pa
@@ -130,51 +153,69 @@ def op_counts(overrides: dict[str, Any]) -> dict[str, Any]:
     nnz_l = nnz_a + n * (n - 1) / 2
     per_iter = 4 * nnz_l + 2 * nnz_a + 15 * (n + m)
     per_check = 4 * nnz_a + 4 * nnz_p + 10 * (n + m)
+    per_warm = 2 * nnz_a  # z = A x
     refactor = float(np.sum(row_nnz * (row_nnz + 1)) + n**3 / 3)
     sides, n_du, hd, h2d = tr._sides, tr._n_du, h * d, h * 2 * d
     dense = (2 * h2d * 3 * d + 2 * n_du * h2d + 2 * hd * 3 * d + 2 * sides * d + 2 * (h * sides) * hd
              + 2 * hd * 3 * d + 2 * h * sides * d + 2 * hd * n_du)
     ref = 2 * h2d * (n_veh * 2 * d)
-    iters = np.array(rec["iters"], dtype=float)
-    checks = np.ceil(iters / st.check_termination)
-    refac = (np.array(rec["mat_updates"]) > 0).astype(float) + np.array(rec["rho"], dtype=float)
-    mpc = dense + iters * per_iter + checks * per_check + refac * refactor
-    # the bound by construction: max_iter iterations, their checks, one matrix update and one
-    # refactorisation per rho update (at most max_iter // rho_update_interval of them)
-    rho_max = st.max_iter // st.rho_update_interval if st.rho_update_interval else None
-    mpc_bound = (dense + st.max_iter * per_iter + np.ceil(st.max_iter / st.check_termination) * per_check
-                 + (1 + rho_max) * refactor) if rho_max is not None else None
-    # GNN on lane 0's graph with every obstacle (the 3 known ones and the pop-up), UAV 1's plans in the flight
+
+    def flops(rec: dict[str, list[int]]) -> np.ndarray:
+        iters = np.array(rec["iters"], dtype=float)
+        # OSQP computes the residuals at iteration 1 and every check_termination iterations
+        checks = np.ceil(iters / st.check_termination) + 1
+        refac = ((np.array(rec["mat_updates"]) > 0).astype(float) + np.array(rec["type_changes"], dtype=float)
+                 + np.array(rec["rho"], dtype=float))
+        return dense + iters * per_iter + checks * per_check + np.array(rec["warm"], dtype=float) * per_warm + refac * refactor
+
+    per_uav = [flops(r) for r in recs]
+    mpc = np.concatenate(per_uav)
+    iters = np.concatenate([np.array(r["iters"], dtype=float) for r in recs])
+    # The bound by construction: max_iter iterations, their residual checks (+1: iteration 1),
+    # a warm start, and the refactorisations one solve can trigger: an update(Ax=) (half-plane
+    # normals), a constraint-type change (a half-plane turning active or inactive) and one per
+    # rho update (every rho_update_interval iterations).
+    rho_max = st.max_iter // (st.rho_update_interval or 50)  # OSQP 1.1's default interval: 50
+    mpc_bound = (dense + st.max_iter * per_iter + (np.ceil(st.max_iter / st.check_termination) + 1) * per_check
+                 + per_warm + (2 + rho_max) * refactor)
+    # GNN on lane 0's graph with every obstacle (the 3 known ones and the pop-up)
     polys = list(sc.obstacle_polygons())
     world = build_map(polys, sc.danger, sc.danger.buffer_m, n_veh)
     g = world.lanes[0].graph
     res = plan(g, [1100.0, 0.0], [2100.0, 0.0], sc.danger.planner)
     poly_edges = sum(len(p.vertices_m) for p in world.lanes[0].planning)
     gnn_plan = res.iterations * 2 * len(g.edges) + (g.n_nodes + 2) * poly_edges * 10
-    plans_uav1 = sum(1 for e in result.plan_events if e.uav_index == 0)
-    steps = len(iters)
-    gnn_mean = gnn_plan * plans_uav1 / max(steps, 1)
+    # the network's steady state needs at most one relaxation sweep per node (Bellman-Ford)
+    gnn_plan_bound = (g.n_nodes + 2) * 2 * len(g.edges) + (g.n_nodes + 2) * poly_edges * 10
+    plans = [sum(1 for e in result.plan_events if e.uav_index == i) for i in range(n_veh)]
+    steps = len(recs[0]["iters"])
+    gnn_mean = gnn_plan * max(plans) / max(steps, 1)
     total = ref + mpc + gnn_mean
     return {
         "mpc_settings": {"horizon_steps": h, "polygon_sides": st.polygon_sides, "check_termination": st.check_termination,
                          "max_iter": st.max_iter, "inexact_residual": st.inexact_residual,
                          "rho_update_interval": st.rho_update_interval},
-        "mpc_inexact_steps": int(tr.inexact), "mpc_fallback_steps": int(tr.fallbacks),
+        "uavs_counted": n_veh,
+        "mpc_inexact_steps": int(sum(t.inexact for t in trackers)), "mpc_fallback_steps": int(sum(t.fallbacks for t in trackers)),
         "reference_flops": float(ref),
         "mpc_variables": n, "mpc_constraints": m, "mpc_nnz_a": nnz_a, "mpc_nnz_triu_p": nnz_p, "mpc_nnz_l_model": float(nnz_l),
-        "mpc_steps": steps,
+        "mpc_steps": int(mpc.size),
         "mpc_iterations_median": float(np.median(iters)), "mpc_iterations_p99": float(np.percentile(iters, 99)),
         "mpc_iterations_max": float(iters.max()),
-        "mpc_refactorisations": int(refac.sum()), "mpc_rho_updates": int(np.sum(rec["rho"])),
+        "mpc_refactorisations": int(sum(int(np.sum(np.array(r["mat_updates"]) > 0)) + sum(r["type_changes"]) + sum(r["rho"]) for r in recs)),
+        "mpc_rho_updates": int(sum(sum(r["rho"]) for r in recs)),
+        "mpc_type_changes": int(sum(sum(r["type_changes"]) for r in recs)),
         "mpc_flops_per_iteration": float(per_iter), "mpc_flops_per_check": float(per_check),
         "mpc_flops_per_refactorisation": refactor, "mpc_dense_flops_per_step": float(dense),
         "mpc_flops_median": float(np.median(mpc)), "mpc_flops_p99": float(np.percentile(mpc, 99)), "mpc_flops_max": float(mpc.max()),
+        "mpc_flops_max_per_uav": [float(f.max()) for f in per_uav],
         "gnn_graph": repr(g), "gnn_iterations": int(res.iterations), "gnn_flops_per_plan": float(gnn_plan),
-        "gnn_plans_uav1": plans_uav1, "gnn_flops_per_cycle_mean": float(gnn_mean),
+        "gnn_plans_per_uav": plans, "gnn_flops_per_cycle_mean": float(gnn_mean),
         "ops_per_cycle_median": float(np.median(total)), "ops_per_cycle_p99": float(np.percentile(total, 99)),
-        "ops_per_cycle_worst": float(ref + mpc.max() + gnn_plan),
         # a UAV other than the leader plans twice per re-plan (its lane and lane 0, for single file)
-        "ops_per_cycle_bound": float(ref + mpc_bound + 2 * gnn_plan) if mpc_bound is not None else None,
+        "ops_per_cycle_worst": float(ref + mpc.max() + 2 * gnn_plan),
+        "gnn_flops_per_plan_bound": float(gnn_plan_bound),
+        "ops_per_cycle_bound": float(ref + mpc_bound + 2 * gnn_plan_bound),
     }
 
 
@@ -254,7 +295,7 @@ def main() -> None:
             "ratio_ops_to_budget_median": ops["ops_per_cycle_median"] / budget,
             "ratio_ops_to_budget_p99": ops["ops_per_cycle_p99"] / budget,
             "ratio_ops_to_budget_worst": ops["ops_per_cycle_worst"] / budget,
-            "ratio_ops_to_budget_bound": ops["ops_per_cycle_bound"] / budget if ops["ops_per_cycle_bound"] else None,
+            "ratio_ops_to_budget_bound": ops["ops_per_cycle_bound"] / budget,
             "ratio_ops_to_budget_p99_at_1_5_mflops": ops["ops_per_cycle_p99"] / (budget / 2),
         }
         print(f"[{prof}] CPU per cycle median {meas['cpu_median_ms']:.2f} ms, p99 {meas['cpu_p99_ms']:.2f} ms (target 1 ms); "
@@ -263,9 +304,9 @@ def main() -> None:
               f"worst {ops['ops_per_cycle_worst']:,.0f} flops vs {budget:,.0f} ({MFLOPS_486} MFLOPS at {RATE_HZ:.0f} Hz): "
               f"ratio {ops['ops_per_cycle_median'] / budget:.2f} / {ops['ops_per_cycle_p99'] / budget:.2f} / {ops['ops_per_cycle_worst'] / budget:.2f}")
         bound = ops["ops_per_cycle_bound"]
-        print(f"[{prof}] worst cycle by construction: " + (f"{bound:,.0f} flops, ratio {bound / budget:.2f}" if bound else
-              "unbounded (max_iter without a rho interval)") + f"; QP steps stopped at the cap and used: {ops['mpc_inexact_steps']}, "
-              f"fallbacks {ops['mpc_fallback_steps']} of {ops['mpc_steps']}")
+        print(f"[{prof}] MPC + planning, worst cycle by construction: {bound:,.0f} flops, ratio {bound / budget:.2f}; "
+              f"QP steps stopped at the cap and used: {ops['mpc_inexact_steps']}, fallbacks {ops['mpc_fallback_steps']} "
+              f"of {ops['mpc_steps']} (all {ops['uavs_counted']} UAVs)")
         print(f"[{prof}] MPC {ops['mpc_variables']} variables, {ops['mpc_constraints']} rows, nnz(A) {ops['mpc_nnz_a']}, "
               f"{ops['mpc_iterations_median']:.0f}/{ops['mpc_iterations_p99']:.0f} iterations, {ops['mpc_refactorisations']} refactorisations")
         for name, t in trk.items():

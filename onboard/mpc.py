@@ -98,20 +98,24 @@ class MpcSettings:
     inexact_residual:
         A QP stopped by ``max_iter`` is still used when OSQP's primal
         residual (its largest constraint violation, in each row's unit:
-        m/s^2, m/s, m) is at most this; 0 = never (the step falls back).
-        The inscribed polygons keep ``(1 - cos(pi / sides))`` of each limit
-        in reserve (8 sides: 0.37 m/s^2 of 4.9, 2.7 m/s of 35.7), so a small
-        residual still respects the true limits; the first command is
-        saturated at ``a_max`` and checked against the speed band.
+        m/s^2, m/s, m) is at most this and so is every obstacle slack
+        (how far the plan enters a buffer, m); 0 = never (the step falls
+        back).  The inscribed polygons keep ``(1 - cos(pi / sides))`` of the
+        speed and acceleration limits in reserve (8 sides: 0.37 m/s^2 of 4.9,
+        2.7 m/s of 35.7), so later steps of the plan may violate the QP rows
+        by this much and still respect the true limits; the applied (first)
+        command is saturated at ``a_max`` and its next speed checked against
+        the speed band (3-D: and the climb/descent limits, which have no
+        reserve).
     eps_abs, eps_rel:
         OSQP tolerances.
     check_termination:
         OSQP checks convergence every this many iterations.
     rho_update_interval:
         OSQP's ``adaptive_rho_interval``: iterations between step-size (rho)
-        updates, each a refactorisation; 0 = OSQP's automatic choice.  With a
-        small ``max_iter`` it must be below it, or rho never adapts and a cold
-        start never converges (every later step then stops at the cap).
+        updates, each a refactorisation; 0 = OSQP's default (50 in OSQP 1.1).
+        With a small ``max_iter`` it must be below it, or rho never adapts and
+        a cold start never converges (every later step then stops at the cap).
     speed_margin_m_s:
         Added to ``v_min`` in the QP so OSQP's tolerance never lets the
         speed fall below the true limit (the polygons already give margin
@@ -143,6 +147,9 @@ class MpcSettings:
         require_int_range(self, "max_iter", 1, 1_000_000)
         require_int_range(self, "check_termination", 1, 1000)
         require_int_range(self, "rho_update_interval", 0, 1_000_000)
+        if self.inexact_residual > 0 and not 0 < self.rho_update_interval < self.max_iter:
+            raise SettingError("rho_update_interval", f"must be in 1..max_iter-1 ({self.max_iter - 1}) when inexact_residual "
+                               f"is set, or a capped cold start never adapts rho; got {self.rho_update_interval}")
 
 
 @dataclass(frozen=True)
@@ -367,6 +374,9 @@ class MpcTracker:
         s0, s1 = self._n_acc, self._n_acc + self._n_spd
         upper[s0:s1] = lim.speed_max_m_s * self._kf - spd
         lower = self._l
+        # inactive obstacle rows are loose (-inf..inf); OSQP refactorises when a row turns
+        # active or inactive (its step size changes), counted in bench_onboard_footprint.py.
+        # (A finite far bound instead avoids that but slowed convergence: 3x more steps at the cap.)
         lower[: self._obs_row0 + self._ho] = -np.inf
         if self._n_vert:
             free = self._psi @ x + self._gamma @ u_prev
@@ -409,8 +419,13 @@ class MpcTracker:
             mag0 = float(np.linalg.norm(u0))
             if mag0 > lim.accel_max_m_s2:
                 u0 = u0 * (lim.accel_max_m_s2 / mag0)
-            nxt = float(np.linalg.norm(x[d:] + self.dt_s * u0))
+            v1 = x[d:] + self.dt_s * u0
+            nxt = float(np.linalg.norm(v1))
             inexact = lim.speed_min_m_s <= nxt <= lim.speed_max_m_s
+            if d == 3:  # the vertical rows have no polygon reserve: check the first step's climb rate
+                inexact &= -lim.descent_max_m_s <= float(v1[2]) <= lim.climb_max_m_s
+            if self._ho:  # soft obstacle rows: a slack is how far the plan enters a buffer, m
+                inexact &= float(np.max(np.asarray(res.x)[self._n_du:], initial=0.0)) <= st.inexact_residual
         if (status != "solved" and not inexact) or not finite:
             self._du_prev = None
             self._v_pred = None

@@ -59,8 +59,8 @@ def run(args: argparse.Namespace) -> int:
     verdicts = evaluate_criteria(scenario, metrics)
     metrics["criteria"] = [{"name": v.name, "passed": v.passed, "detail": v.detail} for v in verdicts]
     metrics["passed"] = all(v.passed for v in verdicts)
-    write_report(args.out, scenario, result, metrics, plots=not args.no_plots)
     metrics["vehicle_model"] = args.vehicle_model
+    write_report(args.out, scenario, result, metrics, plots=not args.no_plots)
     (args.out / "timing.json").write_text(json.dumps({
         "wall_time_s": result.wall_time_s,
         "simulated_s": float(result.t_s[-1]),

@@ -131,6 +131,15 @@ def _fly_turn(settings: MpcSettings, steps: int = 300, turn_m_s2: float = 3.0, o
     """Track a 25 m/s reference circle (``turn_m_s2``) from a cold start ``offset_m`` off it."""
     m = MpcTracker(2, 0.1, LIM, settings)
     m.setup()
+    solve = m._solver.solve
+    m.rho_updates = []  # OSQP's step-size updates per solve (each a refactorisation)
+
+    def counting_solve(*a, **k):  # type: ignore[no-untyped-def]
+        r = solve(*a, **k)
+        m.rho_updates.append(int(r.info.rho_updates))
+        return r
+
+    m._solver.solve = counting_solve
     a, b = discrete_model(2, 0.1)
     h = settings.horizon_steps
     x, u = np.array([0.0, offset_m, 25.0, 0.0]), np.zeros(2)
@@ -153,7 +162,8 @@ def test_bounded_iterations_use_the_iterate_and_recover() -> None:
     # warm-started QP has caught up it converges within the cap again.
     m, out, x, _ = _fly_turn(BOUNDED)
     iters = np.array([r.iterations for r, _ in out])
-    assert iters.max() <= 15
+    assert iters.max() <= 15 and iters[0] == 15  # the cold start needs ~55 uncapped
+    assert max(m.rho_updates) <= 15 // 10 and m.rho_updates[0] == 1  # rho adapts inside the cap
     assert out[0][0].inexact and out[0][0].solved
     assert m.fallbacks <= 0.05 * len(out) and 0 < m.inexact < 0.15 * len(out)
     assert all(r.solved and not r.inexact for r, _ in out[100:]), "the warm-started QP should converge within the cap"
@@ -183,3 +193,7 @@ def test_bounded_settings_are_validated() -> None:
         MpcSettings(inexact_residual=-0.1)
     with pytest.raises(SettingError, match="rho_update_interval"):
         MpcSettings(rho_update_interval=-1)
+    with pytest.raises(SettingError, match="rho_update_interval"):  # rho would never adapt inside the cap
+        MpcSettings(max_iter=15, inexact_residual=0.1, rho_update_interval=0)
+    with pytest.raises(SettingError, match="rho_update_interval"):
+        MpcSettings(max_iter=15, inexact_residual=0.1, rho_update_interval=15)
