@@ -140,7 +140,7 @@ def corridors_blocked(
     positions_m: FloatArray, directions: FloatArray, length_m: float, polygons: Sequence[ConvexPolygon]
 ) -> list[bool]:
     """:func:`corridor_blocked` for every row of ``positions_m`` / ``directions`` ``(N, 2)``, in one pass."""
-    p = np.asarray(positions_m, dtype=float)
+    p = np.atleast_2d(np.asarray(positions_m, dtype=float))
     if not polygons:
         return [False] * len(p)
     return [bool(b) for b in segments_blocked(p, p + length_m * np.asarray(directions, dtype=float), polygons)]
