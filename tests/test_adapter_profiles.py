@@ -100,3 +100,22 @@ def test_fixedwing_profile_turns_with_lateral_accel(personality: str) -> None:
             assert link.state().mode == link.profile.hold_mode
         finally:
             link.close()
+
+
+def test_arduplane_takeoff_sets_tkoff_alt_and_climbs_to_it() -> None:
+    # Real ArduPlane SITL: mode TAKEOFF climbs to TKOFF_ALT (default 50 m) whatever was asked; the
+    # adapter sets the parameter first (PARAM_SET, PARAM_VALUE echo) and refuses what is not taken.
+    from onboard.mavlink.errors import CommandRefusedError
+
+    with running_vehicle("ardupilot", "fixedwing", prearm_delay_s=0.5) as (_, address):
+        link = connect(address, "ardupilot-plane", origin=DEFAULT_ORIGIN, name="plane1", target_system=1)
+        try:
+            link.wait_ready(20.0)
+            link.arm(10.0)
+            link.takeoff(70.0, 60.0)
+            assert link._params["TKOFF_ALT"] == pytest.approx(70.0)
+            assert link.state().position_enu_m[2] >= 68.0
+            with pytest.raises(CommandRefusedError, match="NO_SUCH_PARAM"):
+                link.set_param("NO_SUCH_PARAM", 1.0, timeout_s=0.3)
+        finally:
+            link.close()

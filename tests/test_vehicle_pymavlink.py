@@ -155,6 +155,32 @@ def test_arduplane_guided_accepts_attitude_and_only_altitude_from_global_target(
         c.close()
 
 
+def test_arduplane_takes_the_quaternion_yaw_as_rudder() -> None:
+    # Real ArduPlane SITL (docs/sitl.md): in GUIDED the yaw of a full-quaternion SET_ATTITUDE_TARGET
+    # is a rudder command (cdeg, full at 4500): wings level, "yaw = the current heading" (90 deg)
+    # yaws the aircraft; with the attitude bit set and the yaw-rate bit set (132) only roll and
+    # pitch are taken (ArduPlane's mask rules), and the heading holds.
+    with running_vehicle("ardupilot", "fixedwing", prearm_delay_s=0.5, start_enu_m=(0.0, 0.0, 100.0), start_vel_enu_m_s=(20.0, 0.0, 0.0)) as (_, address):
+        c = _open(address)
+        _wait(c, "GPS_GLOBAL_ORIGIN")
+        assert _cmd(c, mav.MAV_CMD_DO_SET_MODE, 1, 15) == mav.MAV_RESULT_ACCEPTED
+        half = math.radians(90) / 2
+        q_east = [math.cos(half), 0, 0, math.sin(half)]  # level, yaw 90 deg (NED)
+
+        def fly(mask: int) -> float:
+            y0 = _fresh(c, "ATTITUDE").yaw
+            for _ in range(20):
+                c.mav.set_attitude_target_send(0, 1, 1, mask, q_east, 0, 0, 0, 0.5)
+                time.sleep(0.1)
+            att = _fresh(c, "ATTITUDE")
+            assert abs(att.roll) < math.radians(3)  # wings level either way
+            return math.degrees(math.remainder(att.yaw - y0, 2 * math.pi))
+
+        assert abs(fly(0b10000100)) < 3.0  # roll + pitch only: no turn
+        assert fly(0b00000111) > 20.0  # full quaternion: its yaw is full right rudder
+        c.close()
+
+
 def test_nan_and_garbage_do_not_stop_the_vehicle() -> None:
     with running_vehicle("px4") as (_, address):
         c = _open(address)

@@ -46,7 +46,7 @@ from onboard.mavlink.errors import (
 )
 from onboard.mavlink.fixedwing import FixedWingSettings, accel_to_attitude, euler_to_quaternion
 from onboard.mavlink.frames import FrameMap, GeoOrigin
-from onboard.mavlink.profiles import ATT_MASK_IGNORE_RATES, Profile, get_profile
+from onboard.mavlink.profiles import Profile, get_profile
 from onboard.mavlink.reference import Reference, ReferenceIntegrator, ReferenceLimits
 from onboard.mavlink.watchdog import Watchdog
 
@@ -195,6 +195,7 @@ class AutopilotLink:
         self._map: FrameMap | None = None
         self._acks: dict[int, int] = {}
         self._statustexts: deque[str] = deque(maxlen=20)
+        self._params: dict[str, float] = {}  # PARAM_VALUE echoes
         self.last_position_target: object | None = None
         # streaming
         self._integrator = ReferenceIntegrator(settings.limits)
@@ -317,6 +318,10 @@ class AutopilotLink:
                 log.info("UAV %s: %s", self.name, text)
             elif kind == "POSITION_TARGET_LOCAL_NED":
                 self.last_position_target = msg
+            elif kind == "PARAM_VALUE":
+                pid = msg.param_id  # type: ignore[attr-defined]
+                name = (pid.decode("ascii", "replace") if isinstance(pid, bytes) else str(pid)).rstrip("\x00")
+                self._params[name] = float(msg.param_value)  # type: ignore[attr-defined]
             self._cond.notify_all()
 
     def _timer_loop(self) -> None:
@@ -383,6 +388,38 @@ class AutopilotLink:
             command,
             None,
         )
+
+    def set_param(self, name: str, value: float, timeout_s: float | None = None) -> None:
+        """Set an autopilot parameter (PARAM_SET, REAL32) and wait for its PARAM_VALUE echo.
+
+        Raises
+        ------
+        CommandRefusedError: no echo after the retries, or the autopilot kept another value
+            (an unknown or read-only parameter, a value out of its range).
+        """
+        target = self._require_target()
+        if not (isinstance(value, (int, float)) and math.isfinite(value)) or len(name) > 16:
+            raise InvalidSetpointError(f"UAV {self.name}: parameter {name!r} = {value!r} is not a finite REAL32 of a 1..16 character name")
+        per_try = timeout_s if timeout_s is not None else self.settings.ack_timeout_s
+
+        def echoed() -> bool:
+            v = self._params.get(name)
+            return v is not None and abs(v - value) <= 1e-4 * max(1.0, abs(value))
+
+        for _ in range(self.settings.command_retries):
+            with self._lock:
+                self._params.pop(name, None)
+            self._send(self._conn.mav.param_set_encode(target, self.target_component, name.encode("ascii"), float(value),
+                                                       mav.MAV_PARAM_TYPE_REAL32))
+            if self._wait(lambda: name in self._params, per_try):
+                if self._wait(echoed, 0.0):
+                    log.info("UAV %s: %s = %g", self.name, name, value)
+                    return
+                break
+        got = self._params.get(name)
+        raise CommandRefusedError(
+            f"UAV {self.name}: parameter {name} = {value:g} not taken by system {target} "
+            f"({'no PARAM_VALUE' if got is None else f'it reports {got:g}'})", mav.MAV_CMD_DO_SET_PARAMETER, None)
 
     # ------------------------------------------------------------ public API
     def wait_ready(self, timeout_s: float = 60.0) -> None:
@@ -505,7 +542,8 @@ class AutopilotLink:
         """Take off to ``alt_m`` metres above home and wait until within 0.5 m (multicopter) / 2 m (plane).
 
         ArduCopter must be in GUIDED and armed (call :meth:`start_guided` then :meth:`arm`);
-        PX4 takes off in AUTO_TAKEOFF and switches to Hold; ArduPlane uses mode TAKEOFF.
+        PX4 takes off in AUTO_TAKEOFF and switches to Hold; ArduPlane uses mode TAKEOFF,
+        which climbs to its ``TKOFF_ALT`` parameter: set to ``alt_m`` first.
         """
         if not (math.isfinite(alt_m) and 0.5 <= alt_m <= 1000.0):
             raise InvalidSetpointError(f"UAV {self.name}: takeoff altitude {alt_m} m outside 0.5..1000 m")
@@ -513,6 +551,8 @@ class AutopilotLink:
             home_z = float(self._map.vehicle_origin_enu_m[2]) if self._map is not None else 0.0
             home_amsl = self._vehicle_origin.alt_m if self._vehicle_origin is not None else self.origin.alt_m
         if self.profile.takeoff_mode is not None:
+            if self.profile.takeoff_alt_param is not None:
+                self.set_param(self.profile.takeoff_alt_param, float(alt_m))
             self.set_mode(self.profile.takeoff_mode)
         else:
             p7 = home_amsl + alt_m if self.profile.takeoff_param7_amsl else alt_m
@@ -607,7 +647,7 @@ class AutopilotLink:
         yaw_v = yaw_ned - (self._map.yaw_offset_rad if self._map is not None else 0.0)
         t_ms = int((time.monotonic() - self._t0) * 1000) & 0xFFFFFFFF
         return self._conn.mav.set_attitude_target_encode(
-            t_ms, self._require_target(), self.target_component, ATT_MASK_IGNORE_RATES,
+            t_ms, self._require_target(), self.target_component, self.profile.attitude_mask,
             euler_to_quaternion(roll, pitch, yaw_v), 0.0, 0.0, 0.0, thrust)
 
     def send_acceleration(self, accel_enu_m_s2: npt.ArrayLike, t_s: float) -> Setpoint:
@@ -646,7 +686,7 @@ class AutopilotLink:
             cmd = accel_to_attitude(acc[:2] if a.shape[0] == 2 else acc, st.velocity_enu_m_s, float(st.position_enu_m[2]),
                                     hold if hold is not None else float(st.position_enu_m[2]), self.settings.fixedwing)
             msg = self._attitude_msg(cmd.roll_rad, cmd.pitch_rad, cmd.yaw_ned_rad, cmd.thrust)
-            sp = Setpoint(None, ATT_MASK_IGNORE_RATES, 0.0, cmd.roll_rad, cmd.pitch_rad, cmd.thrust)
+            sp = Setpoint(None, self.profile.attitude_mask, 0.0, cmd.roll_rad, cmd.pitch_rad, cmd.thrust)
         self._send(msg)
         now = time.monotonic()
         with self._lock:

@@ -33,6 +33,7 @@ __all__ = [
     "MASK_ACC",
     "MASK_POS_ACC",
     "ATT_MASK_IGNORE_RATES",
+    "ATT_MASK_ROLL_PITCH",
 ]
 
 MASK_PVA = 3072
@@ -42,6 +43,12 @@ MASK_ACC = 3135
 MASK_POS_ACC = 3128
 #: SET_ATTITUDE_TARGET type_mask: ignore body roll/pitch/yaw rates, use attitude + thrust.
 ATT_MASK_IGNORE_RATES = 0b00000111
+#: SET_ATTITUDE_TARGET type_mask for ArduPlane: "attitude" ignored and the yaw-rate bit set, so
+#: ArduPlane takes roll and pitch from the quaternion (its rate bits name the fields used) and
+#: not the yaw, which GUIDED would apply as a direct rudder command (centidegrees, +-4500 =
+#: full rudder): with the full quaternion real ArduPlane SITL banked as commanded but held a
+#: heading of +-180 deg instead of turning (docs/sitl.md).
+ATT_MASK_ROLL_PITCH = 0b10000100
 
 _COPTER_TYPES = frozenset(
     {
@@ -75,6 +82,10 @@ class Profile:
     stream_before_mode: PX4: setpoints must stream before the switch to Offboard.
     autopilot_timeout_s: the autopilot's own setpoint timeout (PX4 COM_OF_LOSS_T, ArduPilot GUID_TIMEOUT), s.
     takeoff_param7_amsl: PX4: NAV_TAKEOFF param7 is AMSL altitude; ArduPilot: relative, m.
+    takeoff_alt_param: the parameter the takeoff mode climbs to, set before the takeoff (ArduPlane
+        ``TKOFF_ALT``, m above home: real ArduPlane SITL in TAKEOFF climbs to it, default 50 m,
+        whatever the caller asked for); None: the takeoff command carries the altitude.
+    attitude_mask: SET_ATTITUDE_TARGET type_mask of the fixed-wing setpoints.
     """
 
     name: str
@@ -90,6 +101,8 @@ class Profile:
     stream_before_mode: bool
     autopilot_timeout_s: float
     takeoff_param7_amsl: bool
+    takeoff_alt_param: str | None = None
+    attitude_mask: int = ATT_MASK_IGNORE_RATES
 
     @property
     def is_px4(self) -> bool:
@@ -133,7 +146,7 @@ PROFILES: dict[str, Profile] = {
     "ardupilot-plane": Profile(
         "ardupilot-plane", mav.MAV_AUTOPILOT_ARDUPILOTMEGA, _PLANE_TYPES, "fixedwing",
         {"manual": 0, "circle": 1, "fbwa": 5, "auto": 10, "rtl": 11, "loiter": 12, "takeoff": 13, "guided": 15},
-        "guided", "loiter", "takeoff", frozenset(), 0, False, 3.0, False,
+        "guided", "loiter", "takeoff", frozenset(), 0, False, 3.0, False, "TKOFF_ALT", ATT_MASK_ROLL_PITCH,
     ),
     "px4-plane": Profile(
         "px4-plane", mav.MAV_AUTOPILOT_PX4, _PLANE_TYPES, "fixedwing", _PX4_MODES, "offboard", "hold", None,

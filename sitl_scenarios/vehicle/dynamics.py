@@ -188,7 +188,8 @@ class FixedWing:
         """True when airborne below the stall speed."""
         return self.pos_ned_m[2] < -0.05 and self.airspeed_m_s < self.limits.stall_speed_m_s
 
-    def step(self, bank_cmd_rad: float, climb_cmd_m_s: float, thrust: float, dt_s: float, armed: bool) -> None:
+    def step(self, bank_cmd_rad: float, climb_cmd_m_s: float, thrust: float, dt_s: float, armed: bool,
+             yaw_rate_extra_rad_s: float = 0.0) -> None:
         """Advance ``dt_s`` seconds.
 
         Parameters
@@ -196,6 +197,7 @@ class FixedWing:
         bank_cmd_rad: commanded bank angle (right wing down positive), rad; limited to ``max_bank_rad``.
         climb_cmd_m_s: commanded climb rate (up positive), m/s; limited to ``max_climb_m_s``.
         thrust: throttle 0..1; ``thrust_trim`` holds the airspeed.
+        yaw_rate_extra_rad_s: heading rate added to the coordinated turn's (a forced rudder), rad/s.
         """
         lim = self.limits
         if not armed:
@@ -211,7 +213,8 @@ class FixedWing:
         if self.airspeed_m_s >= lim.stall_speed_m_s:
             self.climb_m_s = _clamp(climb_cmd_m_s, -lim.max_climb_m_s, lim.max_climb_m_s)
             self.heading_rad = math.remainder(
-                self.heading_rad + G_M_S2 * math.tan(self.bank_rad) / self.airspeed_m_s * dt_s, 2.0 * math.pi
+                self.heading_rad + (G_M_S2 * math.tan(self.bank_rad) / self.airspeed_m_s + yaw_rate_extra_rad_s) * dt_s,
+                2.0 * math.pi
             )
         else:
             self.climb_m_s = -lim.max_climb_m_s if self.pos_ned_m[2] < -0.05 else 0.0

@@ -83,6 +83,27 @@ class _AttitudeTarget:
     yaw_rad: float = 0.0
     thrust: float = 0.5
     t_rx_s: float = 0.0
+    #: ArduPlane: rudder -1..1 forced by the target's yaw field (None: coordinated yaw)
+    rudder: float | None = None
+
+
+#: ArduPlane GUIDED: a SET_ATTITUDE_TARGET yaw is a rudder command in centidegrees, full
+#: rudder at 4500 (Plane::calc_nav_yaw_coordinated); yaw rate of full rudder in the model.
+ARDUPLANE_FULL_RUDDER_RAD = math.radians(45.0)
+RUDDER_YAW_RATE_RAD_S = math.radians(20.0)
+
+
+def arduplane_attitude_fields(type_mask: int) -> tuple[bool, bool, bool, bool]:
+    """Which of roll, pitch, yaw, thrust ArduPlane takes from a SET_ATTITUDE_TARGET (handle_set_attitude_target).
+
+    The mask is inverted; with the attitude used all three angles are taken, else the body-rate
+    bits name the angles taken from the quaternion.
+    """
+    used = type_mask ^ 0xFF
+    am = used & 0b10000111
+    all_angles = am == 0b10000000
+    return (bool(am & 0b10000001) or all_angles, bool(am & 0b10000010) or all_angles,
+            bool(am & 0b10000100) or all_angles, bool(used & 0b01000000))
 
 
 def _quat_to_euler(q: list[float]) -> tuple[float, float, float]:
@@ -175,7 +196,7 @@ class VehicleServer:
                 "FW_AIRSPD_STALL": c.fixedwing.stall_speed_m_s,
                 "FW_R_LIM": math.degrees(c.fixedwing.max_bank_rad),
             }
-        return {
+        params = {
             "MAV_SYSID": float(c.sysid),
             "GUID_TIMEOUT": c.guided_timeout_s,
             "WPNAV_SPEED": c.multicopter.max_speed_xy_m_s * 100.0,
@@ -184,6 +205,9 @@ class VehicleServer:
             "TRIM_ARSPD_CM": c.fixedwing.cruise_speed_m_s * 100.0,
             "ROLL_LIMIT_DEG": math.degrees(c.fixedwing.max_bank_rad),
         }
+        if self.fixedwing:
+            params["TKOFF_ALT"] = 50.0  # ArduPlane: mode TAKEOFF climbs to it (m above home), default 50
+        return params
 
     def _apply_param(self, name: str, value: float) -> None:
         c = self.cfg
@@ -390,7 +414,8 @@ class VehicleServer:
             # ArduPilot: entering GUIDED holds the current position until a target arrives.
             self.setpoint = _Setpoint(pos=p, submode="pos", t_rx_s=self.now_s())
         if mode == "takeoff" and self.takeoff_alt_m is None:
-            self.takeoff_alt_m = self.cfg.takeoff_alt_m
+            arduplane = self.fixedwing and not self.pers.is_px4
+            self.takeoff_alt_m = self.params["TKOFF_ALT"] if arduplane else self.cfg.takeoff_alt_m
 
     def _arm(self, arm: bool, force: bool) -> int:
         if not arm:
@@ -565,7 +590,8 @@ class VehicleServer:
         self.setpoint = _Setpoint(pos=[n, e, -alt], submode="pos", t_rx_s=self.now_s())
 
     def _attitude_target(self, msg: mav.MAVLink_set_attitude_target_message) -> None:
-        if msg.type_mask & 128:
+        arduplane = self.fixedwing and not self.pers.is_px4
+        if msg.type_mask & 128 and not arduplane:
             return  # attitude ignored: rate-only control not modelled
         if not self.pers.is_px4 and self.mode != "guided":
             return
@@ -574,7 +600,18 @@ class VehicleServer:
             return
         roll, pitch, yaw = _quat_to_euler(q)
         thrust = 0.5 if msg.type_mask & 64 else msg.thrust
-        self.att = _AttitudeTarget(roll, pitch, yaw, thrust, self.now_s())
+        rudder = None
+        if arduplane:
+            use_roll, use_pitch, use_yaw, use_thrust = arduplane_attitude_fields(msg.type_mask)
+            if not (use_roll or use_pitch or use_yaw or use_thrust):
+                return
+            prev = self.att or _AttitudeTarget(thrust=self.cfg.fixedwing.thrust_trim)
+            roll = roll if use_roll else prev.roll_rad
+            pitch = pitch if use_pitch else prev.pitch_rad
+            thrust = msg.thrust if use_thrust else prev.thrust
+            if use_yaw:  # real ArduPlane: the yaw angle becomes the rudder command
+                rudder = max(-1.0, min(1.0, yaw / ARDUPLANE_FULL_RUDDER_RAD))
+        self.att = _AttitudeTarget(roll, pitch, yaw, thrust, self.now_s(), rudder)
         self.fw_heading_target_rad = None
         if self.mode == "guided":
             self.paused = False  # followed now: the paused mid-flight start ends
@@ -668,7 +705,8 @@ class VehicleServer:
             return
         if self.mode == "guided" and att is not None:
             climb = pl.airspeed_m_s * math.sin(att.pitch_rad)
-            pl.step(att.roll_rad, climb, att.thrust, dt_s, True)
+            rudder_rate = 0.0 if att.rudder is None else att.rudder * RUDDER_YAW_RATE_RAD_S
+            pl.step(att.roll_rad, climb, att.thrust, dt_s, True, yaw_rate_extra_rad_s=rudder_rate)
             return
         # loiter / heading hold / land: built-in guidance
         if self.mode == "rtl":
