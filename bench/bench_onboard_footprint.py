@@ -77,7 +77,7 @@ PROFILES = ("mission", "486")
 
 
 def _instrumented_flight(overrides: dict[str, Any]) -> tuple[Any, dict[str, Any], Any]:
-    """Fly paper_obstacles in fast time with ``overrides`` of controller.mpc; UAV 1's QP instrumented."""
+    """Fly paper_obstacles in fast time with ``overrides`` of controller.mpc; every UAV's QP instrumented."""
     import osqp
 
     from onboard.mpc import MpcTracker

@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-__all__ = ["register", "run"]
+__all__ = ["register", "run", "CONFIG_KEYS"]
 
 
 def register(subparsers: Any, name: str, help_text: str) -> argparse.ArgumentParser:
@@ -36,17 +36,20 @@ def register(subparsers: Any, name: str, help_text: str) -> argparse.ArgumentPar
     p.add_argument("--log-dir", metavar="DIR", help="directory for uav<ID>.tlog and uav<ID>_metrics.json")
     p.add_argument("--duration", dest="duration_s", type=float, metavar="S", help="stop this many seconds after the mission start (0: never)")
     p.add_argument("--mpc-profile", metavar="NAME",
-                   help="MPC settings: 'mission' (the mission file's controller.mpc) or '486' (horizon 10, 8-sided polygons: "
-                        "the PC-104 486 budget; see docs/processes.md)")
+                   help="MPC settings: 'mission' (the mission file's controller.mpc) or '486' (horizon 8, octagons, at most 15 QP "
+                        "iterations: the PC-104 486 budget; see docs/processes.md)")
     p.set_defaults(func=run)
     return p
+
+
+#: The options that override fields of the onboard config file (None: not given).
+CONFIG_KEYS = ("serial_device", "baud", "system_id", "ground_system_id", "mission_file", "key_file", "autopilot",
+               "autopilot_profile", "autopilot_system_id", "log_dir", "duration_s", "mpc_profile")
 
 
 def run(args: argparse.Namespace) -> int:
     """Build the process from the options and run it."""
     from onboard.process import OnboardProcess, load_onboard_config
 
-    keys = ("serial_device", "baud", "system_id", "ground_system_id", "mission_file", "key_file", "autopilot",
-            "autopilot_profile", "autopilot_system_id", "log_dir", "duration_s", "mpc_profile")
-    cfg = load_onboard_config(args.config, {k: getattr(args, k) for k in keys})
+    cfg = load_onboard_config(args.config, {k: getattr(args, k) for k in CONFIG_KEYS})
     return OnboardProcess(cfg).run()

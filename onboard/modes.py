@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from onboard.danger import DangerSettings, GuidanceReference, LoiterReference, Mode, choose_target, clear_of, corridors_blocked, push_out
-from onboard.geometry import ConvexPolygon, buffer_polygon, convex_hull
+from onboard.geometry import ConvexPolygon, buffer_polygon, convex_hull, distance_point_polygon
 from onboard.planners import plan
 from onboard.visibility import StaticGraph
 
@@ -212,12 +212,18 @@ class ModeManager:
         Priority index of each UAV (default 1..N).
     slow_speed_m_s:
         Speed of a UAV that yields by slowing down (deconfliction inside a group).
+    planned:
+        The UAVs whose paths this manager plans (default: all).  The onboard process
+        plans only its own: the mode decision, collision threats and the speed
+        deconfliction stay fleet-wide (they use the relayed states, not the other
+        UAVs' paths), so its own path and speed are exactly the fleet-wide ones.
     """
 
     def __init__(
         self, n_vehicles: int, course_dirs: FloatArray, speeds_m_s: FloatArray, dt_s: float, horizon_steps: int,
         turn_accel_m_s2: float, settings: DangerSettings, planner: str, *,
         groups: Sequence[int] | None = None, priorities: Sequence[int] | None = None, slow_speed_m_s: float | None = None,
+        planned: Sequence[int] | None = None,
     ) -> None:
         self.n = n_vehicles
         self.course_dirs = np.asarray(course_dirs, dtype=float).reshape(n_vehicles, -1)[:, :2]
@@ -231,6 +237,7 @@ class ModeManager:
         self.priorities = list(priorities) if priorities is not None else list(range(1, n_vehicles + 1))
         #: Speed of a UAV that yields to another of its group (default: 80 % of its speed).
         self.slow_speed_m_s = slow_speed_m_s
+        self._planned = frozenset(range(n_vehicles) if planned is None else planned)
         self._members: dict[int, list[int]] = {}
         for i, g in enumerate(self.groups):
             self._members.setdefault(g, []).append(i)
@@ -300,7 +307,8 @@ class ModeManager:
             if self.group_mode[g] is Mode.SAFE and any(blocked[i] or threats[i] for i in members):
                 self.group_mode[g] = Mode.DANGER
                 for i in members:
-                    self._uav[i] = _UavDanger(target_m=self._target(i, p[i], world, self._dynamic(i, threats[i], p, v)))
+                    goal = self._target(i, p[i], world, self._dynamic(i, threats[i], p, v)) if i in self._planned else p[i].copy()
+                    self._uav[i] = _UavDanger(target_m=goal)
                 log.info("t=%.1f s: group %d safe -> danger", t_s, g)
             if self.group_mode[g] is not Mode.DANGER:
                 continue
@@ -309,14 +317,17 @@ class ModeManager:
                 u = self._uav[i]
                 assert u is not None
                 c = self.course_dirs[i]
-                if blocked[i] and float(np.dot(u.target_m - p[i], c)) < st.lookahead_m:
+                if i not in self._planned:
+                    # not planned here: no goal or path, only what the threat hysteresis reads
+                    u.last_plan_s, u.plan_version, u.avoiding = t_s, world.version, threats[i]
+                elif blocked[i] and float(np.dot(u.target_m - p[i], c)) < st.lookahead_m:
                     # more obstacles come into the danger zone beyond the goal: move the goal past them
                     goal = self._target(i, p[i], world, self._dynamic(i, threats[i], p, v), keep_lateral_of=u.target_m)
                     if float(np.dot(goal - u.target_m, c)) > 1.0:
                         u.target_m = goal
                         u.last_plan_s = -np.inf  # re-plan now; a failed plan keeps the current path
-                if (u.path is None or world.version != u.plan_version or threats[i] != u.avoiding
-                        or t_s - u.last_plan_s >= st.replan_period_s - 1e-9):
+                if i in self._planned and (u.path is None or world.version != u.plan_version or threats[i] != u.avoiding
+                                           or t_s - u.last_plan_s >= st.replan_period_s - 1e-9):
                     self._replan(i, p[i], t_s, world, threats[i], p, v)
                 if not blocked[i] and not threats[i] and clear_of(p[i], world.keep_out, st.regroup_clearance_m):
                     u.clear_since_s = t_s if u.clear_since_s is None else u.clear_since_s
@@ -385,14 +396,12 @@ class ModeManager:
         left = np.array([-d[1], d[0]])
 
         def clearance(c: FloatArray) -> float:
-            from onboard.geometry import distance_point_polygon
-
             return min([distance_point_polygon(c, k) for k in world.keep_out] + [np.inf])
 
         return 1 if clearance(pi + r * left) >= clearance(pi - r * left) else -1
 
     def _plan_on_lane(
-        self, i: int, lane: int, pi: FloatArray, target: FloatArray, world: ObstacleMap, dynamic: Sequence[ConvexPolygon]
+        self, lane: int, pi: FloatArray, target: FloatArray, world: ObstacleMap, dynamic: Sequence[ConvexPolygon]
     ):  # type: ignore[no-untyped-def]
         graph = world.lanes[lane].graph
         for poly in dynamic:
@@ -405,10 +414,12 @@ class ModeManager:
         u = self._uav[i]
         assert u is not None
         dynamic = self._dynamic(i, avoid, p, v)
-        if u.plan_version >= 0 and (world.version != u.plan_version or avoid != u.avoiding):
-            u.target_m = self._target(i, pi, world, dynamic, keep_lateral_of=u.target_m)  # the field changed
         map_changed = u.plan_version >= 0 and (world.version != u.plan_version or avoid != u.avoiding)
-        res = self._plan_on_lane(i, i, pi, u.target_m, world, dynamic)
+        if map_changed:
+            u.target_m = self._target(i, pi, world, dynamic, keep_lateral_of=u.target_m)  # the field changed
+        res0 = self._plan_on_lane(0, pi, u.target_m, world, dynamic)
+        # in single file with a lane-0 path the own lane's plan would not be used
+        res = res0 if i == 0 or (u.single_file and res0.ok) else self._plan_on_lane(i, pi, u.target_m, world, dynamic)
         if i > 0:
             # Narrow passage (Section IV-C-1): this UAV's lane is closed or makes a long
             # detour where the innermost lane passes, i.e. the gap is narrower than the
@@ -416,7 +427,6 @@ class ModeManager:
             # Lane 0 is planned afresh from this UAV's own position on every re-plan
             # (once a shared, stale lane-0 result was reused: a UAV in single file
             # kept a path planned before a pop-up obstacle, or from another UAV's position).
-            res0 = self._plan_on_lane(i, 0, pi, u.target_m, world, dynamic)
             len0 = float(res0.length_m) if res0.ok else float("inf")
             if res0.ok and (u.single_file or not res.ok or res.length_m > self.settings.narrow_detour_ratio * len0):
                 if not u.single_file:

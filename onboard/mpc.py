@@ -281,6 +281,7 @@ class MpcTracker:
         a_con = np.vstack([np.hstack([np.vstack([a_acc, a_spd]), zeros]), a_obs_pattern,
                            np.hstack([np.zeros((ho, n_du)), np.eye(ho)])])
         self._n_acc = a_acc.shape[0]
+        self._vmin_row0 = self._n_acc + np.arange(h) * self._sides  # first speed row of each step
         self._n_spd = a_spd.shape[0] - a_vert.shape[0]
         self._n_vert = a_vert.shape[0]
         self._obs_row0 = self._n_acc + self._n_spd + self._n_vert
@@ -379,8 +380,7 @@ class MpcTracker:
         # (A finite far bound instead avoids that but slowed convergence: 3x more steps at the cap.)
         lower[: self._obs_row0 + self._ho] = -np.inf
         if self._n_vert:
-            free = self._psi @ x + self._gamma @ u_prev
-            fz = free[self._vert_rows]
+            fz = f[self._vert_rows]  # the free response's vertical speeds and heights
             vz, pz = fz[:h], fz[h:]
             upper[s1:s1 + h] = lim.climb_max_m_s - vz
             lower[s1:s1 + h] = -lim.descent_max_m_s - vz
@@ -400,7 +400,7 @@ class MpcTracker:
             lower[rows] = (offsets - np.sum(normals * f_p, axis=1))[active]
         dirs = self._linearisation_directions(x[d:])
         k_idx = closest_normals(dirs, self._normals)
-        rows = self._n_acc + np.arange(h) * self._sides + k_idx
+        rows = self._vmin_row0 + k_idx
         lower[rows] = lim.speed_min_m_s + st.speed_margin_m_s - spd[rows - self._n_acc]
         self._solver.update(q=q, l=lower, u=upper)
         if self._du_prev is not None:

@@ -48,8 +48,10 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
+from onboard.danger import Mode
 from onboard.dialect import uavf_mavlink as mavlink
 from onboard.errors import ConfigError, UavfError
+from onboard.geometry import distance_point_polygon
 from onboard.groundlink.codec import MavCodec
 from onboard.groundlink.keys import load_key
 from onboard.groundlink.mapcodec import GroundMap, MapFormatError, ObstacleDelta
@@ -335,19 +337,20 @@ class OnboardProcess:
         """The fleet-wide mode logic, configured exactly as ``uavf sim`` (``sitl_scenarios/fastsim.py``) does.
 
         Every UAV runs the fleet-wide decision on the relayed states, but plans
-        only its own path (:func:`_own_path_mode_manager`): the other UAVs'
-        paths do not enter its command, and their lanes' graphs are not on board.
+        only its own path (``planned``): the other UAVs' paths do not enter its
+        command, and their lanes' graphs are not on board.
         """
+        from onboard.modes import ModeManager
+
         dz, lim, mission = self.mission.danger, self.mission.limits, self.mission
         f = mission.formation_model()
         speeds = np.full(self.n, f.speed_m_s)
         courses = np.tile(f.velocity_enu_m_s() / f.speed_m_s, (self.n, 1))
         priorities = [v.priority if v.priority is not None else i + 1 for i, v in enumerate(mission.vehicles)]
-        cls = _own_path_mode_manager()
-        return cls(
-            self.index, self.n, courses, speeds, self.dt_s, self.mpc_settings.horizon_steps,
+        return ModeManager(
+            self.n, courses, speeds, self.dt_s, self.mpc_settings.horizon_steps,
             dz.turn_accel_fraction * lim.accel_max_m_s2, dz, dz.planner, groups=[0] * self.n, priorities=priorities,
-            slow_speed_m_s=max(lim.speed_min_m_s + 1.0, 0.8 * float(speeds.min())),
+            slow_speed_m_s=max(lim.speed_min_m_s + 1.0, 0.8 * float(speeds.min())), planned=[self.index],
         )
 
     def _derive_map(self, current: GroundMap, d: ObstacleDelta) -> GroundMap:
@@ -565,8 +568,6 @@ class OnboardProcess:
         iters = 0
         mode = "safe"
         if fleet is not None:
-            from onboard.danger import Mode
-
             world = self._world_in_use()
             path = None
             keep_out: tuple[Any, ...] = world.keep_out if world is not None else ()
@@ -624,8 +625,6 @@ class OnboardProcess:
         """Simulated sensor: a hidden obstacle within range is detected and reported to the ground."""
         if not self._hidden:
             return
-        from onboard.geometry import distance_point_polygon
-
         rng = self.mission.danger.sensor_range_m
         x, y = float(pos[0]), float(pos[1])
         for j in range(len(self._hidden) - 1, -1, -1):
@@ -729,42 +728,6 @@ class OnboardProcess:
         p = self.log_dir / f"uav{self.config.system_id}_metrics.json"
         p.write_text(json.dumps(self.metrics()))
         return p
-
-
-_OWN_PATH_CLASS: Any = None
-
-
-def _own_path_mode_manager() -> Any:
-    """:class:`onboard.modes.ModeManager` that (re-)plans only one UAV's path (built on first use).
-
-    The mode decision, the targets and the speed deconfliction stay fleet-wide
-    (they use the relayed positions and velocities, not the other UAVs' paths),
-    so the own UAV's path and speed are exactly what ``uavf sim`` computes for
-    it; the other UAVs' re-plans are skipped (their paths stay None, which
-    the deconfliction of the own UAV does not read).
-    """
-    global _OWN_PATH_CLASS
-    if _OWN_PATH_CLASS is None:
-        from onboard.modes import ModeManager
-
-        class OwnPathModeManager(ModeManager):  # type: ignore[misc]
-            """ModeManager planning only for UAV ``own_index``."""
-
-            def __init__(self, own_index: int, *args: Any, **kwargs: Any) -> None:
-                super().__init__(*args, **kwargs)
-                self.own_index = own_index
-
-            def _replan(self, i: int, pi: FloatArray, t_s: float, world: Any, avoid: tuple[int, ...],
-                        p: FloatArray, v: FloatArray) -> None:
-                if i == self.own_index:
-                    super()._replan(i, pi, t_s, world, avoid, p, v)
-                    return
-                u = self._uav[i]
-                if u is not None:
-                    u.last_plan_s, u.plan_version, u.avoiding = t_s, world.version, avoid
-
-        _OWN_PATH_CLASS = OwnPathModeManager
-    return _OWN_PATH_CLASS
 
 
 def _peak_rss_mb() -> float:

@@ -14,6 +14,7 @@ import sys
 from onboard.errors import ConfigError
 from onboard.mavlink.frames import GeoOrigin
 from sitl_scenarios.vehicle.config import DEFAULT_ORIGIN, VehicleConfig
+from sitl_scenarios.vehicle.dynamics import fixedwing_limits_for
 
 __all__ = ["register", "add_arguments", "config_from_args", "run", "READY_TAG"]
 
@@ -83,9 +84,7 @@ def config_from_args(args: argparse.Namespace) -> VehicleConfig:
             raise ConfigError("uavf vehicle", name, f"expected a positive number, got {val}")
     cfg.multicopter.max_speed_xy_m_s = args.max_speed
     cfg.multicopter.max_accel_m_s2 = args.max_accel
-    cfg.fixedwing.cruise_speed_m_s = args.cruise_speed
-    cfg.fixedwing.stall_speed_m_s = args.stall_speed
-    cfg.fixedwing.min_speed_m_s = max(cfg.fixedwing.min_speed_m_s, 1.2 * args.stall_speed)
+    cfg.fixedwing = fixedwing_limits_for(args.cruise_speed, args.stall_speed, cfg.fixedwing)
     cfg.fixedwing.max_bank_rad = math.radians(args.max_bank)
     return cfg
 

@@ -94,22 +94,9 @@ def simulate(
     init = scenario.initial_states()
     if vehicle_model not in VEHICLE_MODELS:
         raise ValueError(f"vehicle_model must be one of {VEHICLE_MODELS}, got {vehicle_model!r}")
-    vehicles: list[Any]
-    if vehicle_model == "fixedwing":
-        from onboard.mavlink.fixedwing import FixedWingSettings
-        from sitl_scenarios.fixedwing_model import FixedWingModel, airframe_limits
-
-        if dim != 2:
-            raise ValueError("vehicle_model 'fixedwing' flies 2-D scenarios only")
-        cruise = [float(np.linalg.norm(s[dim:])) for s in init]
-        if scenario.in_formation:
-            cruise = [scenario.formation_model().speed_m_s] * n
-        vehicles = [FixedWingModel(s[:dim], s[dim:], airframe_limits(c, scenario.limits.speed_min_m_s), FixedWingSettings())
-                    for s, c in zip(init, cruise)]
-    else:
-        vehicles = [DoubleIntegrator(s[:dim], s[dim:]) for s in init]
     obstacle_rows = bool(scenario.obstacles) or bool(scenario.space_matrix_m) or not scenario.in_formation
     lim, mpc = scenario.limits, scenario.controller.mpc
+    turn_accel = scenario.danger.turn_accel_fraction * lim.accel_max_m_s2
     if scenario.in_formation:
         formation = scenario.formation_model()
         gains = safe_mode_gains(formation, scenario.controller.safe_mode, dt)
@@ -121,7 +108,7 @@ def simulate(
     else:
         controllers = [FlightController(i, None, lim, mpc, obstacle_constraints=obstacle_rows,
                                         hold_velocity_m_s=init[i, dim:], hold_start_m=init[i, :dim], dt_s=dt,
-                                        turn_accel_m_s2=scenario.danger.turn_accel_fraction * lim.accel_max_m_s2)
+                                        turn_accel_m_s2=turn_accel)
                        for i in range(n)]
         speeds = np.linalg.norm(init[:, dim:], axis=1)
         courses = init[:, dim:] / speeds[:, None]
@@ -129,13 +116,21 @@ def simulate(
         shape_error = lambda _p: float("nan")  # noqa: E731 - no formation to keep
     for c in controllers:
         c.setup()
+    vehicles: list[Any]
+    if vehicle_model == "fixedwing":  # cruise = the commanded speed, as the runner starts the built-in vehicle
+        from onboard.mavlink.fixedwing import FixedWingSettings
+        from sitl_scenarios.fixedwing_model import FixedWingModel, airframe_limits
+
+        vehicles = [FixedWingModel(s[:dim], s[dim:], airframe_limits(float(c), lim.speed_min_m_s), FixedWingSettings())
+                    for s, c in zip(init, speeds)]
+    else:
+        vehicles = [DoubleIntegrator(s[:dim], s[dim:]) for s in init]
     polys = scenario.obstacle_polygons()
     known = [p for p, o in zip(polys, scenario.obstacles) if not o.popup]
     hidden = [(o.id, p) for p, o in zip(polys, scenario.obstacles) if o.popup]
     dz = scenario.danger
     priorities = [v.priority if v.priority is not None else i + 1 for i, v in enumerate(scenario.vehicles)]
     slow = max(lim.speed_min_m_s + 1.0, 0.8 * float(speeds.min()))
-    turn_accel = dz.turn_accel_fraction * lim.accel_max_m_s2
     world = build_map(known, dz, dz.buffer_m, n)
     boxes = None
     if dim == 3:

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from onboard.mavlink.fixedwing import FixedWingSettings, accel_to_attitude
-from sitl_scenarios.vehicle.dynamics import FixedWing, FixedWingLimits
+from sitl_scenarios.vehicle.dynamics import FixedWing, FixedWingLimits, fixedwing_limits_for
 
 __all__ = ["FixedWingModel", "ALTITUDE_M", "PHYSICS_HZ", "stall_speed_m_s", "airframe_limits"]
 
@@ -40,10 +40,7 @@ def stall_speed_m_s(speed_min_m_s: float) -> float:
 
 def airframe_limits(cruise_speed_m_s: float, speed_min_m_s: float) -> FixedWingLimits:
     """The built-in fixed-wing's limits as ``uavf run`` starts it (``uavf vehicle --cruise-speed --stall-speed``)."""
-    stall = stall_speed_m_s(speed_min_m_s)
-    base = FixedWingLimits()
-    return FixedWingLimits(stall_speed_m_s=stall, min_speed_m_s=max(base.min_speed_m_s, 1.2 * stall),
-                           cruise_speed_m_s=cruise_speed_m_s)
+    return fixedwing_limits_for(cruise_speed_m_s, stall_speed_m_s(speed_min_m_s))
 
 
 class FixedWingModel:

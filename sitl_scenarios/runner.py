@@ -42,6 +42,8 @@ import yaml
 
 from onboard.errors import ConfigError, UavfError
 from sitl_scenarios.fastsim import SimResult
+from sitl_scenarios.fixedwing_model import ALTITUDE_M as FIXEDWING_ALTITUDE_M
+from sitl_scenarios.fixedwing_model import stall_speed_m_s
 from sitl_scenarios.process_run import ProcessRun
 from sitl_scenarios.scenario import Scenario, parse_scenario
 
@@ -275,7 +277,7 @@ class ScenarioRun:
         if self.profile not in PROFILES:
             raise ConfigError("--profile", "", f"expected one of {PROFILES}, got {self.profile!r}")
         self.start_mode = s.start or ("airborne" if self.airframe == "fixedwing" else "ground")
-        self.altitude_m = s.altitude_m or (100.0 if self.airframe == "fixedwing" else 10.0)
+        self.altitude_m = s.altitude_m or (FIXEDWING_ALTITUDE_M if self.airframe == "fixedwing" else 10.0)
         self.duration_s = float(o.duration_s if o.duration_s is not None else self.scenario.duration_s)
         if not (math.isfinite(self.duration_s) and self.duration_s > s.record_from_s + 1.0):
             raise ConfigError("--duration-s", "", f"expected more than record_from_s + 1 = {s.record_from_s + 1.0} s, got {self.duration_s}")
@@ -300,8 +302,6 @@ class ScenarioRun:
         extra: list[str] = []
         if self.airframe == "fixedwing":
             f = sc.formation_model()
-            from sitl_scenarios.fixedwing_model import stall_speed_m_s
-
             extra = ["--cruise-speed", repr(float(f.speed_m_s)), "--stall-speed", repr(stall_speed_m_s(lim.speed_min_m_s))]
         else:
             extra = ["--max-speed", repr(max(12.0, 1.2 * lim.speed_max_m_s)), "--max-accel", repr(max(5.0, 1.5 * lim.accel_max_m_s2))]

@@ -154,7 +154,7 @@ class RunnerOnboard(OnboardProcess):
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: ``uavf onboard`` options plus ``--bringup-json``."""
-    from onboard.cmd_onboard import register
+    from onboard.cmd_onboard import CONFIG_KEYS, register
 
     parser = argparse.ArgumentParser(prog="python -m sitl_scenarios.runner_onboard", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -164,8 +164,6 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--bringup-json", required=True, metavar="JSON", help="Bringup fields as a JSON object")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO - 10 * min(args.verbose, 1), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    keys = ("serial_device", "baud", "system_id", "ground_system_id", "mission_file", "key_file", "autopilot",
-            "autopilot_profile", "autopilot_system_id", "log_dir", "duration_s")
     try:
         try:
             fields = json.loads(args.bringup_json)
@@ -177,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
             bringup = Bringup(**fields)
         except TypeError as exc:
             raise ConfigError("--bringup-json", "", str(exc)) from None
-        cfg = load_onboard_config(args.config, {k: getattr(args, k) for k in keys})
+        cfg = load_onboard_config(args.config, {k: getattr(args, k) for k in CONFIG_KEYS})
         return RunnerOnboard(cfg, bringup).run()
     except UavfError as exc:
         print(f"uavf onboard: error: {exc}", file=sys.stderr, flush=True)

@@ -1,7 +1,7 @@
 """The onboard process's own-path mode manager plans exactly what the fleet-wide one plans.
 
 ``uavf onboard`` runs :class:`onboard.modes.ModeManager` restricted to its own
-UAV (:func:`onboard.process._own_path_mode_manager`).  Replayed on the same
+UAV (``ModeManager(..., planned=[own])``, as ``onboard.process`` builds it).  Replayed on the same
 fleet states and maps, its path for that UAV must equal the fleet-wide
 manager's, and after a pop-up obstacle enters the map every UAV's new path
 must clear it.  (A lane-0 plan shared between UAVs once made a UAV in single
@@ -17,7 +17,6 @@ import pytest
 
 from onboard.geometry import segment_clear
 from onboard.modes import ModeManager, add_obstacle, build_map
-from onboard.process import _own_path_mode_manager
 from sitl_scenarios.fastsim import simulate
 from sitl_scenarios.scenario import load_scenario
 
@@ -40,7 +39,7 @@ def _managers(sc, own: int | None):
     kw = dict(groups=[0] * n, priorities=list(range(1, n + 1)), slow_speed_m_s=max(lim.speed_min_m_s + 1.0, 0.8 * f.speed_m_s))
     if own is None:
         return ModeManager(*args, **kw)
-    return _own_path_mode_manager()(own, *args, **kw)
+    return ModeManager(*args, **kw, planned=[own])
 
 
 def _replay(sc, res, manager, own):

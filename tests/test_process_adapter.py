@@ -9,6 +9,7 @@ back from the autopilot's telemetry) and the ground's tlogs.
 
 from __future__ import annotations
 
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +18,7 @@ import pytest
 
 from sitl_scenarios.process_run import ProcessRun, fleet_track
 from sitl_scenarios.scenario import load_scenario
+from sitl_scenarios.vehicle.testing import running_vehicle
 
 pytestmark = pytest.mark.integration
 
@@ -42,32 +44,25 @@ ALTITUDE_M = 20.0
 
 @pytest.fixture(scope="module")
 def flown(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    from sitl_scenarios.vehicle import spawn, stop
-    from sitl_scenarios.vehicle.testing import connect_address, free_port
-    import socket
-
     wd = tmp_path_factory.mktemp("process_adapter")
     mission = wd / "mission.yaml"
     mission.write_text(MISSION)
     sc = load_scenario(mission)
     init = sc.initial_states()
-    vehicles = []
-    addrs = []
     run = ProcessRun(wd, mission, IDS, duration_s=FLIGHT_S)
-    try:
-        for i, sid in enumerate(IDS):
-            port = free_port(socket.SOCK_DGRAM, pair=True)
-            vehicles.append(spawn(i, "px4", "multicopter", [*init[i, :2], ALTITUDE_M], [*init[i, 2:], 0.0], sysid=sid,
-                                  port=port, prearm_delay_s=0.0, extra_args=["--max-speed", "16", "--max-accel", "5"],
-                                  log_path=wd / f"vehicle{sid}.log"))
-            addrs.append(connect_address("px4", port))
-        run.autopilots = addrs
-        run.start()
-        status = run.wait(FLIGHT_S + 40.0)
-    finally:
-        relay = run.stop()
-        for v in vehicles:
-            stop(v)
+    with ExitStack() as vehicles:
+        run.autopilots = [
+            vehicles.enter_context(running_vehicle(
+                "px4", "multicopter", instance=i, start_enu_m=[*init[i, :2], ALTITUDE_M],
+                start_vel_enu_m_s=[*init[i, 2:], 0.0], sysid=sid, prearm_delay_s=0.0,
+                extra_args=["--max-speed", "16", "--max-accel", "5"], log_path=wd / f"vehicle{sid}.log"))[1]
+            for i, sid in enumerate(IDS)
+        ]
+        try:
+            run.start()
+            status = run.wait(FLIGHT_S + 40.0)
+        finally:
+            relay = run.stop()
     return {"wd": wd, "mission": sc, "status": status, "relay": relay, "uav": run.onboard_metrics(),
             "track": fleet_track({sid: wd / f"gcs_link{sid}.tlog" for sid in IDS}, IDS)}
 

@@ -412,11 +412,14 @@ class AutopilotLink:
             self._send(self._conn.mav.param_set_encode(target, self.target_component, name.encode("ascii"), float(value),
                                                        mav.MAV_PARAM_TYPE_REAL32))
             if self._wait(lambda: name in self._params, per_try):
-                if self._wait(echoed, 0.0):
+                with self._lock:
+                    taken = echoed()
+                if taken:
                     log.info("UAV %s: %s = %g", self.name, name, value)
                     return
                 break
-        got = self._params.get(name)
+        with self._lock:
+            got = self._params.get(name)
         raise CommandRefusedError(
             f"UAV {self.name}: parameter {name} = {value:g} not taken by system {target} "
             f"({'no PARAM_VALUE' if got is None else f'it reports {got:g}'})", mav.MAV_CMD_DO_SET_PARAMETER, None)

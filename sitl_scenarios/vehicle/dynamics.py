@@ -12,9 +12,9 @@ State is kept in the vehicle's own local NED frame (m, m/s), about its home.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
-__all__ = ["MulticopterLimits", "FixedWingLimits", "Multicopter", "FixedWing", "G_M_S2"]
+__all__ = ["MulticopterLimits", "FixedWingLimits", "Multicopter", "FixedWing", "G_M_S2", "fixedwing_limits_for"]
 
 G_M_S2 = 9.80665
 
@@ -85,6 +85,14 @@ class FixedWingLimits:
     thrust_trim: float = 0.5
     thrust_accel_m_s2: float = 6.0
     loiter_radius_m: float = 60.0
+
+
+def fixedwing_limits_for(cruise_speed_m_s: float, stall_speed_m_s: float, base: FixedWingLimits | None = None) -> FixedWingLimits:
+    """``base`` (default limits) with this cruise and stall speed; the lowest commanded airspeed
+    stays at least 20 % above the stall (``uavf vehicle --cruise-speed --stall-speed``)."""
+    b = base if base is not None else FixedWingLimits()
+    return replace(b, cruise_speed_m_s=cruise_speed_m_s, stall_speed_m_s=stall_speed_m_s,
+                   min_speed_m_s=max(b.min_speed_m_s, 1.2 * stall_speed_m_s))
 
 
 @dataclass

@@ -414,8 +414,7 @@ class VehicleServer:
             # ArduPilot: entering GUIDED holds the current position until a target arrives.
             self.setpoint = _Setpoint(pos=p, submode="pos", t_rx_s=self.now_s())
         if mode == "takeoff" and self.takeoff_alt_m is None:
-            arduplane = self.fixedwing and not self.pers.is_px4
-            self.takeoff_alt_m = self.params["TKOFF_ALT"] if arduplane else self.cfg.takeoff_alt_m
+            self.takeoff_alt_m = self.params.get("TKOFF_ALT", self.cfg.takeoff_alt_m)  # ArduPlane only has TKOFF_ALT
 
     def _arm(self, arm: bool, force: bool) -> int:
         if not arm:
