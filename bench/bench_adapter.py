@@ -20,9 +20,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from onboard.mavlink import connect  # noqa: E402
-from sitl_scenarios.vehicle import DEFAULT_ORIGIN, spawn, stop  # noqa: E402
-from sitl_scenarios.vehicle.testing import connect_address, free_port  # noqa: E402
+from onboard.autopilot import connect  # noqa: E402
+from sitl_scenarios.builtin_vehicle import DEFAULT_ORIGIN, spawn, stop  # noqa: E402
+from sitl_scenarios.builtin_vehicle.testing import connect_address, free_port  # noqa: E402
 
 
 def _cpu_s(pid: int) -> float:

@@ -45,8 +45,8 @@ controller: {dt_s: 0.1, mpc: {horizon_steps: 20}}
 
 def analytic_b_s() -> dict[str, float]:
     """Docs section 6 budget from encoded signed frame sizes (54 B state, 34 B heartbeat, ...)."""
-    from onboard.groundlink.codec import MavCodec
-    from onboard.groundlink.keys import SigningKey
+    from onboard.link.codec import MavCodec
+    from onboard.link.keys import SigningKey
 
     c = MavCodec(1, 191, SigningKey(bytes(32)))
     state = len(c.encode(c.mav.uavf_state_enu_encode(1, 1, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0)))

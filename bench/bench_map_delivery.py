@@ -27,22 +27,22 @@ from pathlib import Path
 
 import numpy as np
 
-from onboard.danger import DangerSettings
-from onboard.geometry import ConvexPolygon
-from onboard.groundlink.codec import MavCodec
-from onboard.groundlink.keys import SigningKey
-from onboard.groundlink.mapsync import MapApplied, MapReceiver, MapSender
-from onboard.groundlink.scheduler import LinkScheduler
-from onboard.groundlink.transport import open_serial
-from onboard.groundlink.mapcodec import ObstacleDelta
-from onboard.linkcontent import (
+from onboard.danger.avoidance import DangerSettings
+from onboard.geometry.planar import ConvexPolygon
+from onboard.link.codec import MavCodec
+from onboard.link.keys import SigningKey
+from onboard.link.mapsync import MapApplied, MapReceiver, MapSender
+from onboard.link.scheduler import LinkScheduler
+from onboard.link.transport import open_serial
+from onboard.link.mapcodec import ObstacleDelta
+from onboard.link.content import (
     derive_obstacle_map,
     float32_polygon,
     ground_map_from_obstacle_map,
     lanes_for_uav,
     obstacle_map_from_ground_map,
 )
-from onboard.modes import add_obstacle, build_map
+from onboard.danger.modes import add_obstacle, build_map
 from sitl_scenarios.serial_link import LinkSettings, SerialLinkRelay
 
 BUFFER_M = 4.0

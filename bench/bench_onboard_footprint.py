@@ -4,11 +4,11 @@
    direct vehicle backend, the paper's obstacle mission file with its map and
    graphs sent from the ground), once per onboard MPC profile (``mission``: the
    mission file's controller.mpc, the baseline of the same run; ``486``:
-   ``onboard.process.MPC_PROFILES``): peak RSS of each onboard process
+   ``onboard.program.process.MPC_PROFILES``): peak RSS of each onboard process
    (``ru_maxrss`` = /proc VmHWM) and thread CPU time per 10 Hz control cycle
    (median, p99).
 2. **Operation count per cycle** of the MPC and GNN *as implemented*, counted
-   on a fast-time flight of ``paper_obstacles`` (``sitl_scenarios.fastsim``,
+   on a fast-time flight of ``paper_obstacles`` (``sitl_scenarios.fasttime.simulator``,
    danger mode included) with every UAV's QP instrumented (OSQP's own
    iteration count, rho updates, matrix updates, constraint-type changes and
    warm starts per solve, and the matrices handed to ``OSQP.setup``):
@@ -80,9 +80,9 @@ def _instrumented_flight(overrides: dict[str, Any]) -> tuple[Any, dict[str, Any]
     """Fly paper_obstacles in fast time with ``overrides`` of controller.mpc; every UAV's QP instrumented."""
     import osqp
 
-    from onboard.mpc import MpcTracker
-    from sitl_scenarios.fastsim import simulate
-    from sitl_scenarios.scenario import load_scenario
+    from onboard.control.mpc import MpcTracker
+    from sitl_scenarios.fasttime.simulator import simulate
+    from onboard.mission.schema import load_scenario
 
     sc = load_scenario(ROOT / "sitl_scenarios" / "paper_obstacles.yaml")
     sc = replace(sc, controller=replace(sc.controller, mpc=replace(sc.controller.mpc, **overrides)))
@@ -138,8 +138,8 @@ def _instrumented_flight(overrides: dict[str, Any]) -> tuple[Any, dict[str, Any]
 
 def op_counts(overrides: dict[str, Any]) -> dict[str, Any]:
     """Flops per cycle of the reference, MPC and GNN as implemented, every UAV (model: see the docstring)."""
-    from onboard.modes import build_map
-    from onboard.planners import plan
+    from onboard.danger.modes import build_map
+    from onboard.planning.planners import plan
 
     sc, recs, (trackers, result) = _instrumented_flight(overrides)
     tr = trackers[0]
@@ -221,9 +221,9 @@ def op_counts(overrides: dict[str, Any]) -> dict[str, Any]:
 
 def tracking(overrides: dict[str, Any]) -> dict[str, Any]:
     """What the profile costs in tracking: ``uavf sim``'s metrics of paper_square and paper_obstacles (fast time)."""
-    from sitl_scenarios.fastsim import simulate
+    from sitl_scenarios.fasttime.simulator import simulate
     from sitl_scenarios.metrics import compute_metrics, evaluate_criteria
-    from sitl_scenarios.scenario import load_scenario
+    from onboard.mission.schema import load_scenario
 
     out: dict[str, Any] = {}
     for name in ("paper_square", "paper_obstacles"):
@@ -271,7 +271,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--duration", type=float, default=20.0, help="real-time flight per profile, s")
     args = ap.parse_args()
-    from onboard.process import MPC_PROFILES
+    from onboard.program.process import MPC_PROFILES
 
     budget = MFLOPS_486 * 1e6 / RATE_HZ
     out: dict[str, Any] = {

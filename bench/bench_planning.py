@@ -30,9 +30,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from onboard.planners import GnnExactSettings, GnnPaperSettings, PlanStatus, plan  # noqa: E402
-from onboard.planners.scenes import random_scene  # noqa: E402
-from onboard.visibility import StaticGraph  # noqa: E402
+from onboard.planning.planners import GnnExactSettings, GnnPaperSettings, PlanStatus, plan  # noqa: E402
+from sitl_scenarios.scenes import random_scene  # noqa: E402
+from onboard.planning.visibility import StaticGraph  # noqa: E402
 
 __all__ = ["main", "bench_timing", "bench_ratios"]
 

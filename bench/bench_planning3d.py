@@ -1,6 +1,6 @@
 """3-D planning benchmark: plane-of-motion planner timing and path ratio against the near-exact reference.
 
-Scenes: :func:`onboard.scenes3d.random_scene3d` (1000 m x 600 m field,
+Scenes: :func:`sitl_scenarios.scenes3d.random_scene3d` (1000 m x 600 m field,
 buildings with 30-150 m footprints and 20-150 m heights on the ground, a
 fraction ``FLOATING`` of them floating roofs, start at x = 0 and target at
 x = 1000 m with y in 200-400 m and z in 5-60 m, 4 m buffer, no ceiling).
@@ -22,9 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from onboard.planner3d import PlaneOfMotionPlanner, Planner3dSettings, plan3d
-from onboard.planner3d_exact import ReferenceSettings, reference_path
-from onboard.scenes3d import random_scene3d
+from onboard.planning.planner3d import PlaneOfMotionPlanner, Planner3dSettings, plan3d
+from onboard.planning.planner3d_exact import ReferenceSettings, reference_path
+from sitl_scenarios.scenes3d import random_scene3d
 
 FLOATING = 0.2
 TIMING_COUNTS = (1, 3, 10, 30, 100)

@@ -29,9 +29,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from onboard.mpc import MpcTracker  # noqa: E402
-from sitl_scenarios.fastsim import simulate  # noqa: E402
-from sitl_scenarios.scenario import load_scenario, parse_scenario  # noqa: E402
+from onboard.control.mpc import MpcTracker  # noqa: E402
+from sitl_scenarios.fasttime.simulator import simulate  # noqa: E402
+from onboard.mission.schema import load_scenario, parse_scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 

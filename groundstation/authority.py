@@ -2,17 +2,17 @@
 
 * :class:`MapAuthority` holds the world map: known obstacles from the mission
   file, buffered and with every lane's visibility graph
-  (:func:`onboard.modes.build_map`), and grows it incrementally
-  (:func:`onboard.modes.add_obstacle`) when a UAV reports a pop-up obstacle;
+  (:func:`onboard.danger.modes.build_map`), and grows it incrementally
+  (:func:`onboard.danger.modes.add_obstacle`) when a UAV reports a pop-up obstacle;
   every change is a new map version, turned into link content with
-  :func:`onboard.linkcontent.ground_map_from_obstacle_map` -- per UAV only the
+  :func:`onboard.link.content.ground_map_from_obstacle_map` -- per UAV only the
   lanes it flies on (:meth:`MapAuthority.content_for`) -- and, for a pop-up
-  obstacle, an :class:`~onboard.groundlink.mapcodec.ObstacleDelta` the UAV
+  obstacle, an :class:`~onboard.link.mapcodec.ObstacleDelta` the UAV
   derives the new version from (:attr:`MapAuthority.last_change`).  Obstacle
   corners are rounded to float32 first (what the link carries), so the ground
   and the UAV buffer exactly the same polygons.
 * :func:`mission_gains` solves the safe-mode LQR for the mission's formation
-  (:func:`onboard.lqr.safe_mode_gains`).
+  (:func:`onboard.control.lqr.safe_mode_gains`).
 * :class:`GainsSender` repeats one gains version to one UAV (as a scheduler
   source) until the UAV's UAVF_LINK_STATUS reports it.
 """
@@ -25,10 +25,10 @@ from typing import Any
 
 import numpy as np
 
-from onboard.geometry import ConvexPolygon
-from onboard.groundlink.mapcodec import GroundMap, ObstacleDelta
-from onboard.linkcontent import float32_polygon, gains_messages, ground_map_from_obstacle_map, lanes_for_uav
-from onboard.lqr import SafeModeGains
+from onboard.geometry.planar import ConvexPolygon
+from onboard.link.mapcodec import GroundMap, ObstacleDelta
+from onboard.link.content import float32_polygon, gains_messages, ground_map_from_obstacle_map, lanes_for_uav
+from onboard.control.lqr import SafeModeGains
 
 __all__ = ["MapAuthority", "GainsSender", "mission_gains", "DUPLICATE_TOL_M"]
 
@@ -39,8 +39,8 @@ DUPLICATE_TOL_M = 10.0
 
 
 def mission_gains(mission: Any) -> SafeModeGains:
-    """Safe-mode gains of ``mission`` (a :class:`sitl_scenarios.scenario.Scenario`)."""
-    from onboard.lqr import safe_mode_gains
+    """Safe-mode gains of ``mission`` (a :class:`onboard.mission.schema.Scenario`)."""
+    from onboard.control.lqr import safe_mode_gains
 
     return safe_mode_gains(mission.formation_model(), mission.controller.safe_mode, mission.controller.dt_s)
 
@@ -55,7 +55,7 @@ class MapAuthority:
     """
 
     def __init__(self, mission: Any) -> None:
-        from onboard.modes import build_map
+        from onboard.danger.modes import build_map
 
         self.mission = mission
         self.settings = mission.danger
@@ -84,8 +84,8 @@ class MapAuthority:
         GeometryError
             The corners are not a valid convex polygon.
         """
-        from onboard.geometry import convex_hull
-        from onboard.modes import add_obstacle
+        from onboard.geometry.planar import convex_hull
+        from onboard.danger.modes import add_obstacle
 
         poly = float32_polygon(convex_hull(np.asarray(corners_m, dtype=float)))
         if self.is_known(poly):

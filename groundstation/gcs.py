@@ -1,9 +1,9 @@
 """``uavf gcs``: the ground station (paper Sec. IV-F: the base station behind a 115.2 kb/s modem).
 
-One serial link per UAV; per link a signed :class:`~onboard.groundlink.codec.MavCodec`
-recording a ``.tlog``, a :class:`~onboard.groundlink.scheduler.LinkScheduler`
+One serial link per UAV; per link a signed :class:`~onboard.link.codec.MavCodec`
+recording a ``.tlog``, a :class:`~onboard.link.scheduler.LinkScheduler`
 (commands > map/gains > telemetry, within 11,520 B/s), a
-:class:`~onboard.groundlink.mapsync.MapSender` and a
+:class:`~onboard.link.mapsync.MapSender` and a
 :class:`~groundstation.authority.GainsSender`.  One loop (``select`` over all
 ports, at most 10 ms per turn):
 
@@ -41,14 +41,14 @@ from typing import Any
 
 import yaml
 
-from onboard.dialect import uavf_mavlink as mavlink
+from onboard.link.dialect import uavf_mavlink as mavlink
 from onboard.errors import ConfigError, UavfError
-from onboard.groundlink.codec import MavCodec
-from onboard.groundlink.keys import load_key
-from onboard.groundlink.mapsync import APPLIED, MapSender
-from onboard.groundlink.scheduler import LinkScheduler
-from onboard.groundlink.tlog import TlogWriter
-from onboard.groundlink.transport import SerialTransport, open_serial
+from onboard.link.codec import MavCodec
+from onboard.link.keys import load_key
+from onboard.link.mapsync import APPLIED, MapSender
+from onboard.link.scheduler import LinkScheduler
+from onboard.link.tlog import TlogWriter
+from onboard.link.transport import SerialTransport, open_serial
 
 from groundstation.authority import GainsSender, MapAuthority, mission_gains
 
@@ -134,7 +134,7 @@ def load_gcs_config(path: str | None, overrides: dict[str, Any]) -> GcsConfig:
 
     ``overrides["links"]`` may be a list of ``"DEVICE:SYSID"`` strings.
     """
-    from sitl_scenarios.loader import build
+    from onboard.mission.loader import build
 
     data: dict[str, Any] = {}
     source = "command line"
@@ -193,7 +193,7 @@ class GroundStation:
     """
 
     def __init__(self, config: GcsConfig) -> None:
-        from sitl_scenarios.scenario import load_scenario
+        from onboard.mission.schema import load_scenario
 
         self.config = config
         self.mission = load_scenario(config.mission_file)

@@ -29,7 +29,7 @@ def parse_point(text: str, option: str, dim: int = 2) -> tuple[float, ...]:
 
 
 def register(sub: argparse._SubParsersAction, name: str, help_text: str) -> None:
-    from onboard.planners import PLANNERS
+    from onboard.planning.planners import PLANNERS
 
     p = sub.add_parser(
         name,
@@ -54,11 +54,11 @@ def register(sub: argparse._SubParsersAction, name: str, help_text: str) -> None
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from onboard.danger import choose_target, push_out
-    from onboard.geometry import buffer_polygon
-    from onboard.planners import plan
-    from onboard.visibility import StaticGraph
-    from sitl_scenarios.scenario import load_scenario
+    from onboard.danger.avoidance import choose_target, push_out
+    from onboard.geometry.planar import buffer_polygon
+    from onboard.planning.planners import plan
+    from onboard.planning.visibility import StaticGraph
+    from onboard.mission.schema import load_scenario
 
     s = load_scenario(args.scenario)
     if s.dimension == 3:
@@ -99,9 +99,9 @@ def _run3d(args: argparse.Namespace, s) -> int:  # type: ignore[no-untyped-def]
     """3-D scenarios: the plane-of-motion planner (``danger.planner3d_variant``) on the buffered cuboids."""
     import numpy as np
 
-    from onboard.cuboids import buffer_cuboid
-    from onboard.modes3d import goal_past_boxes
-    from onboard.planner3d import Planner3dSettings, plan3d
+    from onboard.geometry.cuboids import buffer_cuboid
+    from onboard.danger.modes3d import goal_past_boxes
+    from onboard.planning.planner3d import Planner3dSettings, plan3d
 
     start = np.array(parse_point(args.start, "--from", 3)) if args.start else np.array(s.vehicles[0].position_m, dtype=float)
     buffered = [buffer_cuboid(c, s.danger.buffer_m) for c in s.cuboids()]

@@ -33,10 +33,10 @@ def register(sub: argparse._SubParsersAction, name: str, help_text: str) -> None
 
 
 def run(args: argparse.Namespace) -> int:
-    from sitl_scenarios.fastsim import simulate
+    from sitl_scenarios.fasttime.simulator import simulate
     from sitl_scenarios.metrics import compute_metrics, evaluate_criteria
     from sitl_scenarios.report import check_out_dir, write_report
-    from sitl_scenarios.scenario import load_scenario
+    from onboard.mission.schema import load_scenario
 
     scenario = load_scenario(args.scenario)
     if args.vehicle_model == "fixedwing" and scenario.dimension != 2:

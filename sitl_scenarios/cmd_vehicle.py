@@ -1,6 +1,6 @@
 """``uavf vehicle``: run one built-in MAVLink vehicle (PX4 or ArduPilot personality).
 
-Also the body of ``python -m sitl_scenarios.vehicle``.  Prints one line
+Also the body of ``python -m sitl_scenarios.builtin_vehicle``.  Prints one line
 ``uavf vehicle: ready ...`` on stdout once its socket is bound (the launcher waits for it).
 """
 
@@ -12,9 +12,9 @@ import os
 import sys
 
 from onboard.errors import ConfigError
-from onboard.mavlink.frames import GeoOrigin
-from sitl_scenarios.vehicle.config import DEFAULT_ORIGIN, VehicleConfig
-from sitl_scenarios.vehicle.dynamics import fixedwing_limits_for
+from onboard.autopilot.frames import GeoOrigin
+from sitl_scenarios.builtin_vehicle.config import DEFAULT_ORIGIN, VehicleConfig
+from sitl_scenarios.builtin_vehicle.dynamics import fixedwing_limits_for
 
 __all__ = ["register", "add_arguments", "config_from_args", "run", "READY_TAG"]
 
@@ -91,7 +91,7 @@ def config_from_args(args: argparse.Namespace) -> VehicleConfig:
 
 def run(args: argparse.Namespace) -> int:
     """Run one vehicle until SIGTERM/SIGINT (or ``--duration``); return the exit status."""
-    from sitl_scenarios.vehicle.server import VehicleServer, install_signal_handlers
+    from sitl_scenarios.builtin_vehicle.server import VehicleServer, install_signal_handlers
 
     cfg = config_from_args(args)
     try:
@@ -119,10 +119,10 @@ def register(subparsers: argparse._SubParsersAction, name: str, help_text: str) 
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m sitl_scenarios.vehicle`` entry point."""
+    """``python -m sitl_scenarios.builtin_vehicle`` entry point."""
     from onboard.errors import UavfError
 
-    p = argparse.ArgumentParser(prog="python -m sitl_scenarios.vehicle", description=__doc__)
+    p = argparse.ArgumentParser(prog="python -m sitl_scenarios.builtin_vehicle", description=__doc__)
     p.add_argument("-v", "--verbose", action="count", default=0, help="more log output [count]")
     add_arguments(p)
     args = p.parse_args(argv)

@@ -1,4 +1,4 @@
-"""Flight metrics and pass criteria computed from a :class:`~sitl_scenarios.fastsim.SimResult`."""
+"""Flight metrics and pass criteria computed from a :class:`~sitl_scenarios.fasttime.simulator.SimResult`."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ from typing import Any
 
 import numpy as np
 
-from sitl_scenarios.fastsim import SimResult
-from sitl_scenarios.scenario import Scenario
+from sitl_scenarios.fasttime.simulator import SimResult
+from onboard.mission.schema import Scenario
 
 __all__ = ["FORMED_THRESHOLD_M", "compute_metrics", "Verdict", "evaluate_criteria"]
 
@@ -123,7 +123,7 @@ def _altitude_metrics(scenario: Scenario, result: SimResult) -> dict[str, Any]:
 
 def _obstacle_metrics(scenario: Scenario, result: SimResult) -> list[dict[str, Any]]:
     """Minimum distance of any UAV to every obstacle (raw polygon), and whether a buffer was entered."""
-    from onboard.geometry import distance_point_polygon
+    from onboard.geometry.planar import distance_point_polygon
 
     if scenario.dimension == 3:
         return _cuboid_metrics(scenario, result)

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
-from sitl_scenarios.fastsim import SimResult
+from sitl_scenarios.fasttime.simulator import SimResult
 from sitl_scenarios.metrics import FORMED_THRESHOLD_M
-from sitl_scenarios.scenario import Scenario
+from onboard.mission.schema import Scenario
 
 __all__ = ["write_plots", "save_png"]
 
@@ -129,7 +129,7 @@ def _draw_trajectories(ax, scenario: Scenario, result: SimResult) -> None:  # ty
 
 def _draw_obstacles(ax, scenario: Scenario, result: SimResult) -> None:  # type: ignore[no-untyped-def]
     """Obstacles (grey; pop-ups hatched red), their buffer zones (dashed)."""
-    from onboard.geometry import buffer_polygon
+    from onboard.geometry.planar import buffer_polygon
 
     seen = {oid: t for oid, t, _ in result.popups_seen}
     for o, poly in zip(scenario.obstacles, scenario.obstacle_polygons()):

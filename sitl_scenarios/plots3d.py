@@ -6,9 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
-from sitl_scenarios.fastsim import SimResult
+from sitl_scenarios.fasttime.simulator import SimResult
 from sitl_scenarios.plots import save_png
-from sitl_scenarios.scenario import Scenario
+from onboard.mission.schema import Scenario
 
 __all__ = ["write_plots3d"]
 

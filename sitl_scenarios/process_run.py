@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from onboard.groundlink.keys import write_new_key
+from onboard.link.keys import write_new_key
 from sitl_scenarios.serial_link import LinkProcess, LinkSettings, spawn_link_process
 
 __all__ = ["ProcessRun", "read_tlog", "fleet_track", "window_peak_b_s"]
@@ -83,7 +83,7 @@ class ProcessRun:
         if not key.exists():
             write_new_key(key)
         self.links = spawn_link_process(wd / "link", len(self.ids), self.link)
-        uavf = [sys.executable, "-m", "groundstation.cli"]
+        uavf = [sys.executable, "-m", "onboard.program.cli"]
         gcs_cmd = uavf + ["gcs", "--mission-file", str(self.mission_file), "--key-file", str(key),
                           "--log-dir", str(wd), "--duration", str(self.duration_s), "--startup-timeout", "60"]
         for sid, lk in zip(self.ids, self.links.links):
@@ -165,7 +165,7 @@ def read_tlog(path: str | Path) -> list[tuple[float, Any]]:
     """Every message of a ``.tlog`` as ``(unix time, message)`` (common + project messages, unsigned parse).
 
     The onboard dialect holds only the standard messages of the ground link
-    (:mod:`onboard.dialect.generate`); a tlog of an autopilot link carries many
+    (:mod:`onboard.link.dialect.generate`); a tlog of an autopilot link carries many
     more, so the reader parses with pymavlink's whole ``common`` dialect to
     which the project's messages are added.
     """
@@ -191,7 +191,7 @@ def _reader_dialect() -> Any:
     """pymavlink's MAVLink 2 ``common`` module with the project's message classes added to its id map."""
     from pymavlink.dialects.v20 import common
 
-    from onboard.dialect import uavf_mavlink
+    from onboard.link.dialect import uavf_mavlink
 
     for mid, cls in uavf_mavlink.mavlink_map.items():
         common.mavlink_map.setdefault(mid, cls)  # ids 43000-43006: free in common (tests/test_dialect.py)

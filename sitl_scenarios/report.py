@@ -11,8 +11,8 @@ from pathlib import Path
 from typing import Any
 
 from onboard.errors import ConfigError
-from sitl_scenarios.fastsim import SimResult
-from sitl_scenarios.scenario import Scenario
+from sitl_scenarios.fasttime.simulator import SimResult
+from onboard.mission.schema import Scenario
 
 __all__ = ["check_out_dir", "write_report", "REPORT_MARKER"]
 

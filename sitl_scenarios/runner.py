@@ -41,11 +41,11 @@ import numpy as np
 import yaml
 
 from onboard.errors import ConfigError, UavfError
-from sitl_scenarios.fastsim import SimResult
-from sitl_scenarios.fixedwing_model import ALTITUDE_M as FIXEDWING_ALTITUDE_M
-from sitl_scenarios.fixedwing_model import stall_speed_m_s
+from sitl_scenarios.fasttime.simulator import SimResult
+from sitl_scenarios.fasttime.fixedwing import ALTITUDE_M as FIXEDWING_ALTITUDE_M
+from sitl_scenarios.fasttime.fixedwing import stall_speed_m_s
 from sitl_scenarios.process_run import ProcessRun
-from sitl_scenarios.scenario import Scenario, parse_scenario
+from onboard.mission.schema import Scenario, parse_scenario
 
 __all__ = ["popups_seen", "RunnerSection", "RunOptions", "RunFailedError", "RunInterruptedError", "ScenarioRun", "run_scenario",
            "load_run_scenario", "profile_for", "result_from_trajectories"]
@@ -170,7 +170,7 @@ def profile_for(personality: str, airframe: str) -> str:
 
 def load_run_scenario(path: Path) -> tuple[Scenario, RunnerSection, dict[str, Any]]:
     """Read a scenario file: the validated scenario, its ``runner:`` section, and the document without it."""
-    from sitl_scenarios.loader import build
+    from onboard.mission.loader import build
 
     try:
         text = Path(path).read_text(encoding="utf-8")
@@ -231,14 +231,14 @@ class _Processes(ProcessRun):
 
     def start(self) -> None:
         """Start the link relay, the ground station and one onboard process per UAV."""
-        from onboard.groundlink.keys import write_new_key
+        from onboard.link.keys import write_new_key
         from sitl_scenarios.serial_link import spawn_link_process
 
         wd = Path(self.workdir)
         key = wd / "link.key"
         write_new_key(key)
         self.links = spawn_link_process(wd / "link", len(self.ids), self.link)
-        uavf = [sys.executable, "-m", "groundstation.cli"]
+        uavf = [sys.executable, "-m", "onboard.program.cli"]
         gcs_cmd = uavf + ["gcs", "--mission-file", str(self.mission_file), "--key-file", str(key), "--log-dir", str(wd),
                           "--duration", str(self.duration_s), "--startup-timeout", str(self.startup_timeout_s)]
         for sid, lk in zip(self.ids, self.links.links):
@@ -269,7 +269,7 @@ class ScenarioRun:
         n = self.scenario.n_vehicles
         if self.external and len(self.external) != n:
             raise ConfigError("--autopilot", "", f"give one address per UAV: {n} UAVs, {len(self.external)} addresses")
-        from onboard.mavlink import parse_address
+        from onboard.autopilot import parse_address
 
         for a in self.external:
             parse_address(a)  # AddressError (exit 2) before anything starts
@@ -295,8 +295,8 @@ class ScenarioRun:
         """Start one built-in vehicle per UAV on free ports; return their adapter addresses."""
         import socket
 
-        from sitl_scenarios.vehicle import spawn
-        from sitl_scenarios.vehicle.testing import connect_address, free_port
+        from sitl_scenarios.builtin_vehicle import spawn
+        from sitl_scenarios.builtin_vehicle.testing import connect_address, free_port
 
         sc, lim = self.scenario, self.scenario.limits
         extra: list[str] = []
@@ -349,7 +349,7 @@ class ScenarioRun:
                 procs.stop()
             except Exception as exc:  # never leave the vehicles running because of a stop error
                 _log.warning("stopping onboard/gcs/links: %s", exc)
-        from sitl_scenarios.vehicle import stop
+        from sitl_scenarios.builtin_vehicle import stop
 
         for c in self.children:
             if c.role == "vehicle":
@@ -393,7 +393,7 @@ class ScenarioRun:
             mission.write_text(yaml.safe_dump(doc, sort_keys=False))
             ids = [v.id for v in self.scenario.vehicles]
             addrs = self.external or self._spawn_vehicles(log_dir, tlog_dir)
-            from sitl_scenarios.vehicle import DEFAULT_ORIGIN
+            from sitl_scenarios.builtin_vehicle import DEFAULT_ORIGIN
 
             origin = DEFAULT_ORIGIN  # the schema has no origin key yet (see docs/runner.md)
             bring = [dict(origin_lat_deg=origin.lat_deg, origin_lon_deg=origin.lon_deg, origin_alt_m=origin.alt_m,

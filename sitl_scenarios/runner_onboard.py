@@ -2,8 +2,8 @@
 
 ``python -m sitl_scenarios.runner_onboard --bringup-json JSON <uavf onboard options>``
 
-:class:`onboard.process.OnboardProcess` opens a MAVLink autopilot with
-:func:`onboard.mavlink.connect` but gives it no scenario origin, records no
+:class:`onboard.program.process.OnboardProcess` opens a MAVLink autopilot with
+:func:`onboard.autopilot.connect` but gives it no scenario origin, records no
 vehicle-link tlog and neither arms nor takes off.  This module wraps it
 without editing it: :class:`RunnerOnboard` overrides ``_open_vehicle`` to
 
@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from onboard.errors import ConfigError, UavfError
-from onboard.process import OnboardConfig, OnboardProcess, load_onboard_config
+from onboard.program.process import OnboardConfig, OnboardProcess, load_onboard_config
 
 __all__ = ["Bringup", "RunnerOnboard", "VehicleProxy", "main"]
 
@@ -115,8 +115,8 @@ class RunnerOnboard(OnboardProcess):
         super().__init__(config)
 
     def _open_vehicle(self, init: Any) -> Any:
-        from onboard.mavlink import GeoOrigin, connect
-        from onboard.mavlink.adapter import LinkSettings
+        from onboard.autopilot import GeoOrigin, connect
+        from onboard.autopilot.adapter import LinkSettings
 
         c, b = self.config, self.bringup
         name = f"uav{c.system_id}"
@@ -154,7 +154,7 @@ class RunnerOnboard(OnboardProcess):
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: ``uavf onboard`` options plus ``--bringup-json``."""
-    from onboard.cmd_onboard import CONFIG_KEYS, register
+    from onboard.program.cmd_onboard import CONFIG_KEYS, register
 
     parser = argparse.ArgumentParser(prog="python -m sitl_scenarios.runner_onboard", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -9,18 +9,18 @@ import time
 import pytest
 
 from onboard.errors import AutopilotError, LinkError
-from onboard.mavlink import connect
-from onboard.mavlink.errors import (
+from onboard.autopilot import connect
+from onboard.autopilot.errors import (
     ArmRejectedError,
     InvalidSetpointError,
     ModeRejectedError,
     NoHeartbeatError,
     WrongVehicleError,
 )
-from onboard.mavlink.frames import FrameMap
-from onboard.mavlink.profiles import MASK_POS_ACC
-from sitl_scenarios.vehicle import DEFAULT_ORIGIN
-from sitl_scenarios.vehicle.testing import free_port, running_vehicle
+from onboard.autopilot.frames import FrameMap
+from onboard.autopilot.profiles import MASK_POS_ACC
+from sitl_scenarios.builtin_vehicle import DEFAULT_ORIGIN
+from sitl_scenarios.builtin_vehicle.testing import free_port, running_vehicle
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
 

@@ -20,10 +20,10 @@ import time
 import numpy as np
 import pytest
 
-from onboard.mavlink import connect
-from onboard.mavlink.adapter import AutopilotLink
-from sitl_scenarios.vehicle import DEFAULT_ORIGIN
-from sitl_scenarios.vehicle.testing import running_vehicle
+from onboard.autopilot import connect
+from onboard.autopilot.adapter import AutopilotLink
+from sitl_scenarios.builtin_vehicle import DEFAULT_ORIGIN
+from sitl_scenarios.builtin_vehicle.testing import running_vehicle
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
 

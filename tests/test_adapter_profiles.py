@@ -8,10 +8,10 @@ import time
 import numpy as np
 import pytest
 
-from onboard.mavlink import connect
-from onboard.mavlink.adapter import AutopilotLink
-from sitl_scenarios.vehicle import DEFAULT_ORIGIN
-from sitl_scenarios.vehicle.testing import running_vehicle
+from onboard.autopilot import connect
+from onboard.autopilot.adapter import AutopilotLink
+from sitl_scenarios.builtin_vehicle import DEFAULT_ORIGIN
+from sitl_scenarios.builtin_vehicle.testing import running_vehicle
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
 
@@ -105,7 +105,7 @@ def test_fixedwing_profile_turns_with_lateral_accel(personality: str) -> None:
 def test_arduplane_takeoff_sets_tkoff_alt_and_climbs_to_it() -> None:
     # Real ArduPlane SITL: mode TAKEOFF climbs to TKOFF_ALT (default 50 m) whatever was asked; the
     # adapter sets the parameter first (PARAM_SET, PARAM_VALUE echo) and refuses what is not taken.
-    from onboard.mavlink.errors import CommandRefusedError
+    from onboard.autopilot.errors import CommandRefusedError
 
     with running_vehicle("ardupilot", "fixedwing", prearm_delay_s=0.5) as (_, address):
         link = connect(address, "ardupilot-plane", origin=DEFAULT_ORIGIN, name="plane1", target_system=1)

@@ -6,11 +6,11 @@ from pathlib import Path
 
 import pytest
 
-from onboard.mavlink import connect
-from onboard.mavlink.adapter import LinkSettings
+from onboard.autopilot import connect
+from onboard.autopilot.adapter import LinkSettings
 from sitl_scenarios.process_run import read_tlog
-from sitl_scenarios.vehicle import DEFAULT_ORIGIN
-from sitl_scenarios.vehicle.testing import running_vehicle
+from sitl_scenarios.builtin_vehicle import DEFAULT_ORIGIN
+from sitl_scenarios.builtin_vehicle.testing import running_vehicle
 
 pytestmark = pytest.mark.integration
 

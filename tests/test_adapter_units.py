@@ -9,10 +9,10 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from onboard.mavlink.fixedwing import G_M_S2, FixedWingSettings, accel_to_attitude, euler_to_quaternion
-from onboard.mavlink.profiles import MASK_POS_ACC, MASK_PVA, PROFILES, get_profile
-from onboard.mavlink.reference import ReferenceIntegrator, ReferenceLimits
-from onboard.mavlink.watchdog import Watchdog
+from onboard.autopilot.fixedwing import G_M_S2, FixedWingSettings, accel_to_attitude, euler_to_quaternion
+from onboard.autopilot.profiles import MASK_POS_ACC, MASK_PVA, PROFILES, get_profile
+from onboard.autopilot.reference import ReferenceIntegrator, ReferenceLimits
+from onboard.autopilot.watchdog import Watchdog
 
 
 def test_constant_accel_integrates_to_closed_form() -> None:

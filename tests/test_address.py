@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from onboard.errors import LinkError
-from onboard.mavlink.address import Address, AddressError, parse_address
+from onboard.autopilot.address import Address, AddressError, parse_address
 
 
 @pytest.mark.parametrize(

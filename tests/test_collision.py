@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 import yaml
 
-from onboard.danger import DangerSettings
-from onboard.geometry import point_in_interior
-from onboard.modes import keepout_rectangle
-from sitl_scenarios.fastsim import simulate
+from onboard.danger.avoidance import DangerSettings
+from onboard.geometry.planar import point_in_interior
+from onboard.danger.modes import keepout_rectangle
+from sitl_scenarios.fasttime.simulator import simulate
 from sitl_scenarios.metrics import compute_metrics
-from sitl_scenarios.scenario import load_scenario, parse_scenario
+from onboard.mission.schema import load_scenario, parse_scenario
 
 
 def test_keepout_rectangle_geometry() -> None:

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from onboard.cuboids import (
+from onboard.geometry.cuboids import (
     AltitudeLimits,
     BoxSet,
     Cuboid,

@@ -2,10 +2,10 @@
 
 import numpy as np
 
-from onboard.danger import PathReference, choose_target, corridor_blocked, corridors_blocked, separating_halfplanes
-from onboard.geometry import segment_intersects_interior
-from onboard.geometry import ConvexPolygon, buffer_polygon
-from onboard.mpc import MpcSettings, MpcTracker, VehicleLimits
+from onboard.danger.avoidance import PathReference, choose_target, corridor_blocked, corridors_blocked, separating_halfplanes
+from onboard.geometry.planar import segment_intersects_interior
+from onboard.geometry.planar import ConvexPolygon, buffer_polygon
+from onboard.control.mpc import MpcSettings, MpcTracker, VehicleLimits
 
 
 def test_path_reference_follows_polyline_at_speed() -> None:
@@ -76,8 +76,8 @@ def test_mpc_keeps_predictions_outside_the_halfplanes() -> None:
 
 
 def test_irrelevant_popup_obstacle_leaves_the_path_unchanged() -> None:
-    from onboard.planners import plan
-    from onboard.visibility import StaticGraph
+    from onboard.planning.planners import plan
+    from onboard.planning.visibility import StaticGraph
 
     obs = [buffer_polygon(ConvexPolygon.from_rectangle([200, -50], [300, 40]), 4.0)]
     g = StaticGraph.build(obs)
@@ -91,9 +91,9 @@ def test_irrelevant_popup_obstacle_leaves_the_path_unchanged() -> None:
 
 
 def test_paper_obstacle_scenario_acceptance() -> None:
-    from sitl_scenarios.fastsim import simulate
+    from sitl_scenarios.fasttime.simulator import simulate
     from sitl_scenarios.metrics import compute_metrics, evaluate_criteria
-    from sitl_scenarios.scenario import load_scenario
+    from onboard.mission.schema import load_scenario
 
     s = load_scenario("sitl_scenarios/paper_obstacles.yaml")
     r = simulate(s)
@@ -107,7 +107,7 @@ def test_paper_obstacle_scenario_acceptance() -> None:
     # the pop-up obstacle was unknown at the start and seen only once a UAV was within sensor range
     d = obstacles["D"]
     assert d["detected_time_s"] is not None and d["detected_time_s"] > f["break_time_s"]
-    from onboard.geometry import distance_point_polygon
+    from onboard.geometry.planar import distance_point_polygon
 
     poly_d = s.obstacle_polygons()[3]
     k = int(round(d["detected_time_s"] / s.controller.dt_s))
@@ -122,10 +122,10 @@ def test_paper_obstacle_scenario_acceptance() -> None:
 
 def test_enclosed_uavs_loiter_and_never_enter_a_buffer(tmp_path) -> None:
     """No path out (a closed ring of walls around the UAVs): loiter, never hold a course into a wall."""
-    from onboard.geometry import point_in_interior
-    from sitl_scenarios.fastsim import simulate
+    from onboard.geometry.planar import point_in_interior
+    from sitl_scenarios.fasttime.simulator import simulate
     from sitl_scenarios.metrics import compute_metrics
-    from sitl_scenarios.scenario import parse_scenario
+    from onboard.mission.schema import parse_scenario
 
     doc = {
         "name": "ring", "duration_s": 150.0,

@@ -17,11 +17,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from onboard.mavlink.fixedwing import FixedWingSettings
-from sitl_scenarios.fastsim import simulate
-from sitl_scenarios.fixedwing_model import FixedWingModel, airframe_limits
+from onboard.autopilot.fixedwing import FixedWingSettings
+from sitl_scenarios.fasttime.simulator import simulate
+from sitl_scenarios.fasttime.fixedwing import FixedWingModel, airframe_limits
 from sitl_scenarios.metrics import compute_metrics, evaluate_criteria
-from sitl_scenarios.scenario import load_scenario
+from onboard.mission.schema import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -83,7 +83,7 @@ def test_closed_loop_obstacle_flight_matches_the_double_integrator() -> None:
 
 
 def test_cli_refuses_a_3d_scenario(tmp_path: Path) -> None:
-    p = subprocess.run([sys.executable, "-m", "groundstation.cli", "sim", str(ROOT / "sitl_scenarios" / "formation3d.yaml"),
+    p = subprocess.run([sys.executable, "-m", "onboard.program.cli", "sim", str(ROOT / "sitl_scenarios" / "formation3d.yaml"),
                         "--out", str(tmp_path / "out"), "--vehicle-model", "fixedwing"], cwd=ROOT, capture_output=True, text=True)
     assert p.returncode == 2
     assert "dimension" in p.stderr and "2-D" in p.stderr and "Traceback" not in p.stderr

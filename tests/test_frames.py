@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from onboard.errors import ConfigError
-from onboard.mavlink import frames as fr
+from onboard.autopilot import frames as fr
 
 ZURICH = fr.GeoOrigin(47.397742, 8.545594, 488.0)
 finite = st.floats(-1e4, 1e4, allow_nan=False)

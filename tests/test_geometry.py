@@ -1,4 +1,4 @@
-"""Tests for onboard.geometry: exact hand-built cases and hypothesis properties."""
+"""Tests for onboard.geometry.planar: exact hand-built cases and hypothesis properties."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from onboard.errors import GeometryError
-from onboard.geometry import (
+from onboard.geometry.planar import (
     INTERIOR_TOL_M,
     MITRE_LIMIT,
     ConvexPolygon,

@@ -6,10 +6,10 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import solve_continuous_are
 
 from onboard.errors import SolverError
-from onboard.formation import Formation, shape_offsets
-from onboard.lqr import LqrWeights, formation_system, safe_mode_gains, solve_care, solve_tracking_lqr
-from onboard.reference import SafeModeReference
-from onboard.vehicle import fleet_model
+from onboard.model.formation import Formation, shape_offsets
+from onboard.control.lqr import LqrWeights, formation_system, safe_mode_gains, solve_care, solve_tracking_lqr
+from onboard.control.reference import SafeModeReference
+from onboard.model.vehicle import fleet_model
 
 
 def test_scalar_integrator_closed_form() -> None:

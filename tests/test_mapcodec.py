@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from onboard.groundlink.mapcodec import (
+from onboard.link.mapcodec import (
     GroundMap,
     MapDelta,
     MapFormatError,

@@ -8,11 +8,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
-from onboard.dialect import uavf_mavlink as mavlink
-from onboard.groundlink.codec import MavCodec
-from onboard.groundlink.keys import SigningKey
-from onboard.groundlink.mapcodec import GroundMap, MapFormatError, encode_map, map_crc32
-from onboard.groundlink.mapsync import (
+from onboard.link.dialect import uavf_mavlink as mavlink
+from onboard.link.codec import MavCodec
+from onboard.link.keys import SigningKey
+from onboard.link.mapcodec import GroundMap, MapFormatError, encode_map, map_crc32
+from onboard.link.mapsync import (
     FRAGMENT_BYTES,
     MapApplied,
     MapReceiver,

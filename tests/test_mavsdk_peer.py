@@ -7,10 +7,10 @@ import time
 import numpy as np
 import pytest
 
-from onboard.mavlink import connect
-from onboard.mavlink.address import parse_address
-from sitl_scenarios.vehicle import DEFAULT_ORIGIN
-from sitl_scenarios.vehicle.testing import running_vehicle
+from onboard.autopilot import connect
+from onboard.autopilot.address import parse_address
+from sitl_scenarios.builtin_vehicle import DEFAULT_ORIGIN
+from sitl_scenarios.builtin_vehicle.testing import running_vehicle
 
 mavsdk = pytest.importorskip("mavsdk")
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]

@@ -5,8 +5,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from onboard.mpc import MpcSettings, MpcTracker, VehicleLimits, prediction_matrices
-from onboard.vehicle import discrete_model
+from onboard.control.mpc import MpcSettings, MpcTracker, VehicleLimits, prediction_matrices
+from onboard.model.vehicle import discrete_model
 
 LIM = VehicleLimits(17.9, 35.7, 4.9)
 TOL = 2e-3  # m/s, m/s^2: applied commands and next speeds

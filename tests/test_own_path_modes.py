@@ -1,7 +1,7 @@
 """The onboard process's own-path mode manager plans exactly what the fleet-wide one plans.
 
-``uavf onboard`` runs :class:`onboard.modes.ModeManager` restricted to its own
-UAV (``ModeManager(..., planned=[own])``, as ``onboard.process`` builds it).  Replayed on the same
+``uavf onboard`` runs :class:`onboard.danger.modes.ModeManager` restricted to its own
+UAV (``ModeManager(..., planned=[own])``, as ``onboard.program.process`` builds it).  Replayed on the same
 fleet states and maps, its path for that UAV must equal the fleet-wide
 manager's, and after a pop-up obstacle enters the map every UAV's new path
 must clear it.  (A lane-0 plan shared between UAVs once made a UAV in single
@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from onboard.geometry import segment_clear
-from onboard.modes import ModeManager, add_obstacle, build_map
-from sitl_scenarios.fastsim import simulate
-from sitl_scenarios.scenario import load_scenario
+from onboard.geometry.planar import segment_clear
+from onboard.danger.modes import ModeManager, add_obstacle, build_map
+from sitl_scenarios.fasttime.simulator import simulate
+from onboard.mission.schema import load_scenario
 
 SCENARIO = Path(__file__).resolve().parents[1] / "sitl_scenarios" / "paper_obstacles.yaml"
 

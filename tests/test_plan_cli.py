@@ -5,8 +5,8 @@ import json
 import pytest
 import yaml
 
-from groundstation.cli import main
-from onboard.geometry import ConvexPolygon, buffer_polygon, segment_clear
+from onboard.program.cli import main
+from onboard.geometry.planar import ConvexPolygon, buffer_polygon, segment_clear
 
 
 def _scenario(tmp_path, obstacles):

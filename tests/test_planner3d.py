@@ -9,9 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from onboard.cuboids import AltitudeLimits, BoxSet, Cuboid, buffer_cuboid, parse_space_matrix
+from onboard.geometry.cuboids import AltitudeLimits, BoxSet, Cuboid, buffer_cuboid, parse_space_matrix
 from onboard.errors import ConfigError, GeometryError
-from onboard.planner3d import (
+from onboard.planning.planner3d import (
     PlaneOfMotionPlanner,
     Plan3dStatus,
     Planner3dSettings,
@@ -22,8 +22,8 @@ from onboard.planner3d import (
     section_polygons,
     vertical_plane,
 )
-from onboard.planner3d_exact import ReferenceSettings, edge_samples, reference_path
-from onboard.scenes3d import random_scene3d
+from onboard.planning.planner3d_exact import ReferenceSettings, edge_samples, reference_path
+from sitl_scenarios.scenes3d import random_scene3d
 
 BUFFER_M = 4.0
 

@@ -1,4 +1,4 @@
-"""Tests for onboard.planners: closed-form paths, oracles (Dijkstra, eq. 19 residual), properties."""
+"""Tests for onboard.planning.planners: closed-form paths, oracles (Dijkstra, eq. 19 residual), properties."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from onboard.errors import ConfigError, GeometryError, PlanningError
-from onboard.geometry import ConvexPolygon, buffer_polygon, convex_hull, point_in_interior, segment_clear
-from onboard.planners import (
+from onboard.geometry.planar import ConvexPolygon, buffer_polygon, convex_hull, point_in_interior, segment_clear
+from onboard.planning.planners import (
     PLANNERS,
     DijkstraSettings,
     GnnExactSettings,
@@ -21,9 +21,9 @@ from onboard.planners import (
     default_settings,
     plan,
 )
-from onboard.planners.gnn import exact_potentials_m, paper_activities
-from onboard.planners.scenes import random_scene
-from onboard.visibility import QueryGraph, StaticGraph
+from onboard.planning.gnn import exact_potentials_m, paper_activities
+from sitl_scenarios.scenes import random_scene
+from onboard.planning.visibility import QueryGraph, StaticGraph
 
 ALL_VARIANTS: list[tuple[str, object]] = [
     ("gnn", None),

@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 
 from sitl_scenarios.process_run import ProcessRun, fleet_track
-from sitl_scenarios.scenario import load_scenario
-from sitl_scenarios.vehicle.testing import running_vehicle
+from onboard.mission.schema import load_scenario
+from sitl_scenarios.builtin_vehicle.testing import running_vehicle
 
 pytestmark = pytest.mark.integration
 

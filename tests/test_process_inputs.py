@@ -17,14 +17,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from groundstation.cli import main
-from onboard.dialect import uavf_mavlink as mavlink
-from onboard.groundlink.codec import MavCodec
-from onboard.groundlink.keys import load_key, write_new_key
-from onboard.groundlink.mapcodec import GroundMap, MapFormatError, encode_map
-from onboard.groundlink.mapsync import MapSender
-from onboard.groundlink.transport import open_serial
-from onboard.linkcontent import (
+from onboard.program.cli import main
+from onboard.link.dialect import uavf_mavlink as mavlink
+from onboard.link.codec import MavCodec
+from onboard.link.keys import load_key, write_new_key
+from onboard.link.mapcodec import GroundMap, MapFormatError, encode_map
+from onboard.link.mapsync import MapSender
+from onboard.link.transport import open_serial
+from onboard.link.content import (
     GainsAssembler,
     closed_loop_transition,
     expm,
@@ -32,9 +32,9 @@ from onboard.linkcontent import (
     ground_map_from_obstacle_map,
     obstacle_map_from_ground_map,
 )
-from onboard.lqr import safe_mode_gains
-from onboard.modes import build_map
-from sitl_scenarios.scenario import load_scenario
+from onboard.control.lqr import safe_mode_gains
+from onboard.danger.modes import build_map
+from onboard.mission.schema import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 OBSTACLES = ROOT / "sitl_scenarios" / "paper_obstacles.yaml"
@@ -119,7 +119,7 @@ def _read_all(proc: object, master: int) -> None:
 
 
 def test_corrupted_frames_counted_map_kept(tmp_path: Path, key: Path, pty_pair: tuple[int, str]) -> None:
-    from onboard.process import OnboardProcess, load_onboard_config
+    from onboard.program.process import OnboardProcess, load_onboard_config
 
     master, path = pty_pair
     cfg = load_onboard_config(None, {"serial_device": path, "system_id": 1, "mission_file": str(OBSTACLES),

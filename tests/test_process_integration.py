@@ -26,10 +26,10 @@ import numpy as np
 import pytest
 import yaml
 
-from onboard.geometry import distance_point_polygon
-from onboard.groundlink.mapsync import APPLIED
+from onboard.geometry.planar import distance_point_polygon
+from onboard.link.mapsync import APPLIED
 from sitl_scenarios.process_run import ProcessRun, fleet_track, read_tlog, window_peak_b_s
-from sitl_scenarios.scenario import load_scenario
+from onboard.mission.schema import load_scenario
 
 pytestmark = pytest.mark.integration
 

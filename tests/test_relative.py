@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from onboard.relative import c_agg, d_agg, d_agg_inverse, relative_states
+from onboard.model.relative import c_agg, d_agg, d_agg_inverse, relative_states
 
 I2 = np.eye(2)
 Z2 = np.zeros((2, 2))

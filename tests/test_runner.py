@@ -24,7 +24,7 @@ from sitl_scenarios.process_run import read_tlog
 pytestmark = pytest.mark.integration
 
 ROOT = Path(__file__).resolve().parents[1]
-UAVF = [sys.executable, "-m", "groundstation.cli"]
+UAVF = [sys.executable, "-m", "onboard.program.cli"]
 
 
 def _descendants(pid: int) -> set[int]:

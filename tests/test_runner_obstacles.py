@@ -34,7 +34,7 @@ import pytest
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
 
 ROOT = Path(__file__).resolve().parents[1]
-UAVF = [sys.executable, "-m", "groundstation.cli"]
+UAVF = [sys.executable, "-m", "onboard.program.cli"]
 
 SCENARIO = ROOT / "sitl_scenarios" / "paper_obstacles_short.yaml"
 

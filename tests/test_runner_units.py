@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from sitl_scenarios.runner import popups_seen
-from sitl_scenarios.scenario import load_scenario
+from onboard.mission.schema import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -9,9 +9,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from groundstation.cli import main
+from onboard.program.cli import main
 from onboard.errors import ConfigError
-from sitl_scenarios.scenario import parse_scenario
+from onboard.mission.schema import parse_scenario
 
 
 def _write(tmp_path: Path, doc, name: str = "s.yaml") -> Path:
@@ -130,7 +130,7 @@ def test_sim_writes_report_and_replaces_previous(tmp_path, square_doc) -> None:
 
 def test_real_process_exit_status_and_no_traceback(tmp_path, square_doc) -> None:
     p = _write(tmp_path, _mutate(square_doc, "limits.speed_min_m_s", 99.0))
-    r = subprocess.run([sys.executable, "-m", "groundstation.cli", "sim", str(p), "--out", str(tmp_path / "o")],
+    r = subprocess.run([sys.executable, "-m", "onboard.program.cli", "sim", str(p), "--out", str(tmp_path / "o")],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2
     assert "limits.speed_min_m_s" in r.stderr and "Traceback" not in r.stderr

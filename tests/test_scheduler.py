@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from onboard.dialect import uavf_mavlink as mavlink
-from onboard.groundlink.codec import MavCodec
-from onboard.groundlink.keys import SigningKey
-from onboard.groundlink.mapcodec import GroundMap
-from onboard.groundlink.mapsync import MapSender
-from onboard.groundlink.scheduler import LinkScheduler, MessageClass, SchedulerSettings
+from onboard.link.dialect import uavf_mavlink as mavlink
+from onboard.link.codec import MavCodec
+from onboard.link.keys import SigningKey
+from onboard.link.mapcodec import GroundMap
+from onboard.link.mapsync import MapSender
+from onboard.link.scheduler import LinkScheduler, MessageClass, SchedulerSettings
 
 KEY = SigningKey(bytes(range(32)))
 RATE = 11_520.0

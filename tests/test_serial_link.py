@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from onboard.errors import ConfigError, LinkError
-from onboard.groundlink.transport import open_serial
+from onboard.link.transport import open_serial
 from sitl_scenarios.serial_link import (
     LINE_RATE_B_S,
     LinkSettings,

@@ -8,11 +8,11 @@ from pathlib import Path
 
 import pytest
 
-from onboard.dialect import uavf_mavlink as mavlink
+from onboard.link.dialect import uavf_mavlink as mavlink
 from onboard.errors import ConfigError
-from onboard.groundlink.codec import MavCodec
-from onboard.groundlink.keys import KEY_LEN, KeyFileError, SigningKey, load_key, write_new_key
-from onboard.groundlink.tlog import TlogWriter
+from onboard.link.codec import MavCodec
+from onboard.link.keys import KEY_LEN, KeyFileError, SigningKey, load_key, write_new_key
+from onboard.link.tlog import TlogWriter
 
 
 class Clock:

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from onboard.vehicle import DoubleIntegrator, continuous_model, discrete_model, fleet_model
+from onboard.model.vehicle import DoubleIntegrator, continuous_model, discrete_model, fleet_model
 
 
 @pytest.mark.parametrize("dim", [2, 3])

@@ -12,9 +12,9 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
-from onboard.mavlink.frames import enu_to_geodetic  # noqa: E402
-from sitl_scenarios.vehicle import DEFAULT_ORIGIN  # noqa: E402
-from sitl_scenarios.vehicle.testing import running_vehicle  # noqa: E402
+from onboard.autopilot.frames import enu_to_geodetic  # noqa: E402
+from sitl_scenarios.builtin_vehicle import DEFAULT_ORIGIN  # noqa: E402
+from sitl_scenarios.builtin_vehicle.testing import running_vehicle  # noqa: E402
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
 mav = mavutil.mavlink

@@ -1,4 +1,4 @@
-"""Tests for onboard.visibility: hand-built degenerate geometry, brute-force oracle, incremental update."""
+"""Tests for onboard.planning.visibility: hand-built degenerate geometry, brute-force oracle, incremental update."""
 
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from onboard.errors import GeometryError
-from onboard.geometry import ConvexPolygon, buffer_polygon, convex_hull, segment_clear
-from onboard.planners.scenes import random_scene
-from onboard.visibility import StaticGraph
+from onboard.geometry.planar import ConvexPolygon, buffer_polygon, convex_hull, segment_clear
+from sitl_scenarios.scenes import random_scene
+from onboard.planning.visibility import StaticGraph
 
 
 def rect(x0: float, y0: float, x1: float, y1: float) -> ConvexPolygon:

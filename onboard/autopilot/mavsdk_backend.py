@@ -1,0 +1,222 @@
+"""MAVSDK backend: the same API as :class:`~onboard.autopilot.adapter.AutopilotLink`,
+driven through the ``mavsdk`` package (native C++ MAVSDK, v4 binding).
+
+Setpoints go through the Offboard plugin's ``set_position_velocity_acceleration_ned``
+(MAVSDK re-sends them at 20 Hz itself); arming and takeoff through the Action
+plugin; state through Telemetry (``position_velocity_ned`` about the vehicle's
+EKF origin from ``get_gps_global_origin``, mapped into the scenario frame).
+Selected with profile ``mavsdk-px4`` (or ``mavsdk-ardupilot``: MAVSDK maps
+Offboard to GUIDED).  Multicopters only.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+
+import numpy as np
+import numpy.typing as npt
+
+from onboard.autopilot.address import Address
+from onboard.autopilot.errors import (
+    ArmRejectedError,
+    CommandRefusedError,
+    InvalidSetpointError,
+    ModeRejectedError,
+    NoHeartbeatError,
+    TimeoutWaitingError,
+    WrongVehicleError,
+)
+from onboard.autopilot.frames import FrameMap, GeoOrigin
+from onboard.autopilot.profiles import MASK_PVA, Profile
+from onboard.autopilot.reference import ReferenceIntegrator
+from onboard.autopilot.watchdog import Watchdog
+
+__all__ = ["MavsdkLink"]
+
+log = logging.getLogger(__name__)
+
+
+class MavsdkLink:
+    """One autopilot through MAVSDK; create with :func:`onboard.autopilot.connect` (profile ``mavsdk-px4``)."""
+
+    def __init__(
+        self,
+        address: Address,
+        profile: Profile,
+        *,
+        sysid: int,
+        compid: int,
+        target_system: int | None,
+        origin: GeoOrigin,
+        name: str,
+        settings: object,
+        connect_timeout_s: float,
+    ) -> None:
+        from mavsdk import ComponentType, Configuration, Mavsdk
+
+        self.address = address
+        self.profile = profile
+        self.name = name
+        self.origin = origin
+        self.settings = settings
+        self.target_system = target_system
+        cfg = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
+        cfg.system_id = sysid
+        cfg.component_id = compid
+        self._mavsdk = Mavsdk(cfg)
+        result = self._mavsdk.add_any_connection(address.mavsdk_url())
+        if int(result) != 0:
+            self._mavsdk.destroy()
+            raise NoHeartbeatError(f"UAV {name}: MAVSDK cannot open {address.mavsdk_url()} ({result!r})")
+        self._system: object | None = None
+        self._map: FrameMap | None = None
+        self._integrator = ReferenceIntegrator(settings.limits)  # type: ignore[attr-defined]
+        self.watchdog = Watchdog(settings.stall_timeout_s)  # type: ignore[attr-defined]
+        self._t0 = time.monotonic()
+        self._streaming = False
+
+    def _plugins(self) -> tuple[object, object, object]:
+        if self._system is None:
+            raise NoHeartbeatError(f"UAV {self.name}: not connected; call wait_ready() first")
+        return self._telemetry, self._action, self._offboard
+
+    def wait_ready(self, timeout_s: float = 60.0) -> None:
+        """Wait for the autopilot, its EKF origin and a position."""
+        from mavsdk.plugins.action import Action
+        from mavsdk.plugins.offboard import Offboard
+        from mavsdk.plugins.telemetry import Telemetry
+
+        deadline = time.monotonic() + timeout_s
+        system = self._mavsdk.first_autopilot(timeout_s)
+        if system is None:
+            raise NoHeartbeatError(f"UAV {self.name}: MAVSDK found no autopilot on {self.address.mavsdk_url()} within {timeout_s:.0f} s")
+        if self.target_system is not None and system.get_system_id() != self.target_system:
+            raise WrongVehicleError(f"UAV {self.name}: autopilot is system {system.get_system_id()}, expected {self.target_system}")
+        self._system = system
+        self._telemetry = Telemetry(system)
+        self._action = Action(system)
+        self._offboard = Offboard(system)
+        while time.monotonic() < deadline:
+            try:
+                o = self._telemetry.get_gps_global_origin()
+                self._map = FrameMap(self.origin, GeoOrigin(o.latitude_deg, o.longitude_deg, float(o.altitude_m)))
+                # "ready" also means a position: MAVSDK reports NaN until the first one arrives
+                pv = self._telemetry.position_velocity_ned()
+                if np.isfinite(pv.position.north_m) and np.isfinite(pv.position.east_m):
+                    return
+                time.sleep(0.2)
+            except Exception as exc:  # MAVSDK raises TelemetryError until the EKF has an origin
+                log.debug("UAV %s: no origin yet: %s", self.name, exc)
+                time.sleep(0.5)
+        raise TimeoutWaitingError(f"UAV {self.name}: no GPS global origin from MAVSDK within {timeout_s:.0f} s")
+
+    def state(self) -> object:
+        """Latest state in the scenario frame (:class:`~onboard.autopilot.adapter.VehicleState`)."""
+        from onboard.autopilot.adapter import VehicleState
+
+        tel, _, _ = self._plugins()
+        assert self._map is not None
+        pv = tel.position_velocity_ned()  # type: ignore[attr-defined]
+        p = [pv.position.north_m, pv.position.east_m, pv.position.down_m]
+        v = [pv.velocity.north_m_s, pv.velocity.east_m_s, pv.velocity.down_m_s]
+        yaw_deg = tel.heading().heading_deg  # type: ignore[attr-defined]
+        now = time.monotonic()
+        return VehicleState(
+            self._map.position_to_scenario(p), self._map.vector_to_scenario(v),
+            self._map.yaw_to_scenario(math.radians(yaw_deg)), bool(tel.armed()),  # type: ignore[attr-defined]
+            str(tel.flight_mode().name).lower(), now, now,  # type: ignore[attr-defined]
+        )
+
+    def arm(self, timeout_s: float = 60.0) -> None:
+        """Arm via Action, retrying while refused."""
+        _, action, _ = self._plugins()
+        deadline = time.monotonic() + timeout_s
+        last = ""
+        while time.monotonic() < deadline:
+            try:
+                action.arm()  # type: ignore[attr-defined]
+                return
+            except Exception as exc:  # ActionError
+                last = str(exc)
+                time.sleep(1.0)
+        raise ArmRejectedError(f"UAV {self.name}: MAVSDK arm refused for {timeout_s:.0f} s: {last}", 400, None, last)
+
+    def takeoff(self, alt_m: float, timeout_s: float = 60.0) -> None:
+        """Take off via Action to ``alt_m`` above home, m, and wait for it."""
+        _, action, _ = self._plugins()
+        try:
+            action.set_takeoff_altitude(float(alt_m))  # type: ignore[attr-defined]
+            action.takeoff()  # type: ignore[attr-defined]
+        except Exception as exc:
+            raise CommandRefusedError(f"UAV {self.name}: MAVSDK takeoff refused: {exc}", 22, None) from exc
+        assert self._map is not None
+        home_z = float(self._map.vehicle_origin_enu_m[2])
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if float(self.state().position_enu_m[2]) - home_z >= alt_m - 0.5:  # type: ignore[attr-defined]
+                return
+            time.sleep(0.1)
+        raise TimeoutWaitingError(f"UAV {self.name}: did not reach {alt_m} m within {timeout_s:.0f} s")
+
+    def _set_pva(self, p_enu: np.ndarray, v_enu: np.ndarray, a_enu: np.ndarray, yaw_enu_rad: float) -> None:
+        from mavsdk.plugins.offboard import AccelerationNed, PositionNedYaw, VelocityNedYaw
+
+        assert self._map is not None
+        p = self._map.position_to_vehicle(p_enu)
+        v = self._map.vector_to_vehicle(v_enu)
+        a = self._map.vector_to_vehicle(a_enu)
+        if not np.all(np.isfinite(np.concatenate([p, v, a]))):
+            raise InvalidSetpointError(f"UAV {self.name}: non-finite setpoint; not sent")
+        yaw_deg = math.degrees(self._map.yaw_to_vehicle(yaw_enu_rad))
+        self._offboard.set_position_velocity_acceleration_ned(  # type: ignore[attr-defined]
+            PositionNedYaw(float(p[0]), float(p[1]), float(p[2]), yaw_deg),
+            VelocityNedYaw(float(v[0]), float(v[1]), float(v[2]), yaw_deg),
+            AccelerationNed(float(a[0]), float(a[1]), float(a[2])),
+        )
+
+    def start_offboard(self, hold_altitude_m: float | None = None, timeout_s: float = 5.0) -> None:
+        """Send a setpoint at the measured state (its horizontal velocity continued), then Offboard.start()."""
+        self._plugins()
+        st = self.state()
+        self._yaw = st.yaw_rad  # type: ignore[attr-defined]
+        self._integrator.hold_altitude_m = hold_altitude_m if hold_altitude_m is not None else float(st.position_enu_m[2])  # type: ignore[attr-defined]
+        self._integrator.invalidate()  # type: ignore[attr-defined]  # first command: from the measured state, caller's clock
+        v = st.velocity_enu_m_s.copy()  # type: ignore[attr-defined]
+        v[2] = 0.0  # continue the measured horizontal velocity instead of braking at the switch
+        self._set_pva(st.position_enu_m, v, np.zeros(3), self._yaw)  # type: ignore[attr-defined]
+        try:
+            self._offboard.start()  # type: ignore[attr-defined]
+        except Exception as exc:
+            raise ModeRejectedError(f"UAV {self.name}: MAVSDK Offboard start refused: {exc}", 176, None) from exc
+        self._streaming = True
+
+    start_guided = start_offboard
+
+    def send_acceleration(self, accel_enu_m_s2: npt.ArrayLike, t_s: float) -> object:
+        """Integrate and send one acceleration command (see :meth:`AutopilotLink.send_acceleration`)."""
+        from onboard.autopilot.adapter import Setpoint
+
+        a = np.asarray(accel_enu_m_s2, dtype=float)
+        if a.ndim != 1 or a.shape[0] not in (2, 3) or not np.all(np.isfinite(a)) or not math.isfinite(t_s):
+            raise InvalidSetpointError(f"UAV {self.name}: bad acceleration command {a.tolist()}; not sent")
+        if not self._streaming:
+            raise InvalidSetpointError(f"UAV {self.name}: not in Offboard; call start_offboard() first")
+        st = self.state()
+        ref = self._integrator.step(a, t_s, st.position_enu_m, st.velocity_enu_m_s)  # type: ignore[attr-defined]
+        self._set_pva(ref.position_enu_m, ref.velocity_enu_m_s, ref.accel_enu_m_s2, self._yaw)
+        return Setpoint(ref, MASK_PVA, time.monotonic())
+
+    def hold(self, timeout_s: float = 5.0) -> None:
+        """Stop Offboard (MAVSDK switches to Hold)."""
+        self._streaming = False
+        try:
+            self._offboard.stop()  # type: ignore[attr-defined]
+        except Exception as exc:
+            raise ModeRejectedError(f"UAV {self.name}: MAVSDK Offboard stop refused: {exc}", 176, None) from exc
+
+    def close(self) -> None:
+        """Release MAVSDK."""
+        self._streaming = False
+        self._mavsdk.destroy()

@@ -1,0 +1,1 @@
+"""Safe-mode control: the LQR reference generator, the MPC tracker, its constraints, the flight controller."""

@@ -1,0 +1,194 @@
+"""Byte scheduler of one ground link: priorities, a byte budget, latest-wins telemetry (sans-IO).
+
+The link carries ``rate_b_s`` bytes per second (11,520 B/s at 115,200 baud 8N1).
+:meth:`LinkScheduler.poll` returns the frames to write now; their total never
+runs ahead of a token bucket of depth ``burst_s`` seconds, so the serial port's
+buffer never holds more than about one bucket plus one frame: nothing queues
+beyond what the link can carry, and a newer telemetry value is never stuck
+behind a stale one.
+
+Service order, each time there are tokens:
+
+1. **commands** -- a bounded FIFO (:meth:`submit`); when full, the newest is
+   refused and counted (the caller reports the failure to the operator);
+2. **telemetry reserve** -- up to ``telemetry_reserve`` of the rate for
+   telemetry, so a long map transfer cannot starve neighbour states that the
+   safe mode needs (paper Sec. III);
+3. **map / gains updates** -- pulled from sources (e.g.
+   :meth:`onboard.link.mapsync.MapSender.next_message`), so they are
+   generated only when bytes are free;
+4. **telemetry** -- latest-wins slots keyed by (source, message type)
+   (:meth:`offer`): a new value replaces the unsent old one in place (counted
+   as ``superseded``); slots are served oldest-first.
+
+Frames are encoded (and signed) only when chosen, by the ``encode`` callable
+(:meth:`onboard.link.codec.MavCodec.encode`).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import OrderedDict, deque
+from collections.abc import Callable, Hashable
+from dataclasses import dataclass, field
+from enum import IntEnum
+from typing import Any
+
+__all__ = ["MessageClass", "SchedulerSettings", "SchedulerCounters", "LinkScheduler"]
+
+_log = logging.getLogger(__name__)
+
+
+class MessageClass(IntEnum):
+    """Priority classes, highest first."""
+
+    COMMAND = 0
+    MAP = 1
+    TELEMETRY = 2
+
+
+@dataclass(frozen=True)
+class SchedulerSettings:
+    """Budget of one link.
+
+    Attributes
+    ----------
+    rate_b_s:
+        Link capacity, bytes per second.
+    burst_s:
+        Token-bucket depth, seconds of link time.
+    telemetry_reserve:
+        Fraction of the rate reserved for telemetry while map updates are pending, 0..1.
+    max_commands:
+        Commands queued at most.
+    """
+
+    rate_b_s: float = 11_520.0
+    burst_s: float = 0.05
+    telemetry_reserve: float = 0.25
+    max_commands: int = 32
+
+
+@dataclass
+class SchedulerCounters:
+    """What the scheduler sent and refused."""
+
+    bytes_by_class: dict[str, int] = field(default_factory=lambda: {c.name: 0 for c in MessageClass})
+    frames_by_class: dict[str, int] = field(default_factory=lambda: {c.name: 0 for c in MessageClass})
+    bytes_by_type: dict[str, int] = field(default_factory=dict)
+    superseded: int = 0
+    commands_refused: int = 0
+
+    @property
+    def bytes_total(self) -> int:
+        """Bytes sent in all classes."""
+        return sum(self.bytes_by_class.values())
+
+
+class LinkScheduler:
+    """Shares one link's bytes between commands, map updates and telemetry.
+
+    Parameters
+    ----------
+    encode:
+        Turns a message into frame bytes (signing it).
+    settings:
+        Budget.
+    """
+
+    def __init__(self, encode: Callable[[Any], bytes], settings: SchedulerSettings | None = None) -> None:
+        self.settings = settings or SchedulerSettings()
+        self._encode = encode
+        self._commands: deque[Any] = deque()
+        self._sources: list[Callable[[float], Any | None]] = []
+        self._telemetry: OrderedDict[Hashable, Any] = OrderedDict()
+        self._tokens = 0.0
+        self._reserve = 0.0
+        self._last_s: float | None = None
+        self.counters = SchedulerCounters()
+
+    # ------------------------------------------------------------- inputs
+    def submit(self, msg: Any) -> bool:
+        """Queue a command (highest priority); False (and counted) if the queue is full."""
+        if len(self._commands) >= self.settings.max_commands:
+            self.counters.commands_refused += 1
+            _log.warning("command queue full (%d); %s refused", self.settings.max_commands, msg.get_type())
+            return False
+        self._commands.append(msg)
+        return True
+
+    def add_source(self, pull: Callable[[float], Any | None]) -> None:
+        """Register a map/gains source: ``pull(now_s)`` returns its next message or None."""
+        self._sources.append(pull)
+
+    def offer(self, msg: Any, source: int | None = None) -> None:
+        """Offer telemetry, latest-wins per (source, message type).
+
+        Parameters
+        ----------
+        msg:
+            The message.
+        source:
+            Whose data it is (e.g. the relayed UAV's sysid); default the message's type alone.
+        """
+        key = (source, msg.get_msgId())
+        if key in self._telemetry:
+            self.counters.superseded += 1
+        self._telemetry[key] = msg  # replaces in place: keeps its turn
+
+    @property
+    def pending_telemetry(self) -> int:
+        """Telemetry slots waiting."""
+        return len(self._telemetry)
+
+    # ------------------------------------------------------------- output
+    def poll(self, now_s: float) -> list[bytes]:
+        """Frames to write now, in order, within the byte budget."""
+        s = self.settings
+        cap = s.rate_b_s * s.burst_s
+        if self._last_s is None:
+            self._last_s = now_s
+            self._tokens = cap
+        dt = max(0.0, now_s - self._last_s)
+        self._last_s = now_s
+        self._tokens = min(cap, self._tokens + dt * s.rate_b_s)
+        self._reserve = min(cap * s.telemetry_reserve, self._reserve + dt * s.rate_b_s * s.telemetry_reserve)
+        out: list[bytes] = []
+        while self._tokens > 0:
+            frame = self._next(now_s)
+            if frame is None:
+                break
+            out.append(frame)
+        return out
+
+    def _emit(self, msg: Any, cls: MessageClass) -> bytes:
+        frame = self._encode(msg)
+        n = len(frame)
+        self._tokens -= n  # may go negative by < one frame: repaid before the next frame
+        c = self.counters
+        c.bytes_by_class[cls.name] += n
+        c.frames_by_class[cls.name] += 1
+        t = msg.get_type()
+        c.bytes_by_type[t] = c.bytes_by_type.get(t, 0) + n
+        return frame
+
+    def _pop_telemetry(self) -> Any:
+        _, msg = self._telemetry.popitem(last=False)
+        return msg
+
+    def _next(self, now_s: float) -> bytes | None:
+        if self._commands:
+            return self._emit(self._commands.popleft(), MessageClass.COMMAND)
+        if self._telemetry and self._reserve > 0:
+            frame = self._emit(self._pop_telemetry(), MessageClass.TELEMETRY)
+            self._reserve -= len(frame)
+            return frame
+        for k, pull in enumerate(self._sources):
+            msg = pull(now_s)
+            if msg is not None:
+                # round-robin between sources (map, gains): the one served goes last
+                self._sources.append(self._sources.pop(k))
+                return self._emit(msg, MessageClass.MAP)
+        if self._telemetry:
+            return self._emit(self._pop_telemetry(), MessageClass.TELEMETRY)
+        return None

@@ -1,0 +1,325 @@
+"""Scenario files: YAML with SI unit suffixes in key names, loaded into validated dataclasses.
+
+See ``docs/scenarios.md`` for every key.  :func:`load_scenario` refuses a bad
+file before anything runs, with a :class:`onboard.errors.ConfigError` naming
+the file, the key and what was expected.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import yaml
+
+from onboard.geometry.cuboids import AltitudeLimits, Cuboid, parse_space_matrix
+from onboard.danger.avoidance import DangerSettings
+from onboard.errors import ConfigError, GeometryError
+from onboard.geometry.planar import ConvexPolygon, convex_hull
+from onboard.model.formation import Formation, shape_offsets
+from onboard.control.lqr import LqrWeights
+from onboard.control.mpc import MpcSettings, VehicleLimits
+from onboard.settings import SettingError, require_nonnegative, require_positive
+from onboard.mission.loader import build
+
+__all__ = [
+    "VehicleConfig",
+    "FormationConfig",
+    "ControllerConfig",
+    "ObstacleConfig",
+    "DangerConfig",
+    "CriteriaConfig",
+    "Scenario",
+    "load_scenario",
+    "parse_scenario",
+]
+
+ShapeName = Literal["square", "line_abreast", "in_trail", "wedge", "custom", "none"]
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """One UAV: ``id`` (MAVLink system id, 1..250), initial ENU state, optional priority index."""
+
+    id: int
+    position_m: list[float]
+    velocity_m_s: list[float]
+    priority: int | None = None
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.id <= 250:
+            raise SettingError("id", f"expected an integer in [1, 250], got {self.id}")
+
+
+@dataclass(frozen=True)
+class FormationConfig:
+    """Commanded formation: shape, spacing (square side), compass course and speed."""
+
+    shape: ShapeName = "square"
+    spacing_m: float = 20.0
+    course_deg: float = 90.0
+    speed_m_s: float = 25.0
+    wedge_half_angle_deg: float = 45.0
+    offsets_m: list[list[float]] | None = None
+
+    def __post_init__(self) -> None:
+        require_positive(self, "spacing_m", "speed_m_s", "wedge_half_angle_deg")
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Control period, safe-mode LQR weights (eq. 12) and MPC settings (eq. 18)."""
+
+    dt_s: float = 0.1
+    safe_mode: LqrWeights = field(default_factory=LqrWeights)
+    mpc: MpcSettings = field(default_factory=MpcSettings)
+
+    def __post_init__(self) -> None:
+        require_positive(self, "dt_s")
+
+
+@dataclass(frozen=True)
+class ObstacleConfig:
+    """An obstacle: ``rectangle_m: [x_min, y_min, x_max, y_max]`` or ``polygon_m: [[x, y], ...]``.
+
+    ``popup: true`` makes it unknown until a UAV's sensor range reaches it;
+    ``hull: true`` takes the convex hull of a non-convex polygon instead of refusing it.
+    """
+
+    id: str
+    rectangle_m: list[float] | None = None
+    polygon_m: list[list[float]] | None = None
+    popup: bool = False
+    hull: bool = False
+
+    def __post_init__(self) -> None:
+        if (self.rectangle_m is None) == (self.polygon_m is None):
+            raise SettingError("rectangle_m", "give exactly one of rectangle_m or polygon_m")
+        if self.rectangle_m is not None:
+            r = self.rectangle_m
+            if len(r) != 4:
+                raise SettingError("rectangle_m", f"expected [x_min, y_min, x_max, y_max], got {len(r)} numbers")
+            if not (r[0] < r[2] and r[1] < r[3]):
+                raise SettingError("rectangle_m", f"need x_min < x_max and y_min < y_max, got {r}")
+        if self.polygon_m is not None:
+            if len(self.polygon_m) < 3 or any(len(v) != 2 for v in self.polygon_m):
+                raise SettingError("polygon_m", "expected at least 3 vertices [x, y]")
+
+
+@dataclass(frozen=True)
+class DangerConfig(DangerSettings):
+    """Danger-mode settings (Section III-B): buffer width, planner, sensing, plus the
+    mode-switching settings of :class:`onboard.danger.avoidance.DangerSettings`."""
+
+    buffer_m: float = 4.0
+    planner: str = "gnn"
+    sensor_range_m: float = 200.0
+    planner3d_variant: str = "improved"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        require_nonnegative(self, "buffer_m")
+        require_positive(self, "sensor_range_m")
+        from onboard.planning.planners import PLANNERS
+
+        if self.planner not in PLANNERS:
+            raise SettingError("planner", f"expected one of {', '.join(PLANNERS)}; got {self.planner!r}")
+        if self.planner3d_variant not in ("paper", "improved"):
+            raise SettingError("planner3d_variant", f"expected paper or improved, got {self.planner3d_variant!r}")
+
+
+@dataclass(frozen=True)
+class CriteriaConfig:
+    """Pass criteria of a scenario (checked by ``uavf sim`` and ``uavf run``); null = not checked."""
+
+    form_by_s: float | None = None
+    regroup_by_s: float | None = None
+    rms_formation_error_max_m: float | None = None
+    separation_min_m: float | None = None
+    obstacle_clearance_min_m: float | None = None
+    limit_tolerance: float = 0.01
+    formed_glitch_s: float = 0.3
+
+    def __post_init__(self) -> None:
+        require_nonnegative(self, "limit_tolerance", "formed_glitch_s")
+        for name in ("form_by_s", "regroup_by_s", "rms_formation_error_max_m", "separation_min_m", "obstacle_clearance_min_m"):
+            if getattr(self, name) is not None:
+                require_nonnegative(self, name)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A whole scenario file."""
+
+    name: str
+    duration_s: float
+    vehicles: list[VehicleConfig]
+    formation: FormationConfig = field(default_factory=FormationConfig)
+    description: str = ""
+    dimension: int = 2
+    limits: VehicleLimits = field(default_factory=VehicleLimits)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    obstacles: list[ObstacleConfig] = field(default_factory=list)
+    space_matrix_m: list[Any] = field(default_factory=list)
+    danger: DangerConfig = field(default_factory=DangerConfig)
+    criteria: CriteriaConfig = field(default_factory=CriteriaConfig)
+    source: str = field(default="<memory>", compare=False)
+
+    def __post_init__(self) -> None:
+        require_positive(self, "duration_s")
+        if self.dimension not in (2, 3):
+            raise SettingError("dimension", f"expected 2 or 3, got {self.dimension}")
+
+    @property
+    def in_formation(self) -> bool:
+        """False for ``formation.shape: none`` (every UAV flies its own course)."""
+        return self.formation.shape != "none"
+
+    @property
+    def n_vehicles(self) -> int:
+        return len(self.vehicles)
+
+    @property
+    def steps(self) -> int:
+        """Number of control periods in the flight."""
+        return int(round(self.duration_s / self.controller.dt_s))
+
+    def formation_model(self) -> Formation:
+        """The :class:`onboard.model.formation.Formation` this scenario commands."""
+        f = self.formation
+        off = shape_offsets(
+            f.shape, self.n_vehicles, f.spacing_m,
+            wedge_half_angle_deg=f.wedge_half_angle_deg, offsets_m=f.offsets_m,
+        )
+        return Formation(offsets_m=off, course_rad=math.radians(f.course_deg), speed_m_s=f.speed_m_s, dim=self.dimension)
+
+    def obstacle_polygons(self) -> list[ConvexPolygon]:
+        """Every obstacle as a convex polygon (unbuffered), in file order."""
+        return [_obstacle_polygon(o, self.source, i) for i, o in enumerate(self.obstacles)]
+
+    def cuboids(self) -> list[Cuboid]:
+        """3-D obstacles: the space configuration matrix, one row per cuboid
+        ``[x_min, x_max, y_min, y_max, z_min, z_max]`` (metres, ENU)."""
+        try:
+            return parse_space_matrix(self.space_matrix_m, self.source)
+        except ConfigError as exc:
+            raise ConfigError(self.source, exc.key.replace("obstacles", "space_matrix_m", 1), exc.message) from None
+
+    def altitude_limits(self) -> AltitudeLimits:
+        """The ground-side limits the 3-D planner keeps (the MPC's altitude band)."""
+        return AltitudeLimits(ground_z_m=self.limits.altitude_min_m, ceiling_z_m=self.limits.altitude_max_m)
+
+    def initial_states(self) -> np.ndarray:
+        """``(N, 2 dim)`` initial ``[p, v]`` of every UAV."""
+        return np.array([list(v.position_m) + list(v.velocity_m_s) for v in self.vehicles], dtype=float)
+
+
+def _obstacle_polygon(o: ObstacleConfig, source: str, i: int) -> ConvexPolygon:
+    try:
+        if o.rectangle_m is not None:
+            r = o.rectangle_m
+            return ConvexPolygon.from_rectangle(r[:2], r[2:])
+        if o.hull:
+            return convex_hull(o.polygon_m)
+        return ConvexPolygon(o.polygon_m)
+    except GeometryError as exc:
+        key = "rectangle_m" if o.rectangle_m is not None else "polygon_m"
+        hint = "" if o.hull or o.rectangle_m is not None else " (set hull: true to use its convex hull)"
+        raise ConfigError(source, f"obstacles[{i}].{key}", f"{exc}{hint}") from None
+
+
+def _check_semantics(s: Scenario, source: str) -> None:
+    n, dim = s.n_vehicles, s.dimension
+    if n < 2:
+        raise ConfigError(source, "vehicles", f"a formation needs at least 2 vehicles, got {n}")
+    ids = [v.id for v in s.vehicles]
+    for i, v in enumerate(s.vehicles):
+        for key in ("position_m", "velocity_m_s"):
+            if len(getattr(v, key)) != dim:
+                raise ConfigError(source, f"vehicles[{i}].{key}", f"expected {dim} numbers (ENU, dimension {dim}), got {len(getattr(v, key))}")
+        if ids.count(v.id) > 1:
+            raise ConfigError(source, f"vehicles[{i}].id", f"duplicate vehicle id {v.id}")
+        speed = math.hypot(*v.velocity_m_s)
+        lim = s.limits
+        if not lim.speed_min_m_s <= speed <= lim.speed_max_m_s:
+            raise ConfigError(
+                source, f"vehicles[{i}].velocity_m_s",
+                f"initial speed {speed:.2f} m/s outside the limits [{lim.speed_min_m_s}, {lim.speed_max_m_s}] m/s",
+            )
+    pos = np.array([v.position_m for v in s.vehicles], dtype=float)
+    for i in range(n):
+        for j in range(i):
+            if np.linalg.norm(pos[i] - pos[j]) < 1e-3:
+                raise ConfigError(source, f"vehicles[{i}].position_m", f"coincides with vehicles[{j}].position_m")
+    f = s.formation
+    if f.shape == "square" and n != 4:
+        raise ConfigError(source, "formation.shape", f"square needs exactly 4 vehicles, the file has {n}")
+    if f.shape == "custom":
+        if f.offsets_m is None or len(f.offsets_m) != n:
+            raise ConfigError(source, "formation.offsets_m", f"custom shape needs one offset per vehicle ({n})")
+        for i, o in enumerate(f.offsets_m):
+            if len(o) not in (2, dim):
+                raise ConfigError(source, f"formation.offsets_m[{i}]", f"expected [forward_m, right_m], got {o}")
+        off = np.array([o[:2] for o in f.offsets_m])
+        for i in range(n):
+            for j in range(i):
+                if np.linalg.norm(off[i] - off[j]) < 1e-3:
+                    raise ConfigError(source, f"formation.offsets_m[{i}]", f"coincides with offsets_m[{j}]")
+    elif f.offsets_m is not None:
+        raise ConfigError(source, "formation.offsets_m", "only allowed with shape: custom")
+    if f.shape != "none" and not s.limits.speed_min_m_s <= f.speed_m_s <= s.limits.speed_max_m_s:
+        raise ConfigError(source, "formation.speed_m_s", f"{f.speed_m_s} m/s outside the speed limits")
+    oids = [o.id for o in s.obstacles]
+    for i, o in enumerate(s.obstacles):
+        if oids.count(o.id) > 1:
+            raise ConfigError(source, f"obstacles[{i}].id", f"duplicate obstacle id {o.id!r}")
+    s.obstacle_polygons()
+    if dim == 3:
+        if s.obstacles:
+            raise ConfigError(source, "obstacles", "3-D scenarios give their cuboids in space_matrix_m (one row [x_min, x_max, y_min, y_max, z_min, z_max] per obstacle)")
+        cubs = s.cuboids()
+        lim = s.limits
+        for i, v in enumerate(s.vehicles):
+            z = v.position_m[2]
+            if z < lim.altitude_min_m or (lim.altitude_max_m is not None and z > lim.altitude_max_m):
+                raise ConfigError(source, f"vehicles[{i}].position_m", f"altitude {z} m outside [{lim.altitude_min_m}, {lim.altitude_max_m}] (limits.altitude_min_m / altitude_max_m)")
+            from onboard.geometry.cuboids import point_in_interior_3d
+
+            for k, c in enumerate(cubs):
+                if point_in_interior_3d(v.position_m, c):
+                    raise ConfigError(source, f"vehicles[{i}].position_m", f"inside the cuboid space_matrix_m[{k}]")
+    elif s.space_matrix_m:
+        raise ConfigError(source, "space_matrix_m", "only for dimension: 3 (2-D obstacles go in obstacles)")
+    if s.steps < 1:
+        raise ConfigError(source, "duration_s", "shorter than one control period")
+
+
+def parse_scenario(data: Any, source: str) -> Scenario:
+    """Validate an already-parsed YAML document."""
+    if isinstance(data, dict) and "source" in data:
+        raise ConfigError(source, "source", "unknown key")
+    scenario = build(Scenario, data, source)
+    object.__setattr__(scenario, "source", source)
+    _check_semantics(scenario, source)
+    return scenario
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario YAML file."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(str(p), "", "no such file") from None
+    except OSError as exc:
+        raise ConfigError(str(p), "", f"cannot read: {exc.strerror}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "?"
+        raise ConfigError(str(p), "", f"not valid YAML ({where}): {getattr(exc, 'problem', exc)}") from None
+    return parse_scenario(data, str(p))

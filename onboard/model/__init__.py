@@ -1,0 +1,1 @@
+"""Models: the double-integrator vehicle, relative formation dynamics, formation geometry."""

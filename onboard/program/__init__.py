@@ -1,0 +1,1 @@
+"""The onboard program: ``uavf onboard`` (driver around the autonomy core) and the ``uavf`` command line."""

@@ -1,0 +1,1 @@
+"""Fast-time simulation: the autonomy and ground cores over modelled links and vehicles on a simulated clock."""

@@ -1,7 +1,0 @@
-"""``python -m sitl_scenarios.vehicle``: one built-in vehicle process."""
-
-import sys
-
-from sitl_scenarios.cmd_vehicle import main
-
-sys.exit(main())
