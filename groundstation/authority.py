@@ -25,17 +25,18 @@ from typing import Any
 
 import numpy as np
 
-from onboard.geometry.planar import ConvexPolygon
-from onboard.link.mapcodec import GroundMap, ObstacleDelta
-from onboard.link.content import float32_polygon, gains_messages, ground_map_from_obstacle_map, lanes_for_uav
 from onboard.control.lqr import SafeModeGains
+from onboard.core.identity import SAME_OBSTACLE_TOL_M, holds_obstacle
+from onboard.geometry.planar import ConvexPolygon
+from onboard.link.content import float32_polygon, gains_messages, ground_map_from_obstacle_map, lanes_for_uav
+from onboard.link.mapcodec import GroundMap, ObstacleDelta
 
 __all__ = ["MapAuthority", "GainsSender", "mission_gains", "DUPLICATE_TOL_M"]
 
 _log = logging.getLogger(__name__)
 
-#: A reported obstacle whose centroid is this close to a known one is the same obstacle, m.
-DUPLICATE_TOL_M = 10.0
+#: Kept for old imports: the identity rule's tolerance (:data:`onboard.core.identity.SAME_OBSTACLE_TOL_M`), m.
+DUPLICATE_TOL_M = SAME_OBSTACLE_TOL_M
 
 
 def mission_gains(mission: Any) -> SafeModeGains:
@@ -60,7 +61,7 @@ class MapAuthority:
         self.mission = mission
         self.settings = mission.danger
         polys = mission.obstacle_polygons()
-        known = [float32_polygon(p) for p, o in zip(polys, mission.obstacles) if not o.popup]
+        known = [float32_polygon(p) for p, o in zip(polys, mission.obstacles, strict=True) if not o.popup]
         self.world = build_map(known, self.settings, self.settings.buffer_m, mission.n_vehicles, version=1)
         self.version = 1
         #: every lane (reports, tests); the UAVs get :meth:`content_for`
@@ -72,9 +73,8 @@ class MapAuthority:
         self.history: list[tuple[int, int]] = [(1, len(known))]
 
     def is_known(self, poly: ConvexPolygon) -> bool:
-        """Whether ``poly`` duplicates an obstacle of the map (centroid within :data:`DUPLICATE_TOL_M`)."""
-        c = poly.vertices_m.mean(axis=0)
-        return any(float(np.hypot(*(o.vertices_m.mean(axis=0) - c))) < DUPLICATE_TOL_M for o in self.world.obstacles)
+        """Whether ``poly`` is an obstacle of the map by the one identity rule (:func:`onboard.core.identity.holds_obstacle`)."""
+        return holds_obstacle((o.vertices_m for o in self.world.obstacles), poly.vertices_m)
 
     def add_obstacle(self, corners_m: Sequence[Sequence[float]]) -> GroundMap | None:
         """Add a reported obstacle; returns the new content, or None if it is already known.
@@ -84,8 +84,8 @@ class MapAuthority:
         GeometryError
             The corners are not a valid convex polygon.
         """
-        from onboard.geometry.planar import convex_hull
         from onboard.danger.modes import add_obstacle
+        from onboard.geometry.planar import convex_hull
 
         poly = float32_polygon(convex_hull(np.asarray(corners_m, dtype=float)))
         if self.is_known(poly):
@@ -98,7 +98,6 @@ class MapAuthority:
         self.history.append((self.version, len(self.world.obstacles)))
         _log.info("map v%d: obstacle added (%d obstacles)", self.version, len(self.world.obstacles))
         return self.content
-
 
     def content_for(self, index: int) -> GroundMap:
         """The current map as UAV ``index`` (0-based) receives it: only its lanes' graphs."""
