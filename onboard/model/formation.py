@@ -55,7 +55,7 @@ def shape_offsets(
     if shape == "custom":
         if offsets_m is None or len(offsets_m) != n_vehicles:
             raise ValueError("custom formation needs one offset per vehicle")
-        off = np.asarray(offsets_m, dtype=float)
+        off: FloatArray = np.asarray(offsets_m, dtype=np.float64)
     elif shape == "square":
         if n_vehicles != 4:
             raise ValueError(f"square formation needs exactly 4 vehicles, got {n_vehicles}")
@@ -75,7 +75,8 @@ def shape_offsets(
         off = np.array(rows)
     else:
         raise ValueError(f"unknown formation shape {shape!r}; expected one of {SHAPES}")
-    return off - off.mean(axis=0)
+    centred: FloatArray = off - off.mean(axis=0)
+    return centred
 
 
 def course_axes(course_rad: float, dim: int) -> FloatArray:

@@ -9,6 +9,8 @@ control, which makes ``D_agg`` square and invertible (eq. 11).
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -41,10 +43,11 @@ def d_agg(n_vehicles: int, dim: int) -> FloatArray:
 
 def d_agg_inverse(n_vehicles: int, dim: int) -> FloatArray:
     """Closed-form inverse of :func:`d_agg`: ``u^i = sum_{j>=i} v^j`` (upper block ones)."""
-    return np.kron(np.triu(np.ones((n_vehicles, n_vehicles))), np.eye(dim))
+    # numpy's stubs type kron() as floating[Any]; the operands are float64
+    return cast(FloatArray, np.kron(np.triu(np.ones((n_vehicles, n_vehicles))), np.eye(dim)))
 
 
 def relative_states(states_w: FloatArray, dim: int) -> FloatArray:
     """``x_r = C_agg x_w`` without forming the matrix; ``states_w`` has shape ``(N, 2dim)``."""
-    s = np.asarray(states_w, dtype=float)
+    s = np.asarray(states_w, dtype=np.float64)
     return (s[:-1] - s[1:]).reshape(-1)

@@ -9,6 +9,7 @@ same code serves both.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -67,7 +68,8 @@ def fleet_model(n_vehicles: int, dim: int) -> tuple[FloatArray, FloatArray]:
     if n_vehicles < 1:
         raise ValueError(f"n_vehicles must be >= 1, got {n_vehicles}")
     a, b = continuous_model(dim)
-    return np.kron(np.eye(n_vehicles), a), np.kron(np.eye(n_vehicles), b)
+    # numpy's stubs type kron() as floating[Any]; the operands are float64
+    return cast(FloatArray, np.kron(np.eye(n_vehicles), a)), cast(FloatArray, np.kron(np.eye(n_vehicles), b))
 
 
 @dataclass
