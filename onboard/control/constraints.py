@@ -92,4 +92,5 @@ def ball_normals(dim: int, count: int) -> tuple[FloatArray, float]:
 
 def closest_normals(directions: FloatArray, normals: FloatArray) -> NDArray[np.int64]:
     """Index of the normal with the largest dot product with each row of ``directions``."""
-    return np.argmax(directions @ normals.T, axis=1)
+    idx: NDArray[np.int64] = np.argmax(directions @ normals.T, axis=1)
+    return idx

@@ -14,11 +14,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from onboard.danger.avoidance import GuidanceReference, LoiterReference, PathReference, separating_halfplanes
-from onboard.geometry.planar import ConvexPolygon
 from onboard.control.lqr import SafeModeGains
 from onboard.control.mpc import MpcResult, MpcSettings, MpcTracker, VehicleLimits
 from onboard.control.reference import CourseHoldReference, SafeModeReference
+from onboard.danger.avoidance import GuidanceReference, LoiterReference, PathReference, separating_halfplanes
+from onboard.geometry.planar import ConvexPolygon
 
 __all__ = ["FlightController", "ControlOutput"]
 
@@ -65,11 +65,13 @@ class FlightController:
     ) -> None:
         """``gains`` for a formation member; or, for a UAV on its own, its track
         (``hold_start_m``, ``hold_velocity_m_s``), ``dt_s`` and ``turn_accel_m_s2``."""
-        if gains is None and (hold_velocity_m_s is None or dt_s is None):
+        if gains is not None:
+            self.dim, self.dt_s = gains.dim, gains.dt_s
+        elif hold_velocity_m_s is None or dt_s is None:
             raise ValueError("a UAV outside a formation needs hold_velocity_m_s and dt_s")
+        else:
+            self.dim, self.dt_s = len(hold_velocity_m_s), float(dt_s)
         self.index = index
-        self.dim = gains.dim if gains is not None else len(hold_velocity_m_s)  # type: ignore[arg-type]
-        self.dt_s = gains.dt_s if gains is not None else float(dt_s)  # type: ignore[arg-type]
         self.limits = limits
         self.mpc_settings = mpc_settings
         self._gains = gains

@@ -22,15 +22,16 @@ ground station); it uses scipy.  The onboard reference generator
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 from numpy.typing import NDArray
 
 from onboard.errors import SolverError
 from onboard.model.formation import Formation
-from onboard.settings import require_nonnegative, require_positive
 from onboard.model.relative import c_agg, d_agg_inverse
 from onboard.model.vehicle import fleet_model
+from onboard.settings import require_nonnegative, require_positive
 
 __all__ = [
     "LqrWeights",
@@ -115,8 +116,9 @@ def solve_tracking_lqr(
     r_inv = np.linalg.inv(r)
     k = r_inv @ b.T @ p
     a_cl = a - b @ k
-    h = np.linalg.solve(a_cl.T, q @ z_d)
-    v_ff = -r_inv @ b.T @ h
+    # numpy's stubs type solve() as floating[Any]; the operands are float64
+    h = cast(FloatArray, np.linalg.solve(a_cl.T, q @ z_d))
+    v_ff: FloatArray = -r_inv @ b.T @ h
     return p, k, h, v_ff
 
 

@@ -21,20 +21,32 @@ applies the solver output: it returns a safe fallback command and the reason.
 from __future__ import annotations
 
 import logging
-import math
 from dataclasses import dataclass
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
-from onboard.settings import SettingError, require_int_range, require_nonnegative, require_positive
 from onboard.control.constraints import ball_normals, closest_normals
 from onboard.model.vehicle import discrete_model
+from onboard.settings import SettingError, require_int_range, require_nonnegative, require_positive
 
 __all__ = ["VehicleLimits", "MpcSettings", "MpcResult", "MpcTracker", "prediction_matrices"]
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
+
+
+class _OsqpSolver(Protocol):
+    """The part of ``osqp.OSQP`` this module uses (osqp ships no type stubs, so its results are ``Any``)."""
+
+    def setup(self, **settings: Any) -> Any: ...
+
+    def update(self, **data: Any) -> Any: ...
+
+    def warm_start(self, **start: Any) -> Any: ...
+
+    def solve(self, raise_error: bool = ...) -> Any: ...
 
 
 @dataclass(frozen=True)
@@ -66,7 +78,9 @@ class VehicleLimits:
         require_positive(self, "speed_min_m_s", "speed_max_m_s", "accel_max_m_s2", "climb_max_m_s", "descent_max_m_s")
         require_nonnegative(self, "altitude_min_m")
         if self.altitude_max_m is not None and not self.altitude_max_m > self.altitude_min_m:
-            raise SettingError("altitude_max_m", f"must be above altitude_min_m ({self.altitude_min_m}), got {self.altitude_max_m}")
+            raise SettingError(
+                "altitude_max_m", f"must be above altitude_min_m ({self.altitude_min_m}), got {self.altitude_max_m}"
+            )
         if self.speed_min_m_s >= self.speed_max_m_s:
             raise SettingError(
                 "speed_min_m_s",
@@ -200,8 +214,8 @@ def prediction_matrices(
     gamma = np.vstack(s_sum)
     theta = np.zeros((horizon * p, horizon * m))
     for i in range(horizon):
-        for l in range(i + 1):
-            theta[i * p:(i + 1) * p, l * m:(l + 1) * m] = s_sum[i - l]
+        for col in range(i + 1):
+            theta[i * p:(i + 1) * p, col * m:(col + 1) * m] = s_sum[i - col]
     return theta, psi, gamma
 
 
@@ -224,7 +238,7 @@ class MpcTracker:
         #: Build the QP with one soft obstacle half-plane per step (danger mode).
         #: Off for obstacle-free flights: the slack variables worsen OSQP's conditioning.
         self.obstacle_constraints = obstacle_constraints
-        self._solver = None
+        self._solver: _OsqpSolver | None = None
         self.fallbacks = 0
         #: Steps whose QP stopped at ``max_iter`` and whose iterate was used.
         self.inexact = 0
@@ -235,7 +249,7 @@ class MpcTracker:
         import osqp
         from scipy import sparse
 
-        st, lim, d = self.settings, self.limits, self.dim
+        st, d = self.settings, self.dim
         h, m = st.horizon_steps, d
         a, b = discrete_model(d, self.dt_s)
         n = a.shape[0]
