@@ -102,7 +102,7 @@ class Cuboid:
 
     def __post_init__(self) -> None:
         row = self.to_row()
-        for name, value in zip(SPACE_MATRIX_COLUMNS, row):
+        for name, value in zip(SPACE_MATRIX_COLUMNS, row, strict=True):
             if not math.isfinite(value):
                 raise GeometryError(f"Cuboid: {name} must be finite, got {value!r}")
         for axis in "xyz":
@@ -228,7 +228,7 @@ def parse_space_matrix(rows: object, source: str = "space matrix") -> list[Cuboi
                 f"expected 6 columns {list(SPACE_MATRIX_COLUMNS)}, got {len(values)}{hint}",
             )
         nums: list[float] = []
-        for name, v in zip(SPACE_MATRIX_COLUMNS, values):
+        for name, v in zip(SPACE_MATRIX_COLUMNS, values, strict=True):
             if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
                 raise ConfigError(source, key, f"{name} must be a number, got {v!r}")
             fv = float(v)
@@ -435,7 +435,9 @@ class BoxSet:
             a = int(self._wall_axis[w])
             other = [k for k in range(3) if k != a]
             on = np.abs(p[:, a] - self._wall_c[w]) <= _WALL_TOL_M
-            on &= np.all((p[:, other] > self._wall_lo[w] + INTERIOR_TOL_M) & (p[:, other] < self._wall_hi[w] - INTERIOR_TOL_M), axis=1)
+            on &= np.all(
+                (p[:, other] > self._wall_lo[w] + INTERIOR_TOL_M) & (p[:, other] < self._wall_hi[w] - INTERIOR_TOL_M), axis=1
+            )
             out |= on
         return out
 

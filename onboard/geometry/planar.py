@@ -109,10 +109,11 @@ def _segments_touch(p1: FloatArray, p2: FloatArray, q1: FloatArray, q2: FloatArr
         return 0
 
     def on_seg(a: FloatArray, b: FloatArray, c: FloatArray) -> bool:
-        return (
+        inside: bool = (
             min(a[0], b[0]) - COLLINEAR_TOL_M <= c[0] <= max(a[0], b[0]) + COLLINEAR_TOL_M
             and min(a[1], b[1]) - COLLINEAR_TOL_M <= c[1] <= max(a[1], b[1]) + COLLINEAR_TOL_M
         )
+        return inside
 
     o1, o2 = orient(p1, p2, q1), orient(p1, p2, q2)
     o3, o4 = orient(q1, q2, p1), orient(q1, q2, p2)
@@ -612,7 +613,7 @@ def shared_edges(polygons: Sequence[ConvexPolygon]) -> FloatArray:
         & (bb[None, :, 1] <= bb[:, None, 3] + tol)
     )
     ii, jj = np.nonzero(np.triu(touch, 1))
-    for i, j in zip(ii.tolist(), jj.tolist()):
+    for i, j in zip(ii.tolist(), jj.tolist(), strict=True):
         a_poly, b_poly = polygons[i], polygons[j]
         av, bv = a_poly.vertices_m, b_poly.vertices_m
         for ha in range(len(av)):
