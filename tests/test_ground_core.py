@@ -1,0 +1,275 @@
+"""The sans-IO ground core (``groundstation.core``) against two hand-wired onboard link ends, in fast time.
+
+Each fake UAV is the onboard side of the link as ``uavf onboard`` builds it
+(a signed :class:`MavCodec` in a :class:`LinkEndpoint`, a :class:`MapReceiver`
+whose acks are a scheduler source, a :class:`GainsAssembler`), exchanging
+bytes with the core through in-memory lists on a :class:`ManualClock`: no
+processes, no ports, no sleeps.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from groundstation.core import GroundCore, GroundCoreSettings
+from groundstation.links import LinkAddressError, parse_ground_link, parse_link_option
+from onboard.link.codec import MavCodec
+from onboard.link.content import GainsAssembler
+from onboard.link.dialect import uavf_mavlink as mavlink
+from onboard.link.endpoint import LinkEndpoint
+from onboard.link.keys import SigningKey
+from onboard.link.mapsync import MapReceiver
+from onboard.mission.schema import load_scenario
+from onboard.ports import ManualClock
+from onboard.settings import SettingError
+
+ROOT = Path(__file__).resolve().parents[1]
+MISSION = ROOT / "sitl_scenarios" / "paper_obstacles_short.yaml"
+IDS = (1, 2)
+KEY = SigningKey(bytes(range(32)))
+UNIX0 = 1.7e9
+D_CORNERS = [(850.0, -40.0), (900.0, -40.0), (900.0, 0.0), (850.0, 0.0)]  # the mission's pop-up obstacle D
+
+
+class FakeUav:
+    """The onboard end of one ground link, wired by hand."""
+
+    def __init__(self, sid: int, clock: ManualClock) -> None:
+        self.sid = sid
+        self.link = LinkEndpoint(MavCodec(sid, 191, KEY, link_id=sid, clock=lambda: UNIX0 + clock.now_s()))
+        self.maps = MapReceiver()
+        self.gains = GainsAssembler()
+        self.link.add_source(self.maps.next_message)
+        self.rx: list[Any] = []
+        self.send_status = True
+        self._last_status_s = -1e9
+
+    def receive(self, data: bytes, t_s: float) -> None:
+        for msg in self.link.receive(data):
+            self.rx.append(msg)
+            self.maps.on_message(msg, t_s)
+            if msg.get_msgId() == mavlink.MAVLINK_MSG_ID_UAVF_GAINS:
+                self.gains.on_message(msg)
+
+    def tick(self, t_s: float) -> None:
+        if self.send_status and t_s - self._last_status_s >= 1.0:
+            self._last_status_s = t_s
+            self.link.offer(self.link.mav.uavf_link_status_encode(
+                self.maps.current_version, self.gains.current_version, 0, 0, 0, mavlink.UAVF_FLIGHT_MODE_AUTO))
+
+    def of_type(self, msg_id: int) -> list[Any]:
+        return [m for m in self.rx if m.get_msgId() == msg_id]
+
+
+class Rig:
+    """Ground core + fake UAVs on a manual clock; bytes move through lists each step."""
+
+    def __init__(self, **settings: Any) -> None:
+        self.clock = ManualClock(100.0)
+        self.core = GroundCore(load_scenario(MISSION), KEY, IDS, GroundCoreSettings(**settings),
+                               signing_clock=lambda: UNIX0 + self.clock.now_s())
+        self.uavs = {sid: FakeUav(sid, self.clock) for sid in IDS}
+        self.core.begin(self.clock.now_s())
+
+    def step(self, dt_s: float = 0.01) -> float:
+        t = self.clock.advance(dt_s)
+        to_uav = {sid: self.core.transmit(sid, t) for sid in IDS}
+        to_ground = {}
+        for sid, u in self.uavs.items():
+            u.tick(t)
+            to_ground[sid] = u.link.transmit(t)
+        for sid, frames in to_uav.items():
+            for f in frames:
+                self.uavs[sid].receive(f, t)
+        for sid, frames in to_ground.items():
+            for f in frames:
+                self.core.receive(sid, f, t)
+        self.core.tick(t)
+        return t
+
+    def run(self, seconds: float, until: Any = None) -> float:
+        t_end = self.clock.now_s() + seconds
+        while self.clock.now_s() < t_end:
+            self.step()
+            if until is not None and until():
+                break
+        return self.clock.now_s()
+
+    def report(self, sid: int, corners: list[tuple[float, float]], report_id: int = 1) -> None:
+        u = self.uavs[sid]
+        xs = [c[0] for c in corners] + [0.0] * (8 - len(corners))
+        ys = [c[1] for c in corners] + [0.0] * (8 - len(corners))
+        u.link.submit(u.link.mav.uavf_obstacle_report_encode(0, report_id, len(corners), xs, ys))
+
+
+def _commands(u: FakeUav, command: int) -> list[Any]:
+    return [m for m in u.of_type(mavlink.MAVLINK_MSG_ID_COMMAND_LONG) if m.command == command]
+
+
+def test_map_gains_and_auto_start() -> None:
+    rig = Rig(start_delay_s=1.5)
+    core = rig.core
+    t0 = rig.clock.now_s()
+    rig.run(10.0, until=lambda: core.t_start_s is not None)
+    for u in rig.uavs.values():
+        assert u.maps.current_version == 1 and u.maps.current is not None
+        assert u.maps.current.obstacle_count == 1  # the known obstacle A; the pop-up D is not in v1
+        assert u.gains.current_version == 1
+    for sid in IDS:
+        st = core.uav(sid)
+        assert st.maps.acked_version == 1 and 1 in st.map_applied_s
+        assert st.gains.done and st.last_status["map_version"] == 1
+    assert core.t_start_s is not None
+    t_sent = rig.clock.now_s()
+    assert core.t_start_s == pytest.approx(t_sent + 1.5)
+    rig.run(0.5)
+    for u in rig.uavs.values():
+        starts = _commands(u, mavlink.MAV_CMD_MISSION_START)
+        assert len(starts) == 1 and starts[0].param1 == pytest.approx(1.5) and starts[0].target_system == u.sid
+    m = core.metrics(t0)
+    assert m["t_start_s"] == pytest.approx(core.t_start_s - t0)
+    assert m["map_versions_s"] == {"1": 0.0}
+    assert set(m["links"]) == {"1", "2"} and all(lk["gains_done"] for lk in m["links"].values())
+    assert m["links"]["1"]["codec"]["bad_signature"] == 0
+    # 1 Hz heartbeat and timesync, the timesync on the core's clock
+    hb = rig.uavs[1].of_type(mavlink.MAVLINK_MSG_ID_HEARTBEAT)
+    ts = rig.uavs[1].of_type(mavlink.MAVLINK_MSG_ID_TIMESYNC)
+    assert len(hb) >= 2 and ts and all(abs(x.ts1 / 1e9 - t0) < 20.0 for x in ts)
+
+
+def test_no_start_before_all_ready() -> None:
+    rig = Rig()
+    rig.uavs[2].send_status = False
+    rig.run(5.0)
+    assert rig.core.t_start_s is None and not rig.core.all_ready()
+    assert not _commands(rig.uavs[1], mavlink.MAV_CMD_MISSION_START)
+
+
+def test_neighbour_relay() -> None:
+    rig = Rig()
+    u1 = rig.uavs[1]
+    u1.link.offer(u1.link.mav.uavf_state_enu_encode(1234, 1, 10.0, 20.0, 0.0, 25.0, 0.0, 0.0), source=1)
+    rig.run(0.5)
+    got = rig.uavs[2].of_type(mavlink.MAVLINK_MSG_ID_UAVF_STATE_ENU)
+    assert len(got) == 1 and got[0].source_system == 1 and got[0].x_m == 10.0 and got[0].time_boot_ms == 1234
+    assert not u1.of_type(mavlink.MAVLINK_MSG_ID_UAVF_STATE_ENU)
+    assert rig.core.uav(1).states_rx == 1 and rig.core.uav(2).states_rx == 0
+
+
+def test_obstacle_report_new_version_then_duplicates() -> None:
+    rig = Rig()
+    rig.run(10.0, until=lambda: rig.core.t_start_s is not None)
+    rig.report(1, D_CORNERS, report_id=7)
+    rig.run(10.0, until=lambda: all(u.maps.current_version == 2 for u in rig.uavs.values()))
+    assert rig.core.authority.version == 2
+    for u in rig.uavs.values():
+        assert u.maps.current_version == 2 and u.maps.current is not None and u.maps.current.obstacle_count == 2
+    assert rig.core.reports[-1]["map_version"] == 2 and rig.core.reports[-1]["from"] == 1
+    # the same obstacle again (by the identity rule: corners 3 m off), from the other UAV, and the known A
+    shifted = [(x + 3.0, y - 2.0) for x, y in D_CORNERS]
+    rig.report(2, shifted, report_id=1)
+    rig.report(1, [(550.0, 0.0), (620.0, 0.0), (620.0, 60.0), (550.0, 60.0)], report_id=8)
+    rig.run(3.0)
+    assert rig.core.authority.version == 2 and len(rig.core.reports) == 3
+    assert all("map_version" not in r for r in rig.core.reports[1:])
+    assert all(u.maps.current_version == 2 for u in rig.uavs.values())
+    assert rig.core.metrics(0.0)["map_history"] == [(1, 1), (2, 2)]
+
+
+def test_operator_commands() -> None:
+    rig = Rig(auto_start=False)
+    core = rig.core
+    t = rig.run(5.0)
+    assert core.all_ready() and core.t_start_s is None  # no auto start
+    st = core.on_operator("status", t)
+    assert st["ok"] and st["status"]["map_version"] == 1 and not st["status"]["started"]
+    assert set(st["status"]["uavs"]) == set(IDS) and st["status"]["uavs"][1]["gains_done"]
+    assert core.on_operator("start", t) == {"ok": True} and core.t_start_s == pytest.approx(t + 2.0)
+    assert core.on_operator("hold", t) == {"ok": True}
+    rig.run(0.5)
+    for u in rig.uavs.values():
+        assert len(_commands(u, mavlink.MAV_CMD_MISSION_START)) == 1
+        modes = _commands(u, mavlink.MAV_CMD_UAVF_SET_FLIGHT_MODE)
+        assert [m.param1 for m in modes] == [float(mavlink.UAVF_FLIGHT_MODE_HOLD)]
+    t = rig.clock.now_s()
+    assert core.on_operator("obstacle 850 -40 900 -40 900 0", t) == {"ok": True, "map_version": 2}
+    assert core.on_operator("obstacle 851 -40 901 -40 901 0", t) == {"ok": True, "note": "already known"}
+    bad = core.on_operator("obstacle 1 2 3", t)
+    assert not bad["ok"] and "3 corners" in bad["error"]
+    unknown = core.on_operator("fly", t)
+    assert unknown["ok"] is False and "unknown command 'fly'" in unknown["error"]
+    assert core.on_operator("", t) == {"ok": False, "error": "empty command"}
+    rig.run(10.0, until=lambda: all(u.maps.current_version == 2 for u in rig.uavs.values()))
+    assert all(u.maps.current_version == 2 for u in rig.uavs.values())
+    assert not core.finished and core.on_operator("stop", t) == {"ok": True} and core.finished
+
+
+def test_startup_timeout_sets_failed() -> None:
+    rig = Rig(startup_timeout_s=3.0)
+    rig.uavs[1].send_status = False
+    rig.run(2.5)
+    assert rig.core.failed is None
+    rig.run(1.0)
+    assert rig.core.failed is not None and "not started after 3 s" in rig.core.failed
+    assert rig.core.t_start_s is None and not rig.core.finished
+
+
+def test_duration_finishes() -> None:
+    rig = Rig(start_delay_s=0.5, duration_s=2.0)
+    rig.run(10.0, until=lambda: rig.core.t_start_s is not None)
+    assert rig.core.t_start_s is not None and not rig.core.finished
+    rig.run(2.4)
+    assert not rig.core.finished
+    rig.run(0.2)
+    assert rig.core.finished and rig.core.failed is None
+
+
+def test_settings_and_ids_validated() -> None:
+    with pytest.raises(SettingError, match="start_delay_s"):
+        GroundCoreSettings(start_delay_s=-1.0)
+    with pytest.raises(SettingError, match="system_id"):
+        GroundCoreSettings(system_id=0)
+    with pytest.raises(SettingError, match="duration_s"):
+        GroundCoreSettings(duration_s=float("nan"))
+    mission = load_scenario(MISSION)
+    with pytest.raises(SettingError, match="not a vehicle id"):
+        GroundCore(mission, None, [1, 9])
+    with pytest.raises(SettingError, match="duplicate"):
+        GroundCore(mission, None, [1, 1])
+
+
+# ------------------------------------------------------------------ ground-link addresses
+@pytest.mark.parametrize(("text", "kind", "where", "baud"), [
+    ("/dev/ttyUSB0", "serial", "/dev/ttyUSB0", None),
+    ("/dev/ttyUSB0:57600", "serial", "/dev/ttyUSB0", 57600),
+    ("serial:/dev/ttyUSB0", "serial", "/dev/ttyUSB0", None),
+    ("serial:/dev/ttyUSB0:115200", "serial", "/dev/ttyUSB0", 115200),
+    ("serial:///dev/ttyS1:9600", "serial", "/dev/ttyS1", 9600),
+    ("COM3:57600", "serial", "COM3", 57600),
+    ("udpin:0.0.0.0:14551", "udpin", "0.0.0.0", 14551),
+    ("udpout:127.0.0.1:14552", "udpout", "127.0.0.1", 14552),
+    ("tcp:127.0.0.1:5760", "tcp", "127.0.0.1", 5760),
+])
+def test_ground_link_addresses(text: str, kind: str, where: str, baud: int | None) -> None:
+    a = parse_ground_link(text)
+    assert (a.scheme, a.host, a.port) == (kind, where, baud)
+
+
+@pytest.mark.parametrize("text", ["", "serial:", "serial:/dev/ttyUSB0:fast", "serial:/dev/ttyUSB0:0", "ftp:x:1",
+                                  "tcpin:0.0.0.0:5760"])
+def test_bad_ground_link_addresses(text: str) -> None:
+    with pytest.raises(LinkAddressError):
+        parse_ground_link(text)
+
+
+def test_link_option() -> None:
+    assert parse_link_option("/dev/pts/5:1") == ("/dev/pts/5", 1)  # today's DEVICE:SYSID
+    assert parse_link_option("/dev/ttyUSB0:57600:2") == ("/dev/ttyUSB0:57600", 2)
+    assert parse_link_option("serial:/dev/ttyUSB0:115200:3") == ("serial:/dev/ttyUSB0:115200", 3)
+    assert parse_link_option("udpin:0.0.0.0:14551:4") == ("udpin:0.0.0.0:14551", 4)
+    for bad in ("/dev/ttyUSB0", "/dev/ttyUSB0:57600", "/dev/ttyUSB0:x", ":1"):
+        with pytest.raises(LinkAddressError):
+            parse_link_option(bad)
