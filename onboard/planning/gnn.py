@@ -172,8 +172,10 @@ def _perpendicular_m(query: QueryGraph) -> FloatArray:
     length = math.hypot(float(d[0]), float(d[1]))
     rel = query.static.nodes_m - s
     if length == 0.0:
-        return np.hypot(rel[:, 0], rel[:, 1])
-    return np.abs(rel[:, 0] * d[1] - rel[:, 1] * d[0]) / length
+        dist: FloatArray = np.hypot(rel[:, 0], rel[:, 1])
+        return dist
+    perp: FloatArray = np.abs(rel[:, 0] * d[1] - rel[:, 1] * d[0]) / length
+    return perp
 
 
 def paper_activities(query: QueryGraph, settings: GnnPaperSettings) -> tuple[FloatArray, int, bool]:
@@ -208,7 +210,7 @@ def paper_activities(query: QueryGraph, settings: GnnPaperSettings) -> tuple[Flo
     x = np.zeros(n + 1)
     converged = False
     it = 0
-    for it in range(1, st.max_iterations + 1):
+    for it in range(1, st.max_iterations + 1):  # noqa: B007  (it is read after the loop)
         s_in = e.copy()
         if len(rows):
             s_in[:n] += np.bincount(rows, weights=w * x[indices], minlength=n)
@@ -306,7 +308,7 @@ def exact_potentials_m(query: QueryGraph, settings: GnnExactSettings) -> tuple[F
     it = 0
     if len(starts) == 0:
         return u, 1, True
-    for it in range(1, settings.max_iterations + 1):
+    for it in range(1, settings.max_iterations + 1):  # noqa: B007  (it is read after the loop)
         best = np.full(n, np.inf)
         best[nonempty] = np.minimum.reduceat(lengths + u[indices], starts)
         u_new = np.minimum(u_target, best)

@@ -60,8 +60,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from onboard.geometry.cuboids import AltitudeLimits, BoxSet, Cuboid, PointStatus, buffer_cuboid
 from onboard.errors import ConfigError, GeometryError, PlanningError
+from onboard.geometry.cuboids import AltitudeLimits, BoxSet, Cuboid, PointStatus, buffer_cuboid
 from onboard.geometry.planar import INTERIOR_TOL_M, ConvexPolygon, convex_hull
 from onboard.planning.planners import PLANNERS, plan
 from onboard.planning.visibility import StaticGraph
@@ -159,7 +159,9 @@ class Planner3dSettings:
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
                 raise ConfigError(src, f"Planner3dSettings.{name}", f"must be an integer >= {low}, got {v!r}")
         if self.n_planes % 2:
-            raise ConfigError(src, "Planner3dSettings.n_planes", f"must be even (to include the beside plane), got {self.n_planes}")
+            raise ConfigError(
+                src, "Planner3dSettings.n_planes", f"must be even (to include the beside plane), got {self.n_planes}"
+            )
         m = self.limit_margin_m
         if isinstance(m, bool) or not isinstance(m, (int, float)) or not math.isfinite(m) or m <= 0:
             raise ConfigError(src, "Planner3dSettings.limit_margin_m", f"must be a finite number > 0, got {m!r}")
@@ -486,7 +488,8 @@ class Plan3dStep:
         """``(3,)`` the waypoint to fly to next (the target when it is visible); None on failure."""
         if not self.ok:
             return None
-        return self.waypoints_m[min(1, len(self.waypoints_m) - 1)]
+        wp: FloatArray = self.waypoints_m[min(1, len(self.waypoints_m) - 1)]
+        return wp
 
 
 def _point_status(boxes: BoxSet, point: FloatArray, which: str) -> tuple[Plan3dStatus, str] | None:
@@ -629,7 +632,9 @@ class PlaneOfMotionPlanner:
             path, kind = best.waypoints_m, best.plane.label
         else:
             details = ", ".join(f"{pp.plane.label}: {pp.status}" for pp in tried)
-            return Plan3dStep(Plan3dStatus.NO_PATH, np.zeros((0, 3)), math.inf, "", tuple(tried), f"no plane has a path ({details})")
+            return Plan3dStep(
+                Plan3dStatus.NO_PATH, np.zeros((0, 3)), math.inf, "", tuple(tried), f"no plane has a path ({details})"
+            )
         if not self.boxes.path_clear(path):
             raise PlanningError("PlaneOfMotionPlanner: chosen path fails the 3-D obstacle check (bug)")
         self._calls += 1

@@ -48,8 +48,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from onboard.geometry.cuboids import AltitudeLimits, BoxSet, Cuboid
 from onboard.errors import ConfigError, PlanningError
+from onboard.geometry.cuboids import AltitudeLimits, BoxSet, Cuboid
 from onboard.geometry.planar import INTERIOR_TOL_M
 from onboard.planning.planner3d import Plan3dStatus, _as_point3, _point_status, path_length_m
 
@@ -158,7 +158,7 @@ def _free_intervals(a: FloatArray, b: FloatArray, boxes: BoxSet, own: int) -> li
         tmax = np.where(par, np.where(inside, np.inf, -np.inf), tmax)
         t0 = tmin.max(axis=1)
         t1_ = tmax.min(axis=1)
-        for u0, u1 in zip(t0.tolist(), t1_.tolist()):
+        for u0, u1 in zip(t0.tolist(), t1_.tolist(), strict=True):
             if u0 < u1:
                 cuts.append((u0, u1))
     cuts.sort()

@@ -23,7 +23,7 @@ Typical use::
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, Union
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -47,7 +47,7 @@ __all__ = [
     "default_settings",
 ]
 
-PlannerSettings = Union[GnnExactSettings, GnnPaperSettings, DijkstraSettings]
+PlannerSettings = GnnExactSettings | GnnPaperSettings | DijkstraSettings
 
 _REGISTRY: dict[str, tuple[type, Callable[[QueryGraph, Any], PlanResult]]] = {
     "gnn": (GnnExactSettings, gnn_exact),

@@ -79,7 +79,8 @@ class _HalfPlanes:
 
     def margins(self, points_m: FloatArray) -> FloatArray:
         """``(m, H)`` outside margins (m); interior of polygon iff all its margins < 0."""
-        return points_m @ self.normals.T - (self.offsets_m - INTERIOR_TOL_M)
+        out: FloatArray = points_m @ self.normals.T - (self.offsets_m - INTERIOR_TOL_M)
+        return out
 
     def interior_any(self, margins: FloatArray) -> BoolArray:
         """``(m,)`` True where the point is interior to at least one polygon."""
@@ -183,7 +184,7 @@ class StaticGraph:
         self._lengths = np.asarray(lengths_m, dtype=np.float64).reshape(-1)
         if self._polygons:
             self._nodes = np.array(
-                [self._polygons[o].vertices_m[v] for o, v in zip(self._node_obstacle, self._node_vertex)]
+                [self._polygons[o].vertices_m[v] for o, v in zip(self._node_obstacle, self._node_vertex, strict=False)]
             ).reshape(-1, 2)
         else:
             self._nodes = np.zeros((0, 2))
@@ -435,7 +436,7 @@ class StaticGraph:
             and np.allclose(self._lengths, other._lengths, rtol=0, atol=1e-9)
         )
 
-    __hash__ = None  # type: ignore[assignment]
+    # __eq__ without __hash__: Python sets __hash__ = None, so a StaticGraph (mutable arrays) is unhashable
 
     def __repr__(self) -> str:
         return f"StaticGraph({len(self._polygons)} obstacles, {self.n_nodes} nodes, {len(self._edges)} edges)"
@@ -484,7 +485,7 @@ class StaticGraph:
             raise GeometryError("StaticGraph.from_arrays: node_obstacle and node_vertex differ in length")
         if len(obst) and (obst.min() < 0 or obst.max() >= len(polys)):
             raise GeometryError("StaticGraph.from_arrays: node_obstacle out of range")
-        for o, v in zip(obst.tolist(), vert.tolist()):
+        for o, v in zip(obst.tolist(), vert.tolist(), strict=True):
             if not 0 <= v < len(polys[o]):
                 raise GeometryError(f"StaticGraph.from_arrays: vertex {v} out of range for obstacle {o}")
         edges = np.asarray(data["edges"], dtype=np.int64).reshape(-1, 2)
@@ -640,7 +641,8 @@ class QueryGraph:
             return self.start_m
         if i == n + 1:
             return self.target_m
-        return self.static.nodes_m[i]
+        node: FloatArray = self.static.nodes_m[i]
+        return node
 
     def visible(self, i: int, j: int) -> bool:
         """True if nodes ``i`` and ``j`` (any kind) see each other (a node sees itself)."""
