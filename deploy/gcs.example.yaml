@@ -1,10 +1,14 @@
-# uavf gcs settings.  --link DEVICE:SYSID on the command line replaces `links`.
+# uavf gcs settings.  --link ADDRESS:SYSID on the command line replaces `links`.
+# A link is `serial_device` (a path, at `baud`) or `address` (docs/processes.md, "Ground links"):
+#   /dev/ttyUSB0, /dev/ttyUSB0:57600, serial:/dev/ttyUSB0:115200,
+#   udpin:HOST:PORT (listen, reply to the last sender), udpout:HOST:PORT, tcp:HOST:PORT
 links:
   - {serial_device: /dev/ttyUSB0, system_id: 1}
-  - {serial_device: /dev/ttyUSB1, system_id: 2}
-  - {serial_device: /dev/ttyUSB2, system_id: 3}
+  - {address: "serial:/dev/ttyUSB1:57600", system_id: 2}   # this modem runs at 57,600 bit/s
+  - {address: "/dev/ttyUSB2", system_id: 3}
+  # - {address: "udpin:0.0.0.0:14553", system_id: 3}      # a network radio / mavlink-router instead
   - {serial_device: /dev/ttyUSB3, system_id: 4}
-baud: 115200
+baud: 115200                       # serial links whose address names no baud rate
 system_id: 255
 mission_file: /etc/uavf/mission.yaml   # same mission file as the UAVs
 key_file: /etc/uavf/link.key
@@ -14,3 +18,4 @@ auto_start: true                   # start when every UAV flies on the current m
 start_delay_s: 0.5
 duration_s: 0.0                    # 0: run until stopped
 startup_timeout_s: 0.0
+speedup: 1.0                       # clock K times faster than real time (0 < K <= 100), as SITL's --speedup

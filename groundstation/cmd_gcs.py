@@ -1,5 +1,9 @@
 """``uavf gcs``: run the ground station.
 
+A link is ``ADDRESS:SYSID``: a serial device (``/dev/ttyUSB0``, ``/dev/ttyUSB0:57600``,
+``serial:/dev/ttyUSB0:115200``), ``udpin:HOST:PORT``, ``udpout:HOST:PORT`` or
+``tcp:HOST:PORT``, then the UAV's system id (``docs/processes.md``).
+
 Example (simulation: ``uavf link --links 4 --info-file links.json`` printed the ground ptys)::
 
     uavf gcs --config deploy/gcs.example.yaml \\
@@ -29,8 +33,9 @@ def register(subparsers: Any, name: str, help_text: str) -> argparse.ArgumentPar
         name, help=help_text, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     p.add_argument("--config", metavar="FILE", help="ground-station settings YAML (keys as the options below, with _ for -)")
-    p.add_argument("--link", dest="links", action="append", metavar="DEVICE:SYSID",
-                   help="a UAV's ground-side serial port and system id (repeat per UAV; replaces the file's links)")
+    p.add_argument("--link", dest="links", action="append", metavar="ADDRESS:SYSID",
+                   help="a UAV's ground link and system id, e.g. /dev/ttyUSB0:1, /dev/ttyUSB0:57600:1, "
+                        "serial:/dev/ttyUSB0:115200:1, udpin:0.0.0.0:14551:1 (repeat per UAV; replaces the file's links)")
     p.add_argument("--baud", type=int, metavar="BIT_S", help="serial line rate, bit/s (default 115200)")
     p.add_argument("--system-id", type=int, metavar="ID", help="ground-station system id (default 255)")
     p.add_argument("--mission-file", metavar="YAML", help="mission (scenario) file: fleet, formation, known obstacles")
@@ -39,10 +44,14 @@ def register(subparsers: Any, name: str, help_text: str) -> argparse.ArgumentPar
     p.add_argument("--command-port", type=int, metavar="PORT", help="UDP port on 127.0.0.1 for operator commands (0: none)")
     p.add_argument("--no-auto-start", dest="auto_start", action="store_const", const=False,
                    help="wait for the operator's 'start' instead of starting when every UAV is ready")
-    p.add_argument("--start-delay", dest="start_delay_s", type=float, metavar="S", help="delay carried by the start command, s (default 0.5)")
-    p.add_argument("--duration", dest="duration_s", type=float, metavar="S", help="stop this many seconds after the start (0: never)")
+    p.add_argument("--start-delay", dest="start_delay_s", type=float, metavar="S",
+                   help="delay carried by the start command, s (default 0.5)")
+    p.add_argument("--duration", dest="duration_s", type=float, metavar="S",
+                   help="stop this many seconds after the start (0: never)")
     p.add_argument("--startup-timeout", dest="startup_timeout_s", type=float, metavar="S",
                    help="exit with status 1 if the mission has not started after this long, s (0: never)")
+    p.add_argument("--speedup", type=float, metavar="K",
+                   help="run the clock K times faster than real time, 0 < K <= 100 (default 1; as SITL's --speedup)")
     p.set_defaults(func=run)
     return p
 
@@ -52,6 +61,6 @@ def run(args: argparse.Namespace) -> int:
     from groundstation.gcs import GroundStation, load_gcs_config
 
     keys = ("links", "baud", "system_id", "mission_file", "key_file", "log_dir", "command_port", "auto_start",
-            "start_delay_s", "duration_s", "startup_timeout_s")
+            "start_delay_s", "duration_s", "startup_timeout_s", "speedup")
     cfg = load_gcs_config(args.config, {k: getattr(args, k) for k in keys})
     return GroundStation(cfg).run()

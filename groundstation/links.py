@@ -4,7 +4,7 @@ The ground station's links accept the autopilot address grammar
 (:mod:`onboard.autopilot.address`) plus the serial forms a ground link needs:
 
 ==================================  ============================================
-``/dev/ttyUSB0``                    serial device at the configured ``baud``
+``/dev/ttyUSB0``                    serial device (any path) at the configured ``baud``
 ``/dev/ttyUSB0:57600``              serial device and baud rate (also ``COM3:57600``)
 ``serial:/dev/ttyUSB0[:BAUD]``      the same, explicitly (``serial://...`` too)
 ``udpin:HOST:PORT`` (``udp:``)      listen on HOST:PORT, reply to the last sender
@@ -54,8 +54,8 @@ class GroundLinkAddress:
 
 
 def _is_device(text: str) -> bool:
-    """``text`` starts with a serial device (``/dev/...``, ``COMn``)."""
-    return text.startswith("/dev/") or re.match(r"COM\d+(:|$)", text) is not None
+    """``text`` starts with a serial device: a path (``/dev/...``, ``/tmp/...``, ``./...``) or ``COMn``."""
+    return text.startswith(("/", ".")) or re.match(r"COM\d+(:|$)", text) is not None
 
 
 def parse_ground_link(text: str) -> GroundLinkAddress:

@@ -273,3 +273,27 @@ def test_link_option() -> None:
     for bad in ("/dev/ttyUSB0", "/dev/ttyUSB0:57600", "/dev/ttyUSB0:x", ":1"):
         with pytest.raises(LinkAddressError):
             parse_link_option(bad)
+
+
+def test_gcs_config_links(tmp_path: Path) -> None:
+    from groundstation.gcs import load_gcs_config
+    from onboard.errors import ConfigError
+
+    cfg = load_gcs_config(str(ROOT / "deploy" / "gcs.example.yaml"), {})
+    assert [lk.system_id for lk in cfg.links] == [1, 2, 3, 4]
+    assert [str(lk.link_address()) for lk in cfg.links][:2] == ["/dev/ttyUSB0", "/dev/ttyUSB1:57600"]
+    assert cfg.links[2].link_address().scheme == "serial"
+    cli = load_gcs_config(None, {"links": ["/dev/pts/5:1", "serial:/dev/ttyUSB0:115200:2"], "mission_file": "m.yaml",
+                                 "key_file": "k", "speedup": 4.0})
+    assert [(lk.link_address().host, lk.link_address().port, lk.system_id) for lk in cli.links] == [
+        ("/dev/pts/5", None, 1), ("/dev/ttyUSB0", 115200, 2)]
+    assert cli.core_settings().start_delay_s == 0.5
+    base = {"mission_file": "m.yaml", "key_file": "k"}
+    with pytest.raises(ConfigError, match="speedup"):
+        load_gcs_config(None, {"links": ["/dev/pts/5:1"], "speedup": 200.0, **base})
+    with pytest.raises(ConfigError, match="ADDRESS:SYSID"):
+        load_gcs_config(None, {"links": ["/dev/ttyUSB0:57600"], **base})
+    bad = tmp_path / "gcs.yaml"
+    bad.write_text("links: [{address: 'ftp:x:1', system_id: 1}]\nmission_file: m.yaml\nkey_file: k\n")
+    with pytest.raises(ConfigError, match=r"links\[0\]\.address"):
+        load_gcs_config(str(bad), {})
