@@ -199,7 +199,12 @@ class GroundCore:
 
     # ----------------------------------------------------------- driver calls
     def begin(self, t_s: float) -> None:
-        """Publish map v1 and the gains to every UAV; the startup timeout counts from here."""
+        """Publish map v1 and the gains to every UAV; the startup timeout counts from here.
+
+        Called once (later calls do nothing); :meth:`tick` calls it if the driver has not.
+        """
+        if self._t_begin_s is not None:
+            return
         self._t_begin_s = t_s
         self.publish_map(t_s)
         for u in self._uavs.values():

@@ -142,6 +142,7 @@ def test_map_gains_and_auto_start() -> None:
 
 def test_no_start_before_all_ready() -> None:
     rig = Rig()
+    rig.core.begin(rig.clock.now_s())  # a second begin does nothing (no second map v1)
     rig.uavs[2].send_status = False
     rig.run(5.0)
     assert rig.core.t_start_s is None and not rig.core.all_ready()
