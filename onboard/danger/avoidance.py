@@ -7,8 +7,9 @@ live in :mod:`onboard.planning.planners`, the geometry in :mod:`onboard.geometry
 from __future__ import annotations
 
 import enum
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
+from typing import cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -125,7 +126,9 @@ class DangerSettings:
         if self.yielding not in ("higher_index", "lower_index"):
             raise SettingError("yielding", f"expected higher_index or lower_index, got {self.yielding!r}")
         if self.turn_accel_fraction > 1.0:
-            raise SettingError("turn_accel_fraction", f"must be <= 1 (a fraction of accel_max_m_s2), got {self.turn_accel_fraction}")
+            raise SettingError(
+                "turn_accel_fraction", f"must be <= 1 (a fraction of accel_max_m_s2), got {self.turn_accel_fraction}"
+            )
 
 
 def corridor_blocked(position_m: FloatArray, direction: FloatArray, length_m: float, polygons: Sequence[ConvexPolygon]) -> bool:
@@ -201,7 +204,9 @@ def push_out(
     return p
 
 
-def separating_halfplanes(points_m: FloatArray, polygons: Sequence[ConvexPolygon], range_m: float) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
+def separating_halfplanes(
+    points_m: FloatArray, polygons: Sequence[ConvexPolygon], range_m: float
+) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
     """For each point, the supporting half-plane of its nearest polygon that it lies outside.
 
     Returns ``(normals (H, 2), offsets (H,), active (H,))``: point ``p`` is
@@ -257,13 +262,14 @@ class PathReference:
         self._cum = np.concatenate([[0.0], np.cumsum(seg_len)])
         self.length_m = float(self._cum[-1])
         self.speed_m_s = speed_m_s
-        self._ds = speed_m_s * dt_s * np.arange(1, horizon_steps + 1)
+        # numpy's stubs widen float * int64 array to floating[Any]; it is float64
+        self._ds = cast(FloatArray, speed_m_s * dt_s * np.arange(1, horizon_steps + 1))
         self._seg = 0
         self._s = 0.0
 
     def progress_m(self, position_m: FloatArray) -> float:
         """Arc length of the projection of ``position_m`` (monotone over calls)."""
-        best_s, best_d = None, np.inf
+        best_s, best_d = 0.0, np.inf  # both set, with best_k, by the first segment
         for k in range(self._seg, min(self._seg + 3, len(self._len))):
             a = self.waypoints_m[k]
             t = float(np.clip((position_m - a) @ self._dir[k], 0.0, self._len[k]))
@@ -285,7 +291,8 @@ class PathReference:
         """``(H_z, 4)`` references ``[p, v]`` for the next H_z samples (``velocity_m_s`` unused)."""
         s = self.progress_m(position_m) + self._ds
         pos, tangent = self.point(s)
-        return np.hstack([pos, self.speed_m_s * tangent])
+        ref: FloatArray = np.hstack([pos, self.speed_m_s * tangent])
+        return ref
 
 
 
@@ -302,7 +309,8 @@ def _rotate_towards(u: FloatArray, w: FloatArray, max_angle_rad: float) -> Float
         perp[0], perp[1] = -u[1], u[0]
         n = float(np.linalg.norm(perp)) or 1.0
     perp = perp / n
-    return np.cos(max_angle_rad) * u + np.sin(max_angle_rad) * perp
+    turned: FloatArray = np.cos(max_angle_rad) * u + np.sin(max_angle_rad) * perp
+    return turned
 
 
 class GuidanceReference:
@@ -368,8 +376,10 @@ class GuidanceReference:
             level = np.array([u[0], u[1], 0.0])
             n = float(np.linalg.norm(level))
             if n > 1e-9:
-                return b + (s - length) * level / n
-        return a + s * u
+                beyond: FloatArray = b + (s - length) * level / n
+                return beyond
+        on_leg: FloatArray = a + s * u
+        return on_leg
 
     def step(self, position_m: FloatArray, velocity_m_s: FloatArray) -> FloatArray:
         """``(H_z, 2 dim)`` references ``[p, v]`` predicted from the UAV's state (2-D or 3-D)."""

@@ -18,21 +18,41 @@ sees the same (relayed) states reaches the same decision:
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
-from onboard.danger.avoidance import DangerSettings, GuidanceReference, LoiterReference, Mode, choose_target, clear_of, corridors_blocked, push_out
+from onboard.danger.avoidance import (
+    DangerSettings,
+    GuidanceReference,
+    LoiterReference,
+    Mode,
+    choose_target,
+    clear_of,
+    corridors_blocked,
+    push_out,
+)
 from onboard.geometry.planar import ConvexPolygon, buffer_polygon, convex_hull, distance_point_polygon
 from onboard.planning.planners import plan
+from onboard.planning.result import PlanResult
 from onboard.planning.visibility import StaticGraph
 
-__all__ = ["Lane", "ObstacleMap", "ModeManager", "PlanEvent", "build_map", "add_obstacle", "lane_margin_m", "keepout_rectangle", "deconflict"]
+__all__ = [
+    "Lane", "ObstacleMap", "ModeManager", "PlanEvent", "build_map", "add_obstacle", "lane_margin_m", "keepout_rectangle",
+    "deconflict", "SpeedControlledPath",
+]
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
+
+
+class SpeedControlledPath(Protocol):
+    """A danger-mode path whose flying speed :func:`deconflict` sets (GuidanceReference, LoiterReference)."""
+
+    speed_m_s: float
 
 
 @dataclass(frozen=True)
@@ -110,7 +130,9 @@ def add_obstacle(world: ObstacleMap, obstacle: ConvexPolygon, settings: DangerSe
     for lane in world.lanes:
         p = buffer_polygon(obstacle, buffer_m + lane.margin_m)
         lanes.append(Lane(lane.margin_m, lane.planning + (p,), lane.graph.add_obstacle(p)))
-    return ObstacleMap(world.obstacles + (obstacle,), world.keep_out + (keep,), world.zone + (zone,), tuple(lanes), world.version + 1)
+    return ObstacleMap(
+        world.obstacles + (obstacle,), world.keep_out + (keep,), world.zone + (zone,), tuple(lanes), world.version + 1
+    )
 
 
 @dataclass
@@ -125,7 +147,7 @@ class _UavDanger:
 
 
 def deconflict(
-    members: Sequence[int], paths: Sequence[object | None], p: FloatArray, v: FloatArray, course_dirs: FloatArray,
+    members: Sequence[int], paths: Sequence[SpeedControlledPath | None], p: FloatArray, v: FloatArray, course_dirs: FloatArray,
     priorities: Sequence[int], speeds_m_s: FloatArray, slow_speed_m_s: float | None, settings: DangerSettings,
     in_danger: Sequence[bool] | None = None,
 ) -> None:
@@ -161,7 +183,7 @@ def deconflict(
                 break
         cruise = float(speeds_m_s[i])
         slow_speed = 0.8 * cruise if slow_speed_m_s is None else slow_speed_m_s
-        path.speed_m_s = slow_speed if slow else cruise  # type: ignore[attr-defined]
+        path.speed_m_s = slow_speed if slow else cruise
 
 
 def keepout_rectangle(position_m: FloatArray, velocity_m_s: FloatArray, settings: DangerSettings) -> ConvexPolygon:
@@ -301,7 +323,8 @@ class ModeManager:
         threats = self.threats(p, v)
         for i, th in enumerate(threats):
             for j in th:
-                if self._uav[i] is None or j not in self._uav[i].avoiding:  # type: ignore[union-attr]
+                u = self._uav[i]
+                if u is None or j not in u.avoiding:
                     self.threat_log.append((t_s, i, j))
         for g, members in self._members.items():
             if self.group_mode[g] is Mode.SAFE and any(blocked[i] or threats[i] for i in members):
@@ -402,7 +425,7 @@ class ModeManager:
 
     def _plan_on_lane(
         self, lane: int, pi: FloatArray, target: FloatArray, world: ObstacleMap, dynamic: Sequence[ConvexPolygon]
-    ):  # type: ignore[no-untyped-def]
+    ) -> PlanResult:
         graph = world.lanes[lane].graph
         for poly in dynamic:
             graph = graph.add_obstacle(poly)

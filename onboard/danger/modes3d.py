@@ -12,15 +12,15 @@ guidance of :class:`onboard.danger.avoidance.GuidanceReference`, in 3-D.
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
-from onboard.geometry.cuboids import AltitudeLimits, BoxSet, Cuboid, buffer_cuboid, point_in_interior_3d, segments_blocked_3d
 from onboard.danger.avoidance import DangerSettings, GuidanceReference, Mode
 from onboard.danger.modes import PlanEvent, deconflict, lane_margin_m
+from onboard.geometry.cuboids import AltitudeLimits, BoxSet, Cuboid, buffer_cuboid, point_in_interior_3d, segments_blocked_3d
 from onboard.planning.planner3d import PlaneOfMotionPlanner, Planner3dSettings
 
 __all__ = ["CuboidMap", "build_cuboid_map", "ModeManager3d", "box_distance_m", "box_halfplanes", "goal_past_boxes"]
@@ -71,7 +71,8 @@ def build_cuboid_map(
 def box_distance_m(point_m: FloatArray, lo: FloatArray, hi: FloatArray) -> FloatArray:
     """Distance from a point to each box ``(K,)`` (0 inside)."""
     d = np.maximum(np.maximum(lo - point_m, point_m - hi), 0.0)
-    return np.linalg.norm(d, axis=1)
+    dist: FloatArray = np.linalg.norm(d, axis=1)
+    return dist
 
 
 def box_halfplanes(
