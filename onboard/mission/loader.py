@@ -14,14 +14,17 @@ import dataclasses
 import math
 import types
 import typing
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar, cast
 
 from onboard.errors import ConfigError
 from onboard.settings import SettingError
 
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
 __all__ = ["build"]
 
-T = TypeVar("T")
+T = TypeVar("T", bound="DataclassInstance")
 
 
 def _join(path: str, key: str | int) -> str:
@@ -49,8 +52,8 @@ def _convert(tp: Any, value: Any, source: str, path: str) -> Any:
         if value not in args:
             raise ConfigError(source, path, f"expected one of {', '.join(map(str, args))}; got {_describe(value)}")
         return value
-    if dataclasses.is_dataclass(tp):
-        return build(tp, value, source, path)
+    if dataclasses.is_dataclass(tp):  # a field's type hint: a dataclass type, never an instance
+        return build(cast("type[DataclassInstance]", tp), value, source, path)
     if origin in (list, tuple):
         if not isinstance(value, list):
             raise ConfigError(source, path, f"expected a list, got {_describe(value)}")
@@ -85,7 +88,7 @@ def build(cls: type[T], data: Any, source: str, path: str = "") -> T:
     if not isinstance(data, dict):
         raise ConfigError(source, path or "(top level)", f"expected a mapping, got {_describe(data)}")
     hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}  # type: ignore[arg-type]
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     for key in data:
         if key not in fields:
             known = ", ".join(sorted(fields))

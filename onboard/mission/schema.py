@@ -10,20 +10,20 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 import yaml
 
-from onboard.geometry.cuboids import AltitudeLimits, Cuboid, parse_space_matrix
-from onboard.danger.avoidance import DangerSettings
-from onboard.errors import ConfigError, GeometryError
-from onboard.geometry.planar import ConvexPolygon, convex_hull
-from onboard.model.formation import Formation, shape_offsets
 from onboard.control.lqr import LqrWeights
 from onboard.control.mpc import MpcSettings, VehicleLimits
-from onboard.settings import SettingError, require_nonnegative, require_positive
+from onboard.danger.avoidance import DangerSettings
+from onboard.errors import ConfigError, GeometryError
+from onboard.geometry.cuboids import AltitudeLimits, Cuboid, parse_space_matrix
+from onboard.geometry.planar import ConvexPolygon, convex_hull
 from onboard.mission.loader import build
+from onboard.model.formation import Formation, shape_offsets
+from onboard.settings import SettingError, require_nonnegative, require_positive
 
 __all__ = [
     "VehicleConfig",
@@ -222,9 +222,11 @@ def _obstacle_polygon(o: ObstacleConfig, source: str, i: int) -> ConvexPolygon:
         if o.rectangle_m is not None:
             r = o.rectangle_m
             return ConvexPolygon.from_rectangle(r[:2], r[2:])
+        # ObstacleConfig.__post_init__: exactly one of rectangle_m, polygon_m is given
+        vertices = cast("list[list[float]]", o.polygon_m)
         if o.hull:
-            return convex_hull(o.polygon_m)
-        return ConvexPolygon(o.polygon_m)
+            return convex_hull(vertices)
+        return ConvexPolygon(vertices)
     except GeometryError as exc:
         key = "rectangle_m" if o.rectangle_m is not None else "polygon_m"
         hint = "" if o.hull or o.rectangle_m is not None else " (set hull: true to use its convex hull)"
@@ -239,7 +241,9 @@ def _check_semantics(s: Scenario, source: str) -> None:
     for i, v in enumerate(s.vehicles):
         for key in ("position_m", "velocity_m_s"):
             if len(getattr(v, key)) != dim:
-                raise ConfigError(source, f"vehicles[{i}].{key}", f"expected {dim} numbers (ENU, dimension {dim}), got {len(getattr(v, key))}")
+                raise ConfigError(
+                    source, f"vehicles[{i}].{key}", f"expected {dim} numbers (ENU, dimension {dim}), got {len(getattr(v, key))}"
+                )
         if ids.count(v.id) > 1:
             raise ConfigError(source, f"vehicles[{i}].id", f"duplicate vehicle id {v.id}")
         speed = math.hypot(*v.velocity_m_s)
@@ -272,20 +276,30 @@ def _check_semantics(s: Scenario, source: str) -> None:
         raise ConfigError(source, "formation.offsets_m", "only allowed with shape: custom")
     if f.shape != "none" and not s.limits.speed_min_m_s <= f.speed_m_s <= s.limits.speed_max_m_s:
         raise ConfigError(source, "formation.speed_m_s", f"{f.speed_m_s} m/s outside the speed limits")
-    oids = [o.id for o in s.obstacles]
-    for i, o in enumerate(s.obstacles):
-        if oids.count(o.id) > 1:
-            raise ConfigError(source, f"obstacles[{i}].id", f"duplicate obstacle id {o.id!r}")
+    oids = [ob.id for ob in s.obstacles]
+    for i, ob in enumerate(s.obstacles):
+        if oids.count(ob.id) > 1:
+            raise ConfigError(source, f"obstacles[{i}].id", f"duplicate obstacle id {ob.id!r}")
     s.obstacle_polygons()
     if dim == 3:
         if s.obstacles:
-            raise ConfigError(source, "obstacles", "3-D scenarios give their cuboids in space_matrix_m (one row [x_min, x_max, y_min, y_max, z_min, z_max] per obstacle)")
+            raise ConfigError(
+                source,
+                "obstacles",
+                "3-D scenarios give their cuboids in space_matrix_m"
+                " (one row [x_min, x_max, y_min, y_max, z_min, z_max] per obstacle)",
+            )
         cubs = s.cuboids()
         lim = s.limits
         for i, v in enumerate(s.vehicles):
             z = v.position_m[2]
             if z < lim.altitude_min_m or (lim.altitude_max_m is not None and z > lim.altitude_max_m):
-                raise ConfigError(source, f"vehicles[{i}].position_m", f"altitude {z} m outside [{lim.altitude_min_m}, {lim.altitude_max_m}] (limits.altitude_min_m / altitude_max_m)")
+                raise ConfigError(
+                    source,
+                    f"vehicles[{i}].position_m",
+                    f"altitude {z} m outside [{lim.altitude_min_m}, {lim.altitude_max_m}]"
+                    " (limits.altitude_min_m / altitude_max_m)",
+                )
             from onboard.geometry.cuboids import point_in_interior_3d
 
             for k, c in enumerate(cubs):
