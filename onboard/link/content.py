@@ -40,12 +40,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from onboard.link.dialect import uavf_mavlink as mavlink
-from onboard.errors import GeometryError
 from onboard.danger.avoidance import DangerSettings
-from onboard.geometry.planar import ConvexPolygon, buffer_polygon
-from onboard.link.mapcodec import GroundMap, MapFormatError
 from onboard.danger.modes import Lane, ObstacleMap, lane_margin_m
+from onboard.errors import GeometryError
+from onboard.geometry.planar import ConvexPolygon, buffer_polygon
+from onboard.link.dialect import uavf_mavlink as mavlink
+from onboard.link.mapcodec import GroundMap, MapFormatError
 from onboard.model.vehicle import fleet_model
 from onboard.planning.visibility import GRAPH_FORMAT_VERSION, StaticGraph
 
@@ -219,7 +219,9 @@ def expm(a: FloatArray) -> FloatArray:
     return out
 
 
-def closed_loop_transition(k_w: FloatArray, u_ff: FloatArray, n_vehicles: int, dim: int, dt_s: float) -> tuple[FloatArray, FloatArray]:
+def closed_loop_transition(
+    k_w: FloatArray, u_ff: FloatArray, n_vehicles: int, dim: int, dt_s: float
+) -> tuple[FloatArray, FloatArray]:
     """Exact discrete closed loop ``x_w(k+1) = phi x_w(k) + gamma`` of ``u_w = -K_w x_w + u_ff``.
 
     The same discretisation as :func:`onboard.control.lqr.safe_mode_gains` (matrix
@@ -329,7 +331,7 @@ def obstacle_map_from_ground_map(m: GroundMap, settings: DangerSettings, buffer_
         idx = np.nonzero(lane_of == li)[0]
         base = int(idx[0]) if len(idx) else 0
         sel = edges[lane_of[edges[:, 0]] == li] - base if len(edges) else np.zeros((0, 2), dtype=np.int64)
-        nodes = np.array([polys[o].vertices_m[v] for o, v in zip(obst_of[idx], vert_of[idx])]).reshape(-1, 2)
+        nodes = np.array([polys[o].vertices_m[v] for o, v in zip(obst_of[idx], vert_of[idx], strict=True)]).reshape(-1, 2)
         d = nodes[sel[:, 1]] - nodes[sel[:, 0]] if len(sel) else np.zeros((0, 2))
         data = {
             "format": GRAPH_FORMAT_VERSION,

@@ -43,6 +43,7 @@ import struct
 import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -158,7 +159,8 @@ class GroundMap:
     def edge_lengths_m(self) -> np.ndarray:
         """Euclidean length of every edge, m (derived, not transmitted)."""
         d = self.vertices[self.edges[:, 1]] - self.vertices[self.edges[:, 0]]
-        return np.hypot(d[:, 0], d[:, 1])
+        lengths: np.ndarray = np.hypot(d[:, 0], d[:, 1])
+        return lengths
 
     def with_version(self, version: int) -> GroundMap:
         """The same content under another version number."""
@@ -208,7 +210,7 @@ class _Reader:
         self.pos += n
         return b
 
-    def unpack(self, s: struct.Struct, what: str) -> tuple[int, ...]:
+    def unpack(self, s: struct.Struct, what: str) -> tuple[Any, ...]:  # the headers mix bytes (magic) and ints
         return s.unpack(self.take(s.size, what))
 
     def varint(self, what: str) -> int:

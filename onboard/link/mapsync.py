@@ -44,8 +44,8 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from onboard.link.dialect import uavf_mavlink as mavlink
 from onboard.errors import UavfError
+from onboard.link.dialect import uavf_mavlink as mavlink
 from onboard.link.mapcodec import (
     GroundMap,
     MapFormatError,
