@@ -5,12 +5,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from onboard.errors import ConfigError
 from onboard.autopilot.frames import GeoOrigin
+from onboard.errors import ConfigError
 from sitl_scenarios.builtin_vehicle.dynamics import FixedWingLimits, MulticopterLimits
-from sitl_scenarios.builtin_vehicle.personality import AIRFRAMES, PERSONALITIES
 
-__all__ = ["VehicleConfig", "DEFAULT_ORIGIN"]
+__all__ = ["VehicleConfig", "DEFAULT_ORIGIN", "PERSONALITIES", "AIRFRAMES"]
+
+#: Autopilot personalities (:mod:`sitl_scenarios.builtin_vehicle.personality`) and airframes.
+PERSONALITIES = ("px4", "ardupilot")
+AIRFRAMES = ("multicopter", "fixedwing")
 
 #: Default scenario origin (PX4 SITL's default home, Zurich), lat/lon deg, alt m AMSL.
 DEFAULT_ORIGIN = GeoOrigin(47.397742, 8.545594, 488.0)

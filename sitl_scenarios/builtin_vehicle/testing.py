@@ -17,7 +17,7 @@ def free_port(kind: int = socket.SOCK_DGRAM, pair: bool = False) -> int:
     for _ in range(200):
         with socket.socket(socket.AF_INET, kind) as s:
             s.bind(("127.0.0.1", 0))
-            port = s.getsockname()[1]
+            port = int(s.getsockname()[1])
         if port > 65000:
             continue
         if not pair:

@@ -6,14 +6,20 @@
   (MAVSDK) both find instance 0.
 * ArduPilot SITL: TCP server on 5760 + 10 i; one client at a time; nothing is
   sent (and the vehicle's clock does not run) before the first client connects.
+
+:class:`MavlinkLink` adds the MAVLink 2 framing: it packs outgoing messages with
+the vehicle's ids and parses incoming bytes (robustly: garbage is skipped).
 """
 
 from __future__ import annotations
 
 import logging
 import socket
+from collections.abc import Iterable
 
-__all__ = ["Transport", "UdpTransport", "TcpServerTransport"]
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+__all__ = ["Transport", "UdpTransport", "TcpServerTransport", "MavlinkLink", "open_transport"]
 
 log = logging.getLogger(__name__)
 
@@ -145,3 +151,47 @@ class TcpServerTransport(Transport):
     def close(self) -> None:
         self._drop()
         self._server.close()
+
+
+def open_transport(kind: str, host: str, port: int, local_port: int) -> Transport:
+    """The sockets of a personality's ``transport_kind``: ``udp`` (PX4) or ``tcp`` (ArduPilot)."""
+    if kind == "udp":
+        return UdpTransport(host, local_port, port)
+    if kind == "tcp":
+        return TcpServerTransport(host, port)
+    raise ValueError(f"unknown transport {kind!r}")
+
+
+class MavlinkLink:
+    """MAVLink 2 framing over a :class:`Transport`.
+
+    Parameters
+    ----------
+    transport: the sockets.
+    sysid: system id of what is sent (component MAV_COMP_ID_AUTOPILOT1).
+    """
+
+    def __init__(self, transport: Transport, sysid: int) -> None:
+        self.transport = transport
+        self._packer = mav.MAVLink(None, srcSystem=sysid, srcComponent=mav.MAV_COMP_ID_AUTOPILOT1)
+        self._packer.robust_parsing = True
+        self._parser = mav.MAVLink(None)
+        self._parser.robust_parsing = True
+        self.sent = 0
+
+    def send(self, msgs: Iterable[mav.MAVLink_message]) -> None:
+        """Pack and send messages (sequence numbers from this link)."""
+        for msg in msgs:
+            self.transport.send(msg.pack(self._packer))
+            self.sent += 1
+
+    def receive(self, sock: socket.socket) -> list[mav.MAVLink_message]:
+        """Handle readiness of ``sock``; the complete, valid messages received."""
+        data = self.transport.readable(sock)
+        if not data:
+            return []
+        return [msg for msg in self._parser.parse_buffer(data) or [] if msg.get_type() != "BAD_DATA"]
+
+    def close(self) -> None:
+        """Close the sockets."""
+        self.transport.close()

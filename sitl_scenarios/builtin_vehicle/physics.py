@@ -1,0 +1,218 @@
+"""Physics layer of the built-in vehicle: the flight modes' built-in guidance over the dynamics models.
+
+:class:`CopterPhysics` and :class:`PlanePhysics` turn the :class:`FlightState`
+(mode, targets) into commands for :class:`~sitl_scenarios.builtin_vehicle.dynamics.Multicopter`
+/ :class:`~sitl_scenarios.builtin_vehicle.dynamics.FixedWing` and integrate one step.
+They are the same for every personality; autopilot-specific failsafes
+(PX4 offboard loss, ArduCopter GUID_TIMEOUT) are the personality's.
+Mode changes the guidance makes itself (takeoff done -> hold, RTL -> land) go
+through :attr:`Physics.enter_mode`, which the personality sets.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+
+from sitl_scenarios.builtin_vehicle.config import VehicleConfig
+from sitl_scenarios.builtin_vehicle.dynamics import G_M_S2, FixedWing, Multicopter
+from sitl_scenarios.builtin_vehicle.state import FlightState
+
+__all__ = ["Physics", "CopterPhysics", "PlanePhysics", "physics_for", "ARDUPLANE_FULL_RUDDER_RAD", "RUDDER_YAW_RATE_RAD_S"]
+
+#: ArduPlane GUIDED: a SET_ATTITUDE_TARGET yaw is a rudder command in centidegrees, full
+#: rudder at 4500 (Plane::calc_nav_yaw_coordinated); yaw rate of full rudder in the model.
+ARDUPLANE_FULL_RUDDER_RAD = math.radians(45.0)
+RUDDER_YAW_RATE_RAD_S = math.radians(20.0)
+
+log = logging.getLogger(__name__)
+
+
+class Physics:
+    """One airframe's guidance and dynamics (see the module docstring)."""
+
+    def __init__(self, cfg: VehicleConfig, state: FlightState) -> None:
+        self.cfg = cfg
+        self.state = state
+        self.enter_mode: Callable[[str], None] = self._set_mode
+
+    def _set_mode(self, mode: str) -> None:
+        self.state.mode = mode
+
+    def pos_vel(self) -> tuple[list[float], list[float], float]:
+        """Position (NED, m; a copy), velocity (NED, m/s) and yaw (rad) in the vehicle's local frame."""
+        raise NotImplementedError
+
+    @property
+    def on_ground(self) -> bool:
+        """True when on the ground."""
+        raise NotImplementedError
+
+    @property
+    def roll_rad(self) -> float:
+        """Roll angle reported in ATTITUDE, rad."""
+        return 0.0
+
+    def step(self, dt_s: float, now_s: float) -> None:
+        """Advance ``dt_s`` seconds of vehicle time at vehicle time ``now_s``."""
+        raise NotImplementedError
+
+
+class CopterPhysics(Physics):
+    """Multicopter: position/velocity/acceleration targets through the built-in controller."""
+
+    def __init__(self, cfg: VehicleConfig, state: FlightState) -> None:
+        super().__init__(cfg, state)
+        _, _, sz = cfg.start_enu_m
+        vx, vy, vz = cfg.start_vel_enu_m_s
+        self.model = Multicopter(limits=cfg.multicopter, pos_ned_m=[0.0, 0.0, -sz], vel_ned_m_s=[vy, vx, -vz])
+
+    def pos_vel(self) -> tuple[list[float], list[float], float]:
+        c = self.model
+        return list(c.pos_ned_m), list(c.vel_ned_m_s), c.yaw_rad
+
+    @property
+    def on_ground(self) -> bool:
+        return self.model.on_ground
+
+    def _attitude_accel(self) -> list[float]:
+        a = self.state.att
+        assert a is not None
+        fwd = -G_M_S2 * math.tan(a.pitch_rad)
+        right = G_M_S2 * math.tan(a.roll_rad)
+        cy, sy = math.cos(a.yaw_rad), math.sin(a.yaw_rad)
+        return [fwd * cy - right * sy, fwd * sy + right * cy, -(a.thrust - 0.5) * 2.0 * G_M_S2]
+
+    def _guided_accel(self) -> list[float]:
+        st, c = self.state, self.model
+        sp = st.setpoint
+        if sp is None:
+            return c.accel_for(st.hold_point, None, None)
+        if st.att is not None and st.att.t_rx_s > sp.t_rx_s:
+            return self._attitude_accel()
+        return c.accel_for(sp.pos, sp.vel, sp.acc)
+
+    def step(self, dt_s: float, now_s: float) -> None:
+        st, c = self.state, self.model
+        accel = [0.0, 0.0, 0.0]
+        if st.armed:
+            mode = st.mode
+            if mode == "guided":
+                accel = self._guided_accel()
+                if st.takeoff_alt_m is not None and -c.pos_ned_m[2] >= st.takeoff_alt_m - 0.2:
+                    st.takeoff_alt_m = None
+            elif mode == "takeoff":
+                tgt = [st.hold_point[0], st.hold_point[1], -(st.takeoff_alt_m or self.cfg.takeoff_alt_m)]
+                accel = c.accel_for(tgt, None, None)
+                if abs(c.pos_ned_m[2] - tgt[2]) < 0.2:
+                    st.takeoff_alt_m = None
+                    self.enter_mode("hold")
+            elif mode in ("hold", "position", "brake"):
+                accel = c.accel_for(st.hold_point, None, None)
+            elif mode == "land":
+                accel = c.accel_for([st.hold_point[0], st.hold_point[1], c.pos_ned_m[2]], [0.0, 0.0, 0.7], None)
+                accel[2] = c.limits.kv_1_s * (0.7 - c.vel_ned_m_s[2])
+            elif mode == "rtl":
+                alt = min(c.pos_ned_m[2], -10.0)
+                if math.hypot(c.pos_ned_m[0], c.pos_ned_m[1]) < 1.0:
+                    st.hold_point = [0.0, 0.0, 0.0]
+                    self.enter_mode("land")
+                accel = c.accel_for([0.0, 0.0, alt], None, None)
+            else:  # manual, no pilot: level, damp velocity
+                accel = c.accel_for(None, [0.0, 0.0, 0.0], None)
+            if st.mode == "land" and c.on_ground:
+                st.armed = False
+                log.info("landed, disarmed")
+            if c.on_ground and st.mode == "manual" and accel[2] > 0:
+                accel[2] = 0.0
+        c.step(accel, dt_s, st.armed)
+
+
+class PlanePhysics(Physics):
+    """Fixed wing: takeoff climb, followed attitude targets, loiter / heading hold / land guidance."""
+
+    def __init__(self, cfg: VehicleConfig, state: FlightState) -> None:
+        super().__init__(cfg, state)
+        _, _, sz = cfg.start_enu_m
+        vx, vy, _ = cfg.start_vel_enu_m_s
+        speed = math.hypot(vx, vy)
+        self.model = FixedWing(
+            limits=cfg.fixedwing,
+            pos_ned_m=[0.0, 0.0, -sz],
+            airspeed_m_s=speed if sz > 0 else 0.0,
+            heading_rad=math.atan2(vx, vy) if speed > 0 else 0.0,
+        )
+        if sz > 0 and speed < cfg.fixedwing.min_speed_m_s:
+            self.model.airspeed_m_s = cfg.fixedwing.cruise_speed_m_s
+
+    def pos_vel(self) -> tuple[list[float], list[float], float]:
+        pl = self.model
+        return list(pl.pos_ned_m), pl.vel_ned_m_s, pl.yaw_rad
+
+    @property
+    def on_ground(self) -> bool:
+        return self.model.on_ground
+
+    @property
+    def roll_rad(self) -> float:
+        return self.model.bank_rad
+
+    def step(self, dt_s: float, now_s: float) -> None:
+        st, pl = self.state, self.model
+        lim = pl.limits
+        if not st.armed:
+            pl.step(0.0, 0.0, 0.0, dt_s, False)
+            return
+        alt = -pl.pos_ned_m[2]
+        att = st.att
+        if att is not None and now_s - att.t_rx_s > self.cfg.guided_timeout_s:
+            st.att = att = None  # attitude target timed out: loiter
+        if st.mode == "takeoff" or (st.mode == "guided" and pl.on_ground):
+            target_alt = st.takeoff_alt_m or 30.0
+            climb = lim.max_climb_m_s if pl.airspeed_m_s >= lim.min_speed_m_s else 0.0
+            pl.step(0.0, climb, 1.0, dt_s, True)
+            if alt >= target_alt - 1.0:
+                st.takeoff_alt_m = None
+                self.enter_mode("hold")
+            return
+        if st.mode == "guided" and att is not None:
+            climb = pl.airspeed_m_s * math.sin(att.pitch_rad)
+            rudder_rate = 0.0 if att.rudder is None else att.rudder * RUDDER_YAW_RATE_RAD_S
+            pl.step(att.roll_rad, climb, att.thrust, dt_s, True, yaw_rate_extra_rad_s=rudder_rate)
+            return
+        # loiter / heading hold / land: built-in guidance
+        if st.mode == "rtl":
+            st.fw_loiter_center = [0.0, 0.0]
+        if st.mode == "land":
+            st.fw_alt_target_m = 0.0
+        climb = max(-lim.max_climb_m_s, min(lim.max_climb_m_s, 0.5 * (st.fw_alt_target_m - alt)))
+        if st.mode == "guided" and st.fw_heading_target_rad is not None:
+            err = math.remainder(st.fw_heading_target_rad - pl.heading_rad, 2 * math.pi)
+            bank = math.atan(pl.airspeed_m_s * 0.8 * err / G_M_S2)
+        else:
+            bank = self._loiter_bank()
+        thrust = lim.thrust_trim + (st.fw_speed_target_m_s - pl.airspeed_m_s) * 0.5 * (1.0 - lim.thrust_trim) \
+            / lim.thrust_accel_m_s2 * 2.0
+        pl.step(bank, climb, max(0.05, min(1.0, thrust)), dt_s, True)
+        if st.mode == "land" and alt < 0.1:
+            st.armed = False
+            pl.airspeed_m_s = 0.0
+
+    def _loiter_bank(self) -> float:
+        pl = self.model
+        r_m = pl.limits.loiter_radius_m
+        dn = pl.pos_ned_m[0] - self.state.fw_loiter_center[0]
+        de = pl.pos_ned_m[1] - self.state.fw_loiter_center[1]
+        d = math.hypot(dn, de)
+        bearing = math.atan2(de, dn)
+        course = bearing + math.pi / 2 + math.atan((d - r_m) / (0.5 * r_m))  # clockwise circle
+        err = math.remainder(course - pl.heading_rad, 2 * math.pi)
+        v = max(pl.airspeed_m_s, 1.0)
+        ff = v * v / r_m if d < 2 * r_m else 0.0
+        return math.atan((ff + v * 1.0 * err) / G_M_S2)
+
+
+def physics_for(cfg: VehicleConfig, state: FlightState) -> Physics:
+    """The physics of ``cfg.airframe``."""
+    return PlanePhysics(cfg, state) if cfg.airframe == "fixedwing" else CopterPhysics(cfg, state)
