@@ -7,6 +7,7 @@ Public entry points::
                    target_system=1, origin=GeoOrigin(47.397742, 8.545594, 488.0))
 
 Heavy modules (pymavlink, mavsdk) are imported only when :func:`connect` is called.
+Every backend returns :class:`onboard.ports.VehicleState`.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from onboard.autopilot.address import Address, AddressError, parse_address
 from onboard.autopilot.frames import FrameMap, GeoOrigin
 
 if TYPE_CHECKING:
-    from onboard.autopilot.adapter import AutopilotLink, LinkSettings, VehicleState
+    from onboard.autopilot.adapter import AutopilotLink, LinkSettings, connect
 
 __all__ = [
     "Address",
@@ -28,12 +29,11 @@ __all__ = [
     "connect",
     "AutopilotLink",
     "LinkSettings",
-    "VehicleState",
 ]
 
 
 def __getattr__(name: str) -> Any:
-    if name in ("connect", "AutopilotLink", "LinkSettings", "VehicleState"):
+    if name in ("connect", "AutopilotLink", "LinkSettings"):
         from onboard.autopilot import adapter
 
         return getattr(adapter, name)

@@ -1,9 +1,11 @@
 """In-process vehicle backend: the paper's double-integrator airplane behind the adapter's interface.
 
-:class:`DirectVehicle` has the methods of :class:`onboard.autopilot.adapter.AutopilotLink`
-that the onboard process uses (``wait_ready``, ``start_guided``, ``arm``,
-``takeoff``, ``start_offboard``, ``send_acceleration``, ``state``, ``hold``,
-``close``), and steps :class:`onboard.model.vehicle.DoubleIntegrator` in real
+:class:`DirectVehicle` implements :class:`onboard.ports.Vehicle` (``streaming``,
+``state``, ``start_offboard``, ``send_acceleration``, ``hold``, ``close``) and the
+:class:`~onboard.autopilot.roles.Telemetry` / :class:`~onboard.autopilot.roles.Action`
+roles (``wait_ready``, ``start_guided``, ``arm``, ``takeoff``: no-ops), returns
+:class:`onboard.ports.VehicleState` (without importing pymavlink), and steps
+:class:`onboard.model.vehicle.DoubleIntegrator` in real
 (monotonic) time: each acceleration command is held until the next one, and
 the state is propagated exactly (zero-order hold) to the moment it is read.
 
@@ -18,44 +20,17 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
 from onboard.autopilot.errors import InvalidSetpointError
 from onboard.model.vehicle import DoubleIntegrator
+from onboard.ports import VehicleState
 
-__all__ = ["DirectVehicle", "DirectState"]
+__all__ = ["DirectVehicle"]
 
 _log = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class DirectState:
-    """The fields of :class:`onboard.autopilot.adapter.VehicleState` (same names, units and meaning).
-
-    Defined here so that the direct backend does not import the adapter module,
-    which imports ``pymavlink.mavutil`` and with it pymavlink's whole default
-    dialect (about 18 MB of resident memory in the onboard process).
-
-    Attributes
-    ----------
-    position_enu_m: position, scenario ENU, m.
-    velocity_enu_m_s: velocity, scenario ENU, m/s.
-    yaw_rad: ENU yaw (CCW from east), rad.
-    armed: always True for the direct backend.
-    mode: ``idle``, ``offboard`` or ``hold``.
-    t_last_msg_s, t_position_s: ``time.monotonic()`` of the state, s.
-    """
-
-    position_enu_m: npt.NDArray[np.float64]
-    velocity_enu_m_s: npt.NDArray[np.float64]
-    yaw_rad: float
-    armed: bool
-    mode: str
-    t_last_msg_s: float
-    t_position_s: float
 
 
 class DirectVehicle:
@@ -115,7 +90,7 @@ class DirectVehicle:
         _log.info("direct vehicle released at %s m, %s m/s", self._model.position_m.round(1).tolist(),
                   self._model.velocity_m_s.round(1).tolist())
 
-    def send_acceleration(self, accel_enu_m_s2: npt.ArrayLike, t_s: float) -> np.ndarray:
+    def send_acceleration(self, accel_enu_m_s2: npt.ArrayLike, t_s: float) -> npt.NDArray[np.float64]:
         """Hold ``accel_enu_m_s2`` (ENU, m/s^2) from now on; returns the acceleration applied."""
         a = np.asarray(accel_enu_m_s2, dtype=float).reshape(-1)[: self._model.dim]
         if a.shape != (self._model.dim,) or not np.all(np.isfinite(a)):
@@ -129,11 +104,16 @@ class DirectVehicle:
         self.commands += 1
         return a
 
-    def state(self) -> DirectState:
+    @property
+    def streaming(self) -> bool:
+        """True between :meth:`start_offboard` and :meth:`hold` (commands are followed)."""
+        return self.mode == "offboard"
+
+    def state(self) -> VehicleState:
         """The state now (propagated to this instant)."""
         now = self._advance()
         v = self._model.velocity_m_s
-        return DirectState(
+        return VehicleState(
             position_enu_m=self._model.position_m.copy(), velocity_enu_m_s=v.copy(),
             yaw_rad=float(np.arctan2(v[1], v[0])), armed=True, mode=self.mode, t_last_msg_s=now, t_position_s=now,
         )

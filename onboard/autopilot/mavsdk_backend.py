@@ -14,11 +14,14 @@ from __future__ import annotations
 import logging
 import math
 import time
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+from numpy.typing import NDArray
 
 from onboard.autopilot.address import Address
+from onboard.autopilot.common import LinkSettings, Setpoint
 from onboard.autopilot.errors import (
     ArmRejectedError,
     CommandRefusedError,
@@ -32,6 +35,7 @@ from onboard.autopilot.frames import FrameMap, GeoOrigin
 from onboard.autopilot.profiles import MASK_PVA, Profile
 from onboard.autopilot.reference import ReferenceIntegrator
 from onboard.autopilot.watchdog import Watchdog
+from onboard.ports import VehicleState
 
 __all__ = ["MavsdkLink"]
 
@@ -39,7 +43,12 @@ log = logging.getLogger(__name__)
 
 
 class MavsdkLink:
-    """One autopilot through MAVSDK; create with :func:`onboard.autopilot.connect` (profile ``mavsdk-px4``)."""
+    """One autopilot through MAVSDK; create with :func:`onboard.autopilot.connect` (profile ``mavsdk-px4``).
+
+    Implements :class:`onboard.ports.Vehicle` and the :class:`~onboard.autopilot.roles.Telemetry` and
+    :class:`~onboard.autopilot.roles.Action` roles (not :class:`~onboard.autopilot.roles.Param`).
+    The ``mavsdk`` package has no type information: its objects are ``Any`` here.
+    """
 
     def __init__(
         self,
@@ -51,7 +60,7 @@ class MavsdkLink:
         target_system: int | None,
         origin: GeoOrigin,
         name: str,
-        settings: object,
+        settings: LinkSettings,
         connect_timeout_s: float,
     ) -> None:
         from mavsdk import ComponentType, Configuration, Mavsdk
@@ -70,14 +79,23 @@ class MavsdkLink:
         if int(result) != 0:
             self._mavsdk.destroy()
             raise NoHeartbeatError(f"UAV {name}: MAVSDK cannot open {address.mavsdk_url()} ({result!r})")
-        self._system: object | None = None
+        self._system: Any = None
+        self._telemetry: Any = None
+        self._action: Any = None
+        self._offboard: Any = None
         self._map: FrameMap | None = None
-        self._integrator = ReferenceIntegrator(settings.limits)  # type: ignore[attr-defined]
-        self.watchdog = Watchdog(settings.stall_timeout_s)  # type: ignore[attr-defined]
+        self._integrator = ReferenceIntegrator(settings.limits)
+        self.watchdog = Watchdog(settings.stall_timeout_s)
         self._t0 = time.monotonic()
         self._streaming = False
+        self._yaw = 0.0
 
-    def _plugins(self) -> tuple[object, object, object]:
+    @property
+    def streaming(self) -> bool:
+        """True between :meth:`start_offboard` and :meth:`hold` / :meth:`close` (MAVSDK re-sends the setpoint)."""
+        return self._streaming
+
+    def _plugins(self) -> tuple[Any, Any, Any]:
         if self._system is None:
             raise NoHeartbeatError(f"UAV {self.name}: not connected; call wait_ready() first")
         return self._telemetry, self._action, self._offboard
@@ -91,9 +109,11 @@ class MavsdkLink:
         deadline = time.monotonic() + timeout_s
         system = self._mavsdk.first_autopilot(timeout_s)
         if system is None:
-            raise NoHeartbeatError(f"UAV {self.name}: MAVSDK found no autopilot on {self.address.mavsdk_url()} within {timeout_s:.0f} s")
+            raise NoHeartbeatError(
+                f"UAV {self.name}: MAVSDK found no autopilot on {self.address.mavsdk_url()} within {timeout_s:.0f} s")
         if self.target_system is not None and system.get_system_id() != self.target_system:
-            raise WrongVehicleError(f"UAV {self.name}: autopilot is system {system.get_system_id()}, expected {self.target_system}")
+            raise WrongVehicleError(
+                f"UAV {self.name}: autopilot is system {system.get_system_id()}, expected {self.target_system}")
         self._system = system
         self._telemetry = Telemetry(system)
         self._action = Action(system)
@@ -112,21 +132,19 @@ class MavsdkLink:
                 time.sleep(0.5)
         raise TimeoutWaitingError(f"UAV {self.name}: no GPS global origin from MAVSDK within {timeout_s:.0f} s")
 
-    def state(self) -> object:
-        """Latest state in the scenario frame (:class:`~onboard.autopilot.adapter.VehicleState`)."""
-        from onboard.autopilot.adapter import VehicleState
-
+    def state(self) -> VehicleState:
+        """Latest state in the scenario frame."""
         tel, _, _ = self._plugins()
         assert self._map is not None
-        pv = tel.position_velocity_ned()  # type: ignore[attr-defined]
+        pv = tel.position_velocity_ned()
         p = [pv.position.north_m, pv.position.east_m, pv.position.down_m]
         v = [pv.velocity.north_m_s, pv.velocity.east_m_s, pv.velocity.down_m_s]
-        yaw_deg = tel.heading().heading_deg  # type: ignore[attr-defined]
+        yaw_deg = tel.heading().heading_deg
         now = time.monotonic()
         return VehicleState(
             self._map.position_to_scenario(p), self._map.vector_to_scenario(v),
-            self._map.yaw_to_scenario(math.radians(yaw_deg)), bool(tel.armed()),  # type: ignore[attr-defined]
-            str(tel.flight_mode().name).lower(), now, now,  # type: ignore[attr-defined]
+            self._map.yaw_to_scenario(math.radians(yaw_deg)), bool(tel.armed()),
+            str(tel.flight_mode().name).lower(), now, now,
         )
 
     def arm(self, timeout_s: float = 60.0) -> None:
@@ -136,7 +154,7 @@ class MavsdkLink:
         last = ""
         while time.monotonic() < deadline:
             try:
-                action.arm()  # type: ignore[attr-defined]
+                action.arm()
                 return
             except Exception as exc:  # ActionError
                 last = str(exc)
@@ -147,20 +165,21 @@ class MavsdkLink:
         """Take off via Action to ``alt_m`` above home, m, and wait for it."""
         _, action, _ = self._plugins()
         try:
-            action.set_takeoff_altitude(float(alt_m))  # type: ignore[attr-defined]
-            action.takeoff()  # type: ignore[attr-defined]
+            action.set_takeoff_altitude(float(alt_m))
+            action.takeoff()
         except Exception as exc:
             raise CommandRefusedError(f"UAV {self.name}: MAVSDK takeoff refused: {exc}", 22, None) from exc
         assert self._map is not None
         home_z = float(self._map.vehicle_origin_enu_m[2])
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            if float(self.state().position_enu_m[2]) - home_z >= alt_m - 0.5:  # type: ignore[attr-defined]
+            if float(self.state().position_enu_m[2]) - home_z >= alt_m - 0.5:
                 return
             time.sleep(0.1)
         raise TimeoutWaitingError(f"UAV {self.name}: did not reach {alt_m} m within {timeout_s:.0f} s")
 
-    def _set_pva(self, p_enu: np.ndarray, v_enu: np.ndarray, a_enu: np.ndarray, yaw_enu_rad: float) -> None:
+    def _set_pva(self, p_enu: NDArray[np.float64], v_enu: NDArray[np.float64], a_enu: NDArray[np.float64],
+                 yaw_enu_rad: float) -> None:
         from mavsdk.plugins.offboard import AccelerationNed, PositionNedYaw, VelocityNedYaw
 
         assert self._map is not None
@@ -170,7 +189,7 @@ class MavsdkLink:
         if not np.all(np.isfinite(np.concatenate([p, v, a]))):
             raise InvalidSetpointError(f"UAV {self.name}: non-finite setpoint; not sent")
         yaw_deg = math.degrees(self._map.yaw_to_vehicle(yaw_enu_rad))
-        self._offboard.set_position_velocity_acceleration_ned(  # type: ignore[attr-defined]
+        self._offboard.set_position_velocity_acceleration_ned(
             PositionNedYaw(float(p[0]), float(p[1]), float(p[2]), yaw_deg),
             VelocityNedYaw(float(v[0]), float(v[1]), float(v[2]), yaw_deg),
             AccelerationNed(float(a[0]), float(a[1]), float(a[2])),
@@ -180,31 +199,31 @@ class MavsdkLink:
         """Send a setpoint at the measured state (its horizontal velocity continued), then Offboard.start()."""
         self._plugins()
         st = self.state()
-        self._yaw = st.yaw_rad  # type: ignore[attr-defined]
-        self._integrator.hold_altitude_m = hold_altitude_m if hold_altitude_m is not None else float(st.position_enu_m[2])  # type: ignore[attr-defined]
-        self._integrator.invalidate()  # type: ignore[attr-defined]  # first command: from the measured state, caller's clock
-        v = st.velocity_enu_m_s.copy()  # type: ignore[attr-defined]
+        self._yaw = st.yaw_rad
+        self._integrator.hold_altitude_m = hold_altitude_m if hold_altitude_m is not None else float(st.position_enu_m[2])
+        self._integrator.invalidate()  # first command: from the measured state, caller's clock
+        v = st.velocity_enu_m_s.copy()
         v[2] = 0.0  # continue the measured horizontal velocity instead of braking at the switch
-        self._set_pva(st.position_enu_m, v, np.zeros(3), self._yaw)  # type: ignore[attr-defined]
+        self._set_pva(st.position_enu_m, v, np.zeros(3), self._yaw)
         try:
-            self._offboard.start()  # type: ignore[attr-defined]
+            self._offboard.start()
         except Exception as exc:
             raise ModeRejectedError(f"UAV {self.name}: MAVSDK Offboard start refused: {exc}", 176, None) from exc
         self._streaming = True
 
-    start_guided = start_offboard
+    def start_guided(self, timeout_s: float = 5.0) -> None:
+        """Same as :meth:`start_offboard` (MAVSDK maps Offboard to ArduPilot GUIDED)."""
+        self.start_offboard(timeout_s=timeout_s)
 
-    def send_acceleration(self, accel_enu_m_s2: npt.ArrayLike, t_s: float) -> object:
+    def send_acceleration(self, accel_enu_m_s2: npt.ArrayLike, t_s: float) -> Setpoint:
         """Integrate and send one acceleration command (see :meth:`AutopilotLink.send_acceleration`)."""
-        from onboard.autopilot.adapter import Setpoint
-
         a = np.asarray(accel_enu_m_s2, dtype=float)
         if a.ndim != 1 or a.shape[0] not in (2, 3) or not np.all(np.isfinite(a)) or not math.isfinite(t_s):
             raise InvalidSetpointError(f"UAV {self.name}: bad acceleration command {a.tolist()}; not sent")
         if not self._streaming:
             raise InvalidSetpointError(f"UAV {self.name}: not in Offboard; call start_offboard() first")
         st = self.state()
-        ref = self._integrator.step(a, t_s, st.position_enu_m, st.velocity_enu_m_s)  # type: ignore[attr-defined]
+        ref = self._integrator.step(a, t_s, st.position_enu_m, st.velocity_enu_m_s)
         self._set_pva(ref.position_enu_m, ref.velocity_enu_m_s, ref.accel_enu_m_s2, self._yaw)
         return Setpoint(ref, MASK_PVA, time.monotonic())
 
@@ -212,7 +231,7 @@ class MavsdkLink:
         """Stop Offboard (MAVSDK switches to Hold)."""
         self._streaming = False
         try:
-            self._offboard.stop()  # type: ignore[attr-defined]
+            self._offboard.stop()
         except Exception as exc:
             raise ModeRejectedError(f"UAV {self.name}: MAVSDK Offboard stop refused: {exc}", 176, None) from exc
 

@@ -107,7 +107,7 @@ class Profile:
     @property
     def is_px4(self) -> bool:
         """True for PX4 profiles."""
-        return self.autopilot == mav.MAV_AUTOPILOT_PX4
+        return bool(self.autopilot == mav.MAV_AUTOPILOT_PX4)
 
     def set_mode_params(self, mode: str) -> tuple[float, float, float]:
         """MAV_CMD_DO_SET_MODE params 1-3 for a mode name."""
