@@ -55,13 +55,13 @@ def main() -> int:
             link.start_offboard()
         wire_t: dict[int, float] = {}
         for k, link in enumerate(links):
-            orig_write = link._conn.write
+            orig_write = link.connection.mavfile.write
 
             def write(buf: bytes, _w=orig_write, _k=k) -> None:  # type: ignore[no-untyped-def]
                 _w(buf)
                 wire_t[_k] = time.monotonic()
 
-            link._conn.write = write  # type: ignore[method-assign]
+            link.connection.mavfile.write = write
         lat: list[float] = []
         c0 = [_cpu_s(p.pid) for p in procs]
         a0 = time.process_time()
