@@ -8,17 +8,34 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import os
 import sys
 
-from onboard.errors import ConfigError
 from onboard.autopilot.frames import GeoOrigin
+from onboard.errors import ConfigError
+from onboard.ports import Clock, MonotonicClock, ScaledClock
 from sitl_scenarios.builtin_vehicle.config import DEFAULT_ORIGIN, VehicleConfig
 from sitl_scenarios.builtin_vehicle.dynamics import fixedwing_limits_for
 
-__all__ = ["register", "add_arguments", "config_from_args", "run", "READY_TAG"]
+__all__ = ["register", "add_arguments", "config_from_args", "run", "speedup_clock", "READY_TAG", "MAX_SPEEDUP"]
 
 READY_TAG = "uavf vehicle: ready"
+
+#: Largest accepted ``--speedup``.
+MAX_SPEEDUP = 100.0
+
+
+def speedup_clock(speedup: float) -> Clock:
+    """The vehicle's clock for ``--speedup``: real time at 1, else a :class:`ScaledClock`.
+
+    Raises
+    ------
+    ConfigError: ``speedup`` is not a finite number in (0, :data:`MAX_SPEEDUP`] (exit status 2).
+    """
+    if not (math.isfinite(speedup) and 0.0 < speedup <= MAX_SPEEDUP):
+        raise ConfigError("--speedup", "", f"expected a finite number K with 0 < K <= {MAX_SPEEDUP:g}, got {speedup}")
+    return MonotonicClock() if speedup == 1.0 else ScaledClock(speedup)
 
 
 def _triple(text: str) -> tuple[float, float, float]:
@@ -34,34 +51,45 @@ def _triple(text: str) -> tuple[float, float, float]:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Add the vehicle options (every one with its unit) to ``p``."""
-    p.add_argument("--instance", "-I", type=int, default=0, help="instance index i (ports 14540+i / 5760+10*i, sysid i+1) [count]")
+    p.add_argument("--instance", "-I", type=int, default=0,
+                   help="instance index i (ports 14540+i / 5760+10*i, sysid i+1) [count]")
     p.add_argument("--personality", choices=("px4", "ardupilot"), default="px4", help="autopilot personality [name]")
     p.add_argument("--airframe", choices=("multicopter", "fixedwing"), default="multicopter", help="dynamics model [name]")
     p.add_argument("--sysid", type=int, default=0, help="MAVLink system id, 1..255; 0 = instance+1 [id]")
-    p.add_argument("--port", type=int, default=0, help="PX4: UDP port it sends to (default 14540+i); ArduPilot: TCP server port (default 5760+10*i) [port]")
+    p.add_argument("--port", type=int, default=0,
+                   help="PX4: UDP port it sends to (default 14540+i); ArduPilot: TCP server port (default 5760+10*i) [port]")
     p.add_argument("--local-port", type=int, default=0, help="PX4 only: UDP port it binds (default port+40, i.e. 14580+i) [port]")
     p.add_argument("--host", default="127.0.0.1", help="address to bind / send to [IPv4 address]")
-    p.add_argument("--origin", type=_triple, default=(DEFAULT_ORIGIN.lat_deg, DEFAULT_ORIGIN.lon_deg, DEFAULT_ORIGIN.alt_m), help="scenario origin LAT,LON,ALT [deg,deg,m AMSL]")
-    p.add_argument("--start", type=_triple, default=(0.0, 0.0, 0.0), help="start position E,N,U in the scenario frame; U>0 starts airborne and armed [m,m,m]")
-    p.add_argument("--start-vel", type=_triple, default=(0.0, 0.0, 0.0), help="start velocity E,N,U in the scenario frame [m/s,m/s,m/s]")
-    p.add_argument("--prearm-delay", type=float, default=2.0, help="arming fails for this long after the clock starts (real ArduPilot SITL ~40) [s]")
-    p.add_argument("--guided-timeout", type=float, default=3.0, help="ArduCopter GUID_TIMEOUT for velocity/acceleration targets [s]")
+    p.add_argument("--origin", type=_triple, default=(DEFAULT_ORIGIN.lat_deg, DEFAULT_ORIGIN.lon_deg, DEFAULT_ORIGIN.alt_m),
+                   help="scenario origin LAT,LON,ALT [deg,deg,m AMSL]")
+    p.add_argument("--start", type=_triple, default=(0.0, 0.0, 0.0),
+                   help="start position E,N,U in the scenario frame; U>0 starts airborne and armed [m,m,m]")
+    p.add_argument("--start-vel", type=_triple, default=(0.0, 0.0, 0.0),
+                   help="start velocity E,N,U in the scenario frame [m/s,m/s,m/s]")
+    p.add_argument("--prearm-delay", type=float, default=2.0,
+                   help="arming fails for this long after the clock starts (real ArduPilot SITL ~40) [s]")
+    p.add_argument("--guided-timeout", type=float, default=3.0,
+                   help="ArduCopter GUID_TIMEOUT for velocity/acceleration targets [s]")
     p.add_argument("--offboard-timeout", type=float, default=1.0, help="PX4 COM_OF_LOSS_T, offboard loss -> Hold [s]")
     p.add_argument("--physics-rate", type=float, default=50.0, help="physics rate [Hz]")
     p.add_argument("--telemetry-rate", type=float, default=10.0, help="position/attitude telemetry rate [Hz]")
-    p.add_argument("--max-speed", type=float, default=12.0, help="multicopter horizontal speed limit (WPNAV_SPEED / MPC_XY_VEL_MAX) [m/s]")
+    p.add_argument("--max-speed", type=float, default=12.0,
+                   help="multicopter horizontal speed limit (WPNAV_SPEED / MPC_XY_VEL_MAX) [m/s]")
     p.add_argument("--max-accel", type=float, default=5.0, help="multicopter acceleration limit [m/s^2]")
     p.add_argument("--cruise-speed", type=float, default=20.0, help="fixed-wing trim airspeed [m/s]")
     p.add_argument("--stall-speed", type=float, default=11.0, help="fixed-wing stall speed [m/s]")
     p.add_argument("--max-bank", type=float, default=45.0, help="fixed-wing bank limit [deg]")
-    p.add_argument("--duration", type=float, default=None, help="stop after this much wall time (default: run until SIGTERM) [s]")
-    p.add_argument("--exit-with-parent", action="store_true", help="stop when the launching process dies (like ArduPilot SITL) [flag]")
+    p.add_argument("--speedup", type=float, default=1.0,
+                   help="vehicle time runs K times faster than real time (physics, rates, timeouts, time_boot_ms), "
+                        f"like ArduPilot SITL's --speedup; 0 < K <= {MAX_SPEEDUP:g} [ratio]")
+    p.add_argument("--duration", type=float, default=None,
+                   help="stop after this much vehicle time, i.e. wall time x speedup (default: run until SIGTERM) [s]")
+    p.add_argument("--exit-with-parent", action="store_true",
+                   help="stop when the launching process dies (like ArduPilot SITL) [flag]")
 
 
 def config_from_args(args: argparse.Namespace) -> VehicleConfig:
     """Build and validate a :class:`VehicleConfig` from parsed options."""
-    import math
-
     cfg = VehicleConfig(
         instance=args.instance,
         personality=args.personality,
@@ -79,7 +107,9 @@ def config_from_args(args: argparse.Namespace) -> VehicleConfig:
         physics_hz=args.physics_rate,
         telemetry_hz=args.telemetry_rate,
     )
-    for name, val in (("max_speed", args.max_speed), ("max_accel", args.max_accel), ("cruise_speed", args.cruise_speed), ("stall_speed", args.stall_speed)):
+    limits = (("max_speed", args.max_speed), ("max_accel", args.max_accel), ("cruise_speed", args.cruise_speed),
+              ("stall_speed", args.stall_speed))
+    for name, val in limits:
         if not (math.isfinite(val) and val > 0):
             raise ConfigError("uavf vehicle", name, f"expected a positive number, got {val}")
     cfg.multicopter.max_speed_xy_m_s = args.max_speed
@@ -93,9 +123,10 @@ def run(args: argparse.Namespace) -> int:
     """Run one vehicle until SIGTERM/SIGINT (or ``--duration``); return the exit status."""
     from sitl_scenarios.builtin_vehicle.server import VehicleServer, install_signal_handlers
 
+    clock = speedup_clock(args.speedup)
     cfg = config_from_args(args)
     try:
-        server = VehicleServer(cfg)
+        server = VehicleServer(cfg, clock)
     except OSError as exc:
         from onboard.errors import LinkError
 
@@ -105,7 +136,8 @@ def run(args: argparse.Namespace) -> int:
     install_signal_handlers(server)
     transport = "udp" if cfg.personality == "px4" else "tcp"
     where = f"udpin:0.0.0.0:{cfg.port}" if transport == "udp" else f"tcp:{cfg.host}:{cfg.port}"
-    print(f"{READY_TAG} instance={cfg.instance} sysid={cfg.sysid} {cfg.personality} {cfg.airframe} connect={where}", flush=True)
+    print(f"{READY_TAG} instance={cfg.instance} sysid={cfg.sysid} {cfg.personality} {cfg.airframe} connect={where} "
+          f"speedup={args.speedup:g}", flush=True)
     server.run(args.duration)
     return 0
 

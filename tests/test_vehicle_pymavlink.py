@@ -195,3 +195,61 @@ def test_nan_and_garbage_do_not_stop_the_vehicle() -> None:
         lp = _wait(c, "LOCAL_POSITION_NED")
         assert np.isfinite([lp.x, lp.y, lp.z]).all()
         c.close()
+
+
+def _takeoff_track(speedup: float, vehicle_s: float = 8.0) -> tuple[list[tuple[float, float]], list[tuple[float, float]]]:
+    """PX4 copter: arm, NAV_TAKEOFF to 5 m; ``(time_boot_s, -z)`` of LOCAL_POSITION_NED for ``vehicle_s`` of vehicle time
+    after the command, and ``(wall time of arrival, time_boot_s)`` of the same messages."""
+    with running_vehicle("px4", prearm_delay_s=0.5, speedup=speedup) as (_, address):
+        c = _open(address)
+        _wait(c, "LOCAL_POSITION_NED", lambda m: m.time_boot_ms > 700, timeout_s=20.0)  # pre-arm delay over (vehicle time)
+        assert _cmd(c, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_ACCEPTED
+        t_cmd = _fresh(c, "LOCAL_POSITION_NED").time_boot_ms / 1000.0
+        assert _cmd(c, mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, DEFAULT_ORIGIN.alt_m + 5.0) == mav.MAV_RESULT_ACCEPTED
+        track: list[tuple[float, float]] = []
+        clock: list[tuple[float, float]] = []
+        while not track or track[-1][0] < t_cmd + vehicle_s:
+            m = _wait(c, "LOCAL_POSITION_NED", timeout_s=20.0)
+            track.append((m.time_boot_ms / 1000.0, -m.z))
+            clock.append((time.monotonic(), m.time_boot_ms / 1000.0))
+        c.close()
+    return track, clock
+
+
+def _crossing_s(track: list[tuple[float, float]], height_m: float) -> float:
+    """Vehicle time at which the climb first passes ``height_m`` (linear interpolation between samples)."""
+    for (t0, h0), (t1, h1) in zip(track, track[1:], strict=False):
+        if h0 < height_m <= h1:
+            return t0 + (t1 - t0) * (height_m - h0) / (h1 - h0)
+    raise AssertionError(f"never reached {height_m} m: {track[-1]}")
+
+
+def test_speedup_runs_vehicle_time_faster_with_the_same_vehicle_time_trajectory() -> None:
+    slow, _ = _takeoff_track(1.0)
+    fast, clock = _takeoff_track(5.0)
+    # time_boot_ms advances ~5x faster than the real clock (over ~1.6 s of real time; arrival jitter only)
+    (w0, v0), (w1, v1) = clock[0], clock[-1]
+    ratio = (v1 - v0) / (w1 - w0)
+    print(f"speedup 5: time_boot_ms / wall clock = {ratio:.2f} over {w1 - w0:.2f} s of wall time")
+    assert 4.0 < ratio < 6.0
+    # the same climb in vehicle time: aligned at 0.5 m, heights agree along the whole trajectory
+    ts, tf = _crossing_s(slow, 0.5), _crossing_s(fast, 0.5)
+    for h in (1.0, 2.5, 4.0, 4.5):
+        assert _crossing_s(fast, h) - tf == pytest.approx(_crossing_s(slow, h) - ts, abs=0.06)
+    grid = np.arange(0.0, 6.0, 0.05)
+    h_slow = np.interp(grid, [t - ts for t, _ in slow], [h for _, h in slow])
+    h_fast = np.interp(grid, [t - tf for t, _ in fast], [h for _, h in fast])
+    assert np.max(np.abs(h_fast - h_slow)) < 0.1
+    assert h_fast[-1] == pytest.approx(5.0, abs=0.3)  # took off to 5 m and holds there
+
+
+@pytest.mark.parametrize("bad", ["0", "-1", "101", "nan", "inf"])
+def test_bad_speedup_is_a_one_line_error_with_status_2(bad: str) -> None:
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-m", "sitl_scenarios.builtin_vehicle", "--speedup", bad, "--port", "1"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and proc.stdout == ""
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--speedup" in lines[0] and "0 < K <= 100" in lines[0]

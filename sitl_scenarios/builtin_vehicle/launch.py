@@ -11,8 +11,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from onboard.errors import LinkError
 from onboard.autopilot.frames import GeoOrigin
+from onboard.errors import LinkError
 from sitl_scenarios.builtin_vehicle.config import DEFAULT_ORIGIN
 
 __all__ = ["spawn", "stop", "vehicle_argv"]
@@ -34,6 +34,7 @@ def vehicle_argv(
     port: int = 0,
     local_port: int = 0,
     prearm_delay_s: float = 2.0,
+    speedup: float = 1.0,
     extra_args: Sequence[str] = (),
 ) -> list[str]:
     """Command line of one vehicle process (``python -m sitl_scenarios.builtin_vehicle ...``)."""
@@ -47,7 +48,7 @@ def vehicle_argv(
         "--sysid", str(sysid), "--port", str(port), "--local-port", str(local_port),
         "--origin=" + tri((origin.lat_deg, origin.lon_deg, origin.alt_m)),  # '=': values may start with '-'
         "--start=" + tri(start_enu_m), "--start-vel=" + tri(start_vel_enu_m_s),
-        "--prearm-delay", repr(float(prearm_delay_s)), "--exit-with-parent", *extra_args,
+        "--prearm-delay", repr(float(prearm_delay_s)), "--speedup", repr(float(speedup)), "--exit-with-parent", *extra_args,
     ]
 
 
@@ -63,6 +64,7 @@ def spawn(
     port: int = 0,
     local_port: int = 0,
     prearm_delay_s: float = 2.0,
+    speedup: float = 1.0,
     extra_args: Sequence[str] = (),
     log_path: Path | None = None,
     ready_timeout_s: float = 20.0,
@@ -78,7 +80,8 @@ def spawn(
     start_vel_enu_m_s: start velocity in scenario ENU, m/s.
     origin: scenario origin; the vehicle's own home/EKF origin is its start point on the ground.
     sysid, port, local_port: 0 = personality default (see ``uavf vehicle --help``).
-    prearm_delay_s: arming fails for this long after the clock starts, s.
+    prearm_delay_s: arming fails for this long after the clock starts, s (vehicle time).
+    speedup: vehicle time runs this many times faster than real time (``uavf vehicle --speedup``).
     extra_args: more ``uavf vehicle`` options.
     log_path: file for the vehicle's log (stderr); None discards it.
     ready_timeout_s: how long to wait for the ready line, s.
@@ -93,7 +96,8 @@ def spawn(
     """
     argv = vehicle_argv(
         instance, personality, airframe, start_enu_m, start_vel_enu_m_s, origin,
-        sysid=sysid, port=port, local_port=local_port, prearm_delay_s=prearm_delay_s, extra_args=extra_args,
+        sysid=sysid, port=port, local_port=local_port, prearm_delay_s=prearm_delay_s, speedup=speedup,
+        extra_args=extra_args,
     )
     env = dict(os.environ)
     root = str(Path(__file__).resolve().parents[2])
