@@ -166,7 +166,8 @@ class GroundCore:
         #: seconds the driver measured for the map and gains precomputation (reported in :meth:`metrics`)
         self.precompute_s = 0.0
         self.authority = MapAuthority(mission)
-        self.gains = mission_gains(mission)
+        #: the safe-mode gains (None for ``formation.shape: none``: every UAV holds its own course)
+        self.gains = mission_gains(mission) if mission.in_formation else None
         self.gains_version = 1
         tlogs = tlogs or {}
         self._uavs: dict[int, UavState] = {}
@@ -208,7 +209,8 @@ class GroundCore:
         self._t_begin_s = t_s
         self.publish_map(t_s)
         for u in self._uavs.values():
-            u.gains.set_gains(self.gains_version, self.gains)
+            if self.gains is not None:
+                u.gains.set_gains(self.gains_version, self.gains)
 
     def receive(self, uav_id: int, data: bytes, t_s: float) -> None:
         """Bytes arrived from ``uav_id``'s link: parse, verify, dispatch."""
@@ -270,7 +272,7 @@ class GroundCore:
     def all_ready(self) -> bool:
         """Every UAV reports the current map and gains versions."""
         v = self.authority.version
-        return all(u.last_status.get("map_version", 0) >= v and u.gains.done for u in self._uavs.values())
+        return all(u.last_status.get("map_version", 0) >= v and (u.gains.done or self.gains is None) for u in self._uavs.values())
 
     # ----------------------------------------------------------- inputs
     def on_uav_message(self, uav_id: int, msg: Any, t_s: float) -> None:

@@ -1,11 +1,33 @@
-"""Fast-time closed-loop simulation: the onboard controllers against the vehicle model.
+"""Fast-time simulation of the whole stack: N autonomy cores, the ground core, modelled links and vehicles.
 
-Deterministic for a given scenario: a simulated clock, no wall-clock input,
-fixed iteration order.  Used by ``uavf sim``, tests and benchmarks.
+What flies here is what flies in ``uavf onboard``/``uavf gcs``: each UAV is an
+:class:`onboard.core.node.OnboardNode` (the autonomy core, its vehicle port,
+its simulated sensor, its ground link) and the ground is a
+:class:`groundstation.core.GroundCore`.  They exchange the same signed
+MAVLink 2 frames, built by the same codec and released by the same byte
+scheduler, through an in-memory model of each 115.2 kb/s serial link
+(:class:`sitl_scenarios.fasttime.link.ModelLink`: 11,520 B/s, latency, loss,
+bit errors and outages from the scenario's ``link`` section, seeded).  Map
+delivery, gains, the neighbour relay, pop-up reports and signing all run, on a
+simulated clock, deterministically for a given scenario and seed.
+
+Timeline: at ``t = 0`` the ground core publishes map v1 and the gains; the
+nodes cycle every ``dt_s`` and service their link every ``service_s`` (the
+real driver's 10 ms); the vehicles wait paused at their initial states.  Once
+every UAV flies on the current map and gains, the ground sends
+MISSION_START with its delay; sample 0 of the result is the first control
+cycle at which every UAV has started, and the result's times are seconds
+since then.
+
+``ideal_link=True`` is the no-link model of studies: bytes are delivered at
+once and unpaced, and before each control cycle every UAV's state of that
+instant is relayed to all (so every UAV sees the exact fleet state, as if
+there were no link).
 """
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -14,23 +36,37 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from onboard.control.controller import FlightController
+from groundstation.core import GroundCore, GroundCoreSettings
+from onboard.core.autonomy import AutonomyCore
+from onboard.core.node import OnboardNode
+from onboard.core.sensor import SimulatedSensor
 from onboard.danger.avoidance import Mode
-from onboard.geometry.planar import distance_point_polygon
-from onboard.control.lqr import safe_mode_gains
-from onboard.danger.modes import ModeManager, ObstacleMap, PlanEvent, add_obstacle, build_map
-from onboard.danger.modes3d import ModeManager3d, build_cuboid_map
-from onboard.planning.planner3d import Planner3dSettings
-from onboard.model.vehicle import DoubleIntegrator
+from onboard.danger.modes import ObstacleMap, PlanEvent
+from onboard.link.codec import MavCodec
+from onboard.link.keys import SigningKey
+from onboard.link.scheduler import SchedulerSettings
 from onboard.mission.schema import Scenario
+from onboard.model.vehicle import DoubleIntegrator
+from onboard.ports import ManualClock
+from sitl_scenarios.fasttime.link import ModelLink
+from sitl_scenarios.fasttime.vehicles import ModelVehicle
+from sitl_scenarios.serial_link import LinkSettings
 
-__all__ = ["SimResult", "simulate", "VEHICLE_MODELS"]
+__all__ = ["SimResult", "simulate", "VEHICLE_MODELS", "SimulationError", "SIM_EPOCH_UNIX_S"]
 
 #: ``vehicle_model`` names: the MPC's own double integrator, or the built-in fixed-wing
 #: dynamics behind the adapter's attitude conversion (:mod:`sitl_scenarios.fasttime.fixedwing`).
 VEHICLE_MODELS = ("double-integrator", "fixedwing")
+#: Unix time of the simulated clock's zero (signing timestamps), s: 2026-01-01.
+SIM_EPOCH_UNIX_S = 1_767_225_600.0
+#: How long the ground may take to get every UAV ready before the simulation gives up, s.
+STARTUP_LIMIT_S = 60.0
 
 FloatArray = NDArray[np.float64]
+
+
+class SimulationError(RuntimeError):
+    """The simulated stack did not start (e.g. a map or the gains never got through the link)."""
 
 
 @dataclass
@@ -40,7 +76,7 @@ class SimResult:
     Attributes
     ----------
     t_s:
-        ``(K+1,)`` sample times.
+        ``(K+1,)`` sample times, s since the mission start.
     position_m, velocity_m_s:
         ``(K+1, N, dim)`` ENU states.
     accel_m_s2:
@@ -53,6 +89,10 @@ class SimResult:
         Distinct reasons for fallback commands, with counts.
     wall_time_s:
         Wall-clock time of the loop (not part of the deterministic output).
+    link:
+        Per UAV: bytes each way, the wire counters, the codec counters (empty for an ideal link).
+    startup_s:
+        Simulated time from the ground's first map to the mission start, s.
     """
 
     t_s: FloatArray
@@ -70,6 +110,40 @@ class SimResult:
     final_map: ObstacleMap | None = None
     threats: list[tuple[float, int, int]] = field(default_factory=list)
     single_file: list[tuple[float, int]] = field(default_factory=list)
+    link: dict[str, Any] = field(default_factory=dict)
+    startup_s: float = 0.0
+    ground: dict[str, Any] = field(default_factory=dict)
+
+
+class _RecordingSensor(SimulatedSensor):
+    """The mission's pop-ups, recording who saw what when (mission time)."""
+
+    def __init__(self, base: SimulatedSensor, index: int, seen: list[tuple[str, float, int]], t_mission: Callable[[], float]) -> None:
+        super().__init__([], base.range_m)
+        self._hidden, self._circles = base._hidden, base._circles  # noqa: SLF001 - same object, shared state
+        self._index, self._seen, self._t = index, seen, t_mission
+
+    def sense(self, position_m: Any) -> list[Any]:
+        out = super().sense(position_m)
+        for oid, _ in out:
+            self._seen.append((oid, self._t(), self._index))
+        return out
+
+
+def _vehicles(scenario: Scenario, clock: ManualClock, vehicle_model: str) -> list[ModelVehicle]:
+    dim, lim = scenario.dimension, scenario.limits
+    init = scenario.initial_states()
+    if vehicle_model == "fixedwing":  # cruise = the commanded speed, as the runner starts the built-in vehicle
+        from onboard.autopilot.fixedwing import FixedWingSettings
+        from sitl_scenarios.fasttime.fixedwing import FixedWingModel, airframe_limits
+
+        if scenario.in_formation:
+            speeds = np.full(len(init), scenario.formation.speed_m_s)
+        else:
+            speeds = np.linalg.norm(init[:, dim:], axis=1)
+        return [ModelVehicle(FixedWingModel(s[:dim], s[dim:], airframe_limits(float(c), lim.speed_min_m_s), FixedWingSettings()),
+                             clock.now_s) for s, c in zip(init, speeds)]
+    return [ModelVehicle(DoubleIntegrator(s[:dim], s[dim:]), clock.now_s) for s in init]
 
 
 def simulate(
@@ -77,8 +151,14 @@ def simulate(
     *,
     progress: Callable[[int], None] | None = None,
     vehicle_model: str = "double-integrator",
+    ideal_link: bool = False,
+    link: LinkSettings | None = None,
+    seed: int = 0,
+    mpc_profile: str = "mission",
+    service_s: float = 0.01,
+    record_commands: bool = False,
 ) -> SimResult:
-    """Fly ``scenario`` in fast time and return its histories.
+    """Fly ``scenario`` in fast time through the whole stack and return its histories.
 
     Parameters
     ----------
@@ -88,105 +168,132 @@ def simulate(
         Called with the number of completed steps since the last call (for a progress bar).
     vehicle_model:
         One of :data:`VEHICLE_MODELS` (``fixedwing``: 2-D scenarios only).
+    ideal_link:
+        No link model (see the module docstring).
+    link:
+        Line rate and impairments of every link (default: the scenario's, else 115.2 kb/s, unimpaired);
+        each UAV's link draws from its own seed ``(seed, uav id)``.
+    seed:
+        Seeds the links' impairments and the signing key.
+    mpc_profile:
+        The onboard MPC profile every core flies (``mission``, ``486``).
+    service_s:
+        How often the nodes and the ground service their links (the drivers' loop period), s.
+    record_commands:
+        Keep every node's commands (:attr:`OnboardNode.commands`) for parity tests.
     """
-    dt = scenario.controller.dt_s
-    n, dim, steps = scenario.n_vehicles, scenario.dimension, scenario.steps
-    init = scenario.initial_states()
     if vehicle_model not in VEHICLE_MODELS:
         raise ValueError(f"vehicle_model must be one of {VEHICLE_MODELS}, got {vehicle_model!r}")
-    obstacle_rows = bool(scenario.obstacles) or bool(scenario.space_matrix_m) or not scenario.in_formation
-    lim, mpc = scenario.limits, scenario.controller.mpc
-    turn_accel = scenario.danger.turn_accel_fraction * lim.accel_max_m_s2
-    if scenario.in_formation:
-        formation = scenario.formation_model()
-        gains = safe_mode_gains(formation, scenario.controller.safe_mode, dt)
-        controllers = [FlightController(i, gains, lim, mpc, obstacle_constraints=obstacle_rows) for i in range(n)]
-        speeds = np.full(n, formation.speed_m_s)
-        courses = np.tile(formation.velocity_enu_m_s() / formation.speed_m_s, (n, 1))
-        groups = [0] * n
-        shape_error: Callable[[FloatArray], float] = formation.error_m
-    else:
-        controllers = [FlightController(i, None, lim, mpc, obstacle_constraints=obstacle_rows,
-                                        hold_velocity_m_s=init[i, dim:], hold_start_m=init[i, :dim], dt_s=dt,
-                                        turn_accel_m_s2=turn_accel)
-                       for i in range(n)]
-        speeds = np.linalg.norm(init[:, dim:], axis=1)
-        courses = init[:, dim:] / speeds[:, None]
-        groups = list(range(n))
-        shape_error = lambda _p: float("nan")  # noqa: E731 - no formation to keep
-    for c in controllers:
-        c.setup()
-    vehicles: list[Any]
-    if vehicle_model == "fixedwing":  # cruise = the commanded speed, as the runner starts the built-in vehicle
-        from onboard.autopilot.fixedwing import FixedWingSettings
-        from sitl_scenarios.fasttime.fixedwing import FixedWingModel, airframe_limits
-
-        vehicles = [FixedWingModel(s[:dim], s[dim:], airframe_limits(float(c), lim.speed_min_m_s), FixedWingSettings())
-                    for s, c in zip(init, speeds)]
-    else:
-        vehicles = [DoubleIntegrator(s[:dim], s[dim:]) for s in init]
-    polys = scenario.obstacle_polygons()
-    known = [p for p, o in zip(polys, scenario.obstacles) if not o.popup]
-    hidden = [(o.id, p) for p, o in zip(polys, scenario.obstacles) if o.popup]
-    dz = scenario.danger
-    priorities = [v.priority if v.priority is not None else i + 1 for i, v in enumerate(scenario.vehicles)]
-    slow = max(lim.speed_min_m_s + 1.0, 0.8 * float(speeds.min()))
-    world = build_map(known, dz, dz.buffer_m, n)
-    boxes = None
-    if dim == 3:
-        world3 = build_cuboid_map(scenario.cuboids(), dz, dz.buffer_m, n, scenario.altitude_limits())
-        boxes = (world3.keep_out_lo, world3.keep_out_hi)
-        modes3 = ModeManager3d(n, courses, speeds, dt, mpc.horizon_steps, turn_accel, dz,
-                               Planner3dSettings(variant=dz.planner3d_variant, planner2d=dz.planner),
-                               priorities=priorities, slow_speed_m_s=slow,
-                               climb_max_m_s=lim.climb_max_m_s, descent_max_m_s=lim.descent_max_m_s)
-    modes = ModeManager(n, courses[:, :2], speeds, dt, mpc.horizon_steps, turn_accel,
-                        dz, dz.planner, groups=groups, priorities=priorities, slow_speed_m_s=slow)
-    check_modes = dim == 2 and (bool(scenario.obstacles) or not scenario.in_formation)
-    danger = np.zeros((steps + 1, n), dtype=bool)
+    dt = scenario.controller.dt_s
+    n, dim, steps = scenario.n_vehicles, scenario.dimension, scenario.steps
+    sub = max(1, int(round(dt / service_s)))
+    tick = dt / sub
+    clock = ManualClock(0.0)
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 0x5EED]))
+    key = SigningKey(rng.bytes(32), "<simulation>")
+    signing = lambda: SIM_EPOCH_UNIX_S + clock.t_s  # noqa: E731
+    sched = SchedulerSettings(rate_b_s=1e12, burst_s=1.0) if ideal_link else None
+    ids = [v.id for v in scenario.vehicles]
+    base = link if link is not None else _scenario_link(scenario)
+    links = [ModelLink(_seeded(base, seed, uid), clock.now_s, ideal=ideal_link) for uid in ids]
+    ground = GroundCore(scenario, key, ids, GroundCoreSettings(start_delay_s=_start_delay(dt)), signing_clock=signing, scheduler=sched)
+    vehicles = _vehicles(scenario, clock, vehicle_model)
     seen: list[tuple[str, float, int]] = []
+    t_zero = [math.nan]
+    shared = SimulatedSensor.popups_of(scenario)  # one obstacle field: whoever sees a pop-up first reports it
+    nodes: list[OnboardNode] = []
+    for i, uid in enumerate(ids):
+        core = AutonomyCore(scenario, uid, MavCodec(uid, 191, key, link_id=uid, clock=signing),
+                            mpc_profile=mpc_profile, record_trajectory=False, scheduler=sched)
+        sensor = _RecordingSensor(shared, i, seen, lambda: clock.t_s - t_zero[0])
+        node = OnboardNode(core, vehicles[i], links[i].air, sensor)
+        node.record_commands = record_commands
+        nodes.append(node)
+
+    def service() -> None:
+        for i, nd in enumerate(nodes):
+            nd.service(clock.t_s)
+            lk = links[i]
+            ground.receive(ids[i], lk.ground.read(1 << 20), clock.t_s)
+        ground.tick(clock.t_s)
+        for i, lk in enumerate(links):
+            for frame in ground.transmit(ids[i], clock.t_s):
+                lk.ground.write(frame)
+        if ideal_link:  # what the ground relayed arrives now, too
+            for nd in nodes:
+                nd.service(clock.t_s)
+
+    def relay_states() -> None:  # ideal link: every UAV's state of this instant reaches all before they decide
+        for nd in nodes:
+            nd.core.publish_state(nd.vehicle.state(), clock.t_s)
+        service()
+
+    def cycle_all() -> list[float]:
+        if ideal_link and all(nd.core.mission_time_s(clock.t_s) is not None for nd in nodes):
+            relay_states()
+        cpu = []
+        for nd in nodes:
+            ts = time.perf_counter()
+            nd.cycle(clock.t_s)
+            cpu.append(time.perf_counter() - ts)
+        return cpu
+
+    # ---- start-up: map, gains, MISSION_START over the links; vehicles paused
+    ground.begin(0.0)
+    next_cycle_s = 0.0
+    while True:
+        starts = [nd.core.t_start_s for nd in nodes]
+        if all(s is not None for s in starts):
+            t0_s = max(s for s in starts if s is not None)
+            break
+        if clock.t_s > STARTUP_LIMIT_S:
+            raise SimulationError(f"{scenario.name}: the mission did not start within {STARTUP_LIMIT_S:.0f} s of "
+                                  f"simulated time: {ground.status()}")
+        if clock.t_s >= next_cycle_s - 1e-9:
+            cycle_all()
+            next_cycle_s += dt
+        service()
+        clock.advance(tick)
+    # the nodes re-phase their cycles on the mission start (as the driver does): the first flying
+    # cycle is at mission time 0 of the last UAV to start
+    while clock.t_s < t0_s - 1e-12:
+        service()
+        clock.advance(min(tick, t0_s - clock.t_s))
+    t_zero[0] = clock.t_s
+    startup_s = clock.t_s
 
     pos = np.zeros((steps + 1, n, dim))
     vel = np.zeros((steps + 1, n, dim))
     acc = np.zeros((steps + 1, n, dim))
     err = np.zeros(steps + 1)
-    solved = np.zeros((steps, n), dtype=bool)
-    reasons: dict[str, int] = {}
-    solve_s: list[float] = []
-    pos[0], vel[0] = init[:, :dim], init[:, dim:]
+    solved = np.ones((steps, n), dtype=bool)
+    danger = np.zeros((steps + 1, n), dtype=bool)
+    shape_error: Callable[[FloatArray], float]
+    if scenario.in_formation:
+        shape_error = scenario.formation_model().error_m
+    else:
+        shape_error = lambda _p: float("nan")  # noqa: E731 - no formation to keep
+    for i, v in enumerate(vehicles):
+        pos[0, i], vel[0, i] = v.dynamics.position_m, v.dynamics.velocity_m_s
     err[0] = shape_error(pos[0])
+    solve_s: list[float] = []
+    fallbacks = [nd.core.counters.mpc_fallbacks for nd in nodes]
     t0 = time.perf_counter()
     for k in range(steps):
-        fleet = np.concatenate([pos[k], vel[k]], axis=1)
-        t_s = k * dt
-        for j in range(len(hidden) - 1, -1, -1):  # the sensors: pop-up obstacles within range
-            oid, poly = hidden[j]
-            d = [distance_point_polygon(pos[k, i, :2], poly) for i in range(n)]
-            if min(d) <= dz.sensor_range_m:
-                world = add_obstacle(world, poly, dz, dz.buffer_m)
-                seen.append((oid, t_s, int(np.argmin(d))))
-                del hidden[j]
-        if dim == 3:
-            if world3.obstacles:
-                modes3.step(pos[k], t_s, world3, vel[k])
-            paths = modes3.paths()
-            danger[k] = [m is Mode.DANGER for m in modes3.modes()]
-        else:
-            if check_modes:
-                modes.step(pos[k, :, :2], t_s, world, vel[k, :, :2])
-            paths = modes.paths()
-            danger[k] = [m is Mode.DANGER for m in modes.modes()]
-        for i, c in enumerate(controllers):
-            ts = time.perf_counter()
-            out = c.step(fleet, t_s, paths[i], world.keep_out, boxes)
-            solve_s.append(time.perf_counter() - ts)
-            acc[k, i] = out.accel_m_s2
-            solved[k, i] = out.mpc.solved
-            if not out.mpc.solved:
-                reasons[out.mpc.status] = reasons.get(out.mpc.status, 0) + 1
+        solve_s += cycle_all()
+        for i, nd in enumerate(nodes):
+            acc[k, i] = nd.vehicle.accel_m_s2 if isinstance(nd.vehicle, ModelVehicle) else 0.0
+            c = nd.core.counters.mpc_fallbacks
+            solved[k, i] = c == fallbacks[i]
+            fallbacks[i] = c
+            danger[k, i] = nd.core.mode_name == "danger"
+        for _ in range(sub):
+            service()
+            clock.advance(tick)
+        for v in vehicles:  # nothing reads a vehicle between cycles: one step per period, as the old loop
+            v.advance(dt)
         for i, v in enumerate(vehicles):
-            v.step(acc[k, i], dt)
-            pos[k + 1, i], vel[k + 1, i] = v.position_m, v.velocity_m_s
+            pos[k + 1, i], vel[k + 1, i] = v.dynamics.position_m, v.dynamics.velocity_m_s
         err[k + 1] = shape_error(pos[k + 1])
         if progress is not None and (k % 50 == 49 or k == steps - 1):
             progress(50 if k % 50 == 49 else (k % 50) + 1)
@@ -195,8 +302,61 @@ def simulate(
     wall = time.perf_counter() - t0
     return SimResult(
         t_s=np.arange(steps + 1) * dt, position_m=pos, velocity_m_s=vel, accel_m_s2=acc,
-        formation_error_m=err, mpc_solved=solved, fallback_reasons=reasons, wall_time_s=wall,
-        mpc_solve_s=solve_s, danger=danger, plan_events=modes3.events if dim == 3 else modes.events,
-        popups_seen=seen, final_map=world,
-        threats=modes.threat_log, single_file=modes.single_file_log,
+        formation_error_m=err, mpc_solved=solved, fallback_reasons=_merge_counts(nd.core.counters.fallback_reasons for nd in nodes),
+        wall_time_s=wall, mpc_solve_s=solve_s, danger=danger,
+        plan_events=_own_plan_events(nodes, t_zero[0]), popups_seen=seen, final_map=ground.authority.world,
+        threats=_own_entries(nodes, "threat_log", t_zero[0]), single_file=_own_entries(nodes, "single_file_log", t_zero[0]),
+        link={} if ideal_link else {str(uid): {"bytes_ground_to_air": lk.bytes_sent[0], "bytes_air_to_ground": lk.bytes_sent[1],
+                                               **lk.counters(), "codec_air": nodes[i].core.codec.counters.as_dict()}
+                                    for i, (uid, lk) in enumerate(zip(ids, links))},
+        startup_s=startup_s, ground=ground.metrics(0.0),
     )
+
+
+def _start_delay(dt_s: float) -> float:
+    """MISSION_START's delay: long enough for the command to reach every UAV first (s)."""
+    return 10 * dt_s
+
+
+def _scenario_link(scenario: Scenario) -> LinkSettings:
+    cfg = getattr(scenario, "link", None)
+    if cfg is None:
+        return LinkSettings()
+    return LinkSettings(baud=cfg.baud, latency_s=cfg.latency_s, loss_prob=cfg.loss_prob, ber=cfg.ber,
+                        outages=tuple(tuple(o) for o in cfg.outages), seed=cfg.seed)
+
+
+def _seeded(s: LinkSettings, seed: int, uid: int) -> LinkSettings:
+    from dataclasses import replace
+
+    return replace(s, seed=int(np.random.SeedSequence([s.seed, seed, uid]).generate_state(1)[0]))
+
+
+def _merge_counts(counts: Any) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for c in counts:
+        for k, v in c.items():
+            out[k] = out.get(k, 0) + v
+    return out
+
+
+def _own_plan_events(nodes: list[OnboardNode], t_zero_s: float) -> list[PlanEvent]:
+    """Each UAV's own plans, in time order (mission times)."""
+    from dataclasses import replace
+
+    ev = [e for nd in nodes for e in nd.core.plan_events if e.uav_index == nd.core.index]
+    ev.sort(key=lambda e: (e.t_s, e.uav_index))
+    return ev
+
+
+def _own_entries(nodes: list[OnboardNode], attr: str, t_zero_s: float) -> list[Any]:
+    """The mode logic's log entries about each UAV itself, from that UAV's core, time ordered."""
+    out: set[Any] = set()
+    for nd in nodes:
+        m = nd.core.modes
+        if m is None:
+            continue
+        for e in getattr(m, attr):
+            if e[1] == nd.core.index:
+                out.add(tuple(e))
+    return sorted(out)

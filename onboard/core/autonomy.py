@@ -1,0 +1,629 @@
+"""The autonomy core of one UAV: everything the onboard program decides, without I/O or a clock.
+
+Time ``t_s`` (seconds on the driver's monotonic clock: the real clock in
+``uavf onboard``, the simulated one in ``uavf sim``) is passed into every
+call.  The core's inputs and outputs:
+
+* ``receive(data, t_s)``: bytes from the ground link (parsed, verified and
+  dispatched by :meth:`AutonomyCore.on_ground_message`: map fragments, gains,
+  neighbour states, operator commands, TIMESYNC);
+* ``on_detection(polygon, t_s)``: an obstacle the UAV's sensor sees (a
+  simulated sensor in simulation, :class:`onboard.core.sensor.SimulatedSensor`);
+* ``step(state, t_s) -> Command``: one control cycle on the vehicle's state:
+  own state offered to the ground (latest-wins), fleet state from the relayed
+  neighbours (extrapolated to now), the mode logic (safe/danger, GNN on the
+  received graph) and the controller (safe-mode reference + MPC); 1 Hz
+  HEARTBEAT, UAVF_LINK_STATUS and repeated obstacle reports;
+* ``transmit(t_s) -> frames``: what the link scheduler releases now.
+
+The same core runs in ``uavf onboard`` (behind a serial port and the MAVLink
+adapter), in ``uavf sim`` (behind the in-memory link model and vehicle models)
+and in the tests.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from onboard.control.controller import FlightController
+from onboard.control.lqr import SafeModeGains
+from onboard.control.mpc import MpcSettings
+from onboard.core.identity import holds_obstacle
+from onboard.danger.avoidance import Mode
+from onboard.danger.modes import ModeManager, ObstacleMap, PlanEvent
+from onboard.danger.modes3d import CuboidMap, ModeManager3d, build_cuboid_map
+from onboard.errors import UavfError
+from onboard.geometry.planar import ConvexPolygon
+from onboard.link.codec import MavCodec
+from onboard.link.content import (
+    GainsAssembler,
+    ReceivedGains,
+    closed_loop_transition,
+    derive_obstacle_map,
+    ground_map_from_obstacle_map,
+    lanes_for_uav,
+    obstacle_map_from_ground_map,
+)
+from onboard.link.dialect import uavf_mavlink as mavlink
+from onboard.link.endpoint import LinkEndpoint
+from onboard.link.mapcodec import GroundMap, MapFormatError, ObstacleDelta
+from onboard.link.mapsync import MapApplied, MapReceiver, MapRejected
+from onboard.mission.schema import Scenario
+from onboard.planning.planner3d import Planner3dSettings
+from onboard.ports import VehicleState
+from onboard.settings import SettingError
+
+__all__ = ["AutonomyCore", "Command", "MPC_PROFILES", "MISSION_START", "NEIGHBOUR_STALE_S", "TRAJECTORY_COLUMNS"]
+
+_log = logging.getLogger(__name__)
+FloatArray = NDArray[np.float64]
+
+#: Command that starts the mission: MAV_CMD_MISSION_START, param1 = delay before the start, s.
+MISSION_START = mavlink.MAV_CMD_MISSION_START
+#: A neighbour state older than this is reported stale (it is still extrapolated), s.
+NEIGHBOUR_STALE_S = 1.0
+#: Onboard MPC profiles: fields of :class:`onboard.control.mpc.MpcSettings` replaced in the mission
+#: file's ``controller.mpc``.  ``486``: the QP that fits a 486 DX4-100 at 10 Hz in every
+#: cycle, not only on average: horizon 8 steps (0.8 s), 8-sided polygons, at most 15 OSQP
+#: iterations (an iterate stopped there is used when its constraint violation is at most
+#: 0.1, inside the polygons' reserve), at most one rho update per solve
+#: (bench/bench_onboard_footprint.py counts it and bounds the worst cycle; its cost in
+#: tracking accuracy on paper_square / paper_obstacles is in docs/processes.md).
+MPC_PROFILES: dict[str, dict[str, Any]] = {
+    "mission": {},
+    "486": {"horizon_steps": 8, "polygon_sides": 8, "max_iter": 15, "inexact_residual": 0.1, "rho_update_interval": 10},
+}
+
+
+def trajectory_columns(dim: int) -> list[str]:
+    """Names of a trajectory row (see :attr:`AutonomyCore.trajectory`)."""
+    return (["t_s"] + [f"x{i}" for i in range(2 * dim)] + [f"a{i}" for i in range(dim)]
+            + ["danger", "mpc_solved", "mpc_iterations"])
+
+
+TRAJECTORY_COLUMNS = trajectory_columns
+
+
+@dataclass(frozen=True)
+class Command:
+    """What one control cycle asks of the vehicle.
+
+    Attributes
+    ----------
+    accel_enu_m_s2:
+        Acceleration to command, ENU m/s² (``dim`` components), or None: command nothing.
+    mission_time_s:
+        Mission time of the state the command was computed from, s.
+    start:
+        Enter the guided/offboard mode first (once, at the mission start).
+    hold:
+        Leave the stream for the autopilot's hold (operator HOLD).
+    """
+
+    accel_enu_m_s2: FloatArray | None = None
+    start: bool = False
+    hold: bool = False
+    mission_time_s: float = 0.0
+
+
+@dataclass
+class _Neighbour:
+    t_s: float  # mission time of the state at its source
+    state: FloatArray  # [p, v] (trimmed to the mission dimension)
+    rx_s: float  # core time it arrived
+
+
+@dataclass
+class _Report:
+    id: str
+    seq: int
+    poly: FloatArray
+    t_s: float
+    map_version: int
+    last_tx_s: float = -math.inf
+    in_map: bool = False
+
+
+@dataclass
+class CoreCounters:
+    """What the core counts (for the metrics file)."""
+
+    mpc_fallbacks: int = 0
+    #: cycles whose QP stopped at max_iter and whose iterate was flown (MpcSettings.inexact_residual)
+    mpc_inexact: int = 0
+    stale_neighbour_cycles: int = 0
+    fallback_reasons: dict[str, int] = field(default_factory=dict)
+
+
+class AutonomyCore:
+    """One UAV's autonomy (see the module docstring).
+
+    Parameters
+    ----------
+    mission:
+        The mission stored on board (fleet, formation, limits, controller and danger settings).
+    system_id:
+        This UAV's system id = its vehicle ``id`` in the mission.
+    codec:
+        The ground link's signed codec (the driver gives it the key, the link id and a tlog).
+    ground_system_id:
+        The ground station's system id (messages from others are ignored).
+    mpc_profile:
+        ``mission`` or a name of :data:`MPC_PROFILES`.
+    record_trajectory:
+        Keep one row per flying cycle in :attr:`trajectory`.
+    """
+
+    def __init__(
+        self, mission: Scenario, system_id: int, codec: MavCodec, *, ground_system_id: int = 255,
+        mpc_profile: str = "mission", record_trajectory: bool = True, scheduler: Any = None,
+    ) -> None:
+        if mpc_profile not in MPC_PROFILES:
+            raise SettingError("mpc_profile", f"must be one of {sorted(MPC_PROFILES)}, got {mpc_profile!r}")
+        ids = [v.id for v in mission.vehicles]
+        if system_id not in ids:
+            raise SettingError("system_id", f"no vehicle with id {system_id} in {mission.source}; ids are {ids}")
+        self.mission = mission
+        self.system_id = system_id
+        self.ground_system_id = ground_system_id
+        self.index = ids.index(system_id)
+        self.ids = ids
+        self.n = len(ids)
+        self.dim = mission.dimension
+        self.dt_s = mission.controller.dt_s
+        self.mpc_profile = mpc_profile
+        #: The MPC settings flown: the mission's, with the profile's fields replaced.
+        self.mpc_settings: MpcSettings = replace(mission.controller.mpc, **MPC_PROFILES[mpc_profile])
+        self.link = LinkEndpoint(codec, scheduler)
+        self.lanes = lanes_for_uav(self.index)
+        self._worlds: dict[int, ObstacleMap] = {}
+        self.maps = MapReceiver(validator=self._validate_map, deriver=self._derive_map)
+        self.link.add_source(self.maps.next_message)
+        nd = self.n * self.dim
+        self.gains = GainsAssembler((nd, 2 * nd, nd))
+        self.gains_version = 0
+        #: the map received from the ground (verified), None before the first
+        self.world: ObstacleMap | None = None
+        #: obstacles this UAV detected itself and flies around at once, until the ground's map holds them
+        self._own_pending: list[ConvexPolygon] = []
+        self._flown: tuple[int, int, ObstacleMap] | None = None
+        self.controller: FlightController | None = None
+        self.modes: ModeManager | None = None
+        self.modes3d: ModeManager3d | None = None
+        self._world3d: CuboidMap | None = None
+        self.neighbours: dict[int, _Neighbour] = {}
+        self.t_start_s: float | None = None
+        self.forced_mode = mavlink.UAVF_FLIGHT_MODE_AUTO
+        self.mode_name = "idle"
+        self._released = False
+        self._hold_pending = False
+        self._last_state_t = -math.inf
+        self._last_status_s = -math.inf
+        self._reports: list[_Report] = []
+        self._report_seq = 0
+        self.record_trajectory = record_trajectory
+        self.trajectory: list[list[float]] = []
+        self.events: list[dict[str, Any]] = []
+        self.counters = CoreCounters()
+        self.last_accel: FloatArray = np.zeros(self.dim)
+        if not mission.in_formation:
+            self._set_controller(None)  # no formation, no gains to wait for: each UAV holds its own course
+
+    # ------------------------------------------------------------ link
+    @property
+    def codec(self) -> MavCodec:
+        return self.link.codec
+
+    def receive(self, data: bytes, t_s: float) -> None:
+        """Bytes arrived from the ground link at ``t_s``."""
+        for msg in self.link.receive(data):
+            self.on_ground_message(msg, t_s)
+
+    def transmit(self, t_s: float) -> list[bytes]:
+        """Frames to write to the ground link now."""
+        return self.link.transmit(t_s)
+
+    # ------------------------------------------------------------ time
+    def mission_time_s(self, t_s: float) -> float | None:
+        """Seconds since the mission start (None before it)."""
+        return None if self.t_start_s is None or t_s < self.t_start_s else t_s - self.t_start_s
+
+    @property
+    def started(self) -> bool:
+        """MISSION_START accepted (the start may still be ahead)."""
+        return self.t_start_s is not None
+
+    @property
+    def ready(self) -> bool:
+        """Gains (formation) and, for missions with obstacles, a map are held."""
+        return self.controller is not None and (self.world is not None or not self.mission.obstacles)
+
+    # ------------------------------------------------------------ the cycle
+    def step(self, state: VehicleState | None, t_s: float) -> Command:
+        """One control cycle at ``t_s`` on the vehicle's ``state`` (None: not known yet)."""
+        hold, self._hold_pending = self._hold_pending, False
+        if t_s - self._last_status_s >= 1.0:
+            self._last_status_s = t_s
+            self._send_status(t_s)
+        t = self.mission_time_s(t_s)
+        if t is None or state is None:
+            if self.t_start_s is None and state is not None:
+                self._offer_state(self._own_vector(state), 0.0)  # the ground and the other UAVs see us before the start
+            return Command(hold=hold)
+        start = False
+        if not self._released and self.forced_mode != mavlink.UAVF_FLIGHT_MODE_HOLD:
+            self._released = True
+            start = True
+        own, t = self.publish_state(state, t_s)
+        if self.controller is None or self.forced_mode == mavlink.UAVF_FLIGHT_MODE_HOLD:
+            return Command(start=start, hold=hold, mission_time_s=t)
+        fleet = self.fleet_state(own, t)
+        if fleet is None:
+            self._set_mode_name("waiting", t)
+            return Command(start=start, hold=hold, mission_time_s=t)
+        accel, solved, iters, danger = self._control(fleet, t)
+        self._set_mode_name("danger" if danger else "safe", t)
+        self.last_accel = accel
+        if self.record_trajectory:
+            self.trajectory.append([t, *own.tolist(), *accel.tolist(), float(danger), float(solved), float(iters)])
+        return Command(accel_enu_m_s2=accel, start=start, hold=hold, mission_time_s=t)
+
+    def publish_state(self, state: VehicleState, t_s: float) -> tuple[FloatArray, float]:
+        """Offer the own state to the ground (latest-wins); returns it and its mission time.
+
+        The mission time is the state's own (a descheduled process must not
+        stamp an old state with a new time).  :meth:`step` calls it; the
+        fast-time simulator's ideal link calls it first for every UAV, so that
+        all see each other's states of the same instant.  Call after the start only.
+        """
+        t = self.mission_time_s(t_s)
+        assert t is not None and self.t_start_s is not None, "publish_state before the mission start"
+        own = self._own_vector(state)
+        if math.isfinite(state.t_position_s):
+            t = max(0.0, min(t, state.t_position_s - self.t_start_s))
+        if t > self._last_state_t:  # else no new position since the last cycle (slow autopilot telemetry)
+            self._last_state_t = t
+            self._offer_state(own, t)
+        return own, t
+
+    def _own_vector(self, state: VehicleState) -> FloatArray:
+        d = self.dim
+        return np.concatenate([np.asarray(state.position_enu_m, dtype=float)[:d], np.asarray(state.velocity_enu_m_s, dtype=float)[:d]])
+
+    def _control(self, fleet: FloatArray, t: float) -> tuple[FloatArray, bool, int, bool]:
+        """Mode logic and controller on the fleet state; (accel, solved, iterations, danger)."""
+        assert self.controller is not None
+        d = self.dim
+        world = self._world_in_use()
+        path = None
+        keep_out: tuple[Any, ...] = world.keep_out if world is not None else ()
+        boxes = None
+        danger = False
+        auto = self.forced_mode == mavlink.UAVF_FLIGHT_MODE_AUTO
+        if d == 3:
+            w3 = self._world_3d()
+            boxes = (w3.keep_out_lo, w3.keep_out_hi)
+            if auto and w3.obstacles:
+                m3 = self._modes3d()
+                m3.step(fleet[:, :d], t, w3, fleet[:, d:])
+                danger = m3.modes()[self.index] is Mode.DANGER
+                path = m3.paths()[self.index]
+        elif world is not None and auto and (self.mission.obstacles or not self.mission.in_formation):
+            m = self._modes()
+            m.step(fleet[:, :2], t, world, fleet[:, d : d + 2])
+            danger = m.modes()[self.index] is Mode.DANGER
+            path = m.paths()[self.index]
+        out = self.controller.step(fleet, t, path, keep_out, boxes)
+        solved = bool(out.mpc.solved)
+        if not solved:
+            self.counters.mpc_fallbacks += 1
+            self.counters.fallback_reasons[out.mpc.status] = self.counters.fallback_reasons.get(out.mpc.status, 0) + 1
+        self.counters.mpc_inexact += int(out.mpc.inexact)
+        return np.asarray(out.accel_m_s2, dtype=float), solved, int(out.mpc.iterations), danger
+
+    def _set_mode_name(self, mode: str, t: float) -> None:
+        if mode != self.mode_name:
+            self._statustext(mavlink.MAV_SEVERITY_NOTICE, f"t={t:.1f}s mode {mode}", t)
+            self.mode_name = mode
+
+    def fleet_state(self, own: FloatArray, t_s: float) -> FloatArray | None:
+        """``(N, 2dim)`` fleet state at mission time ``t_s``: own state + neighbours extrapolated (None if one is unknown)."""
+        fleet = np.empty((self.n, 2 * self.dim))
+        d = self.dim
+        stale = False
+        for j, sid in enumerate(self.ids):
+            if j == self.index:
+                fleet[j] = own
+                continue
+            nb = self.neighbours.get(sid)
+            if nb is None:
+                return None
+            age = t_s - nb.t_s
+            stale |= age > NEIGHBOUR_STALE_S
+            fleet[j, :d] = nb.state[:d] + nb.state[d:] * max(0.0, min(age, NEIGHBOUR_STALE_S))
+            fleet[j, d:] = nb.state[d:]
+        if stale:
+            self.counters.stale_neighbour_cycles += 1
+        return fleet
+
+    # ------------------------------------------------------------ mode logic set-up
+    def _fleet_courses(self) -> tuple[FloatArray, FloatArray, list[int]]:
+        """Speeds, unit course vectors and danger-mode groups of the fleet (as the mission defines them)."""
+        m = self.mission
+        if m.in_formation:
+            f = m.formation_model()
+            speeds = np.full(self.n, f.speed_m_s)
+            courses = np.tile(f.velocity_enu_m_s() / f.speed_m_s, (self.n, 1))
+            return speeds, courses, [0] * self.n
+        init = m.initial_states()
+        speeds = np.linalg.norm(init[:, self.dim :], axis=1)
+        return speeds, init[:, self.dim :] / speeds[:, None], list(range(self.n))
+
+    def _priorities(self) -> list[int]:
+        return [v.priority if v.priority is not None else i + 1 for i, v in enumerate(self.mission.vehicles)]
+
+    def _slow_speed(self, speeds: FloatArray) -> float:
+        return max(self.mission.limits.speed_min_m_s + 1.0, 0.8 * float(speeds.min()))
+
+    def _modes(self) -> ModeManager:
+        """The fleet-wide mode logic; this UAV plans only its own path (``planned``)."""
+        if self.modes is None:
+            dz, lim = self.mission.danger, self.mission.limits
+            speeds, courses, groups = self._fleet_courses()
+            self.modes = ModeManager(
+                self.n, courses[:, :2], speeds, self.dt_s, self.mpc_settings.horizon_steps,
+                dz.turn_accel_fraction * lim.accel_max_m_s2, dz, dz.planner, groups=groups,
+                priorities=self._priorities(), slow_speed_m_s=self._slow_speed(speeds), planned=[self.index],
+            )
+        return self.modes
+
+    def _modes3d(self) -> ModeManager3d:
+        if self.modes3d is None:
+            dz, lim = self.mission.danger, self.mission.limits
+            speeds, courses, _ = self._fleet_courses()
+            self.modes3d = ModeManager3d(
+                self.n, courses, speeds, self.dt_s, self.mpc_settings.horizon_steps,
+                dz.turn_accel_fraction * lim.accel_max_m_s2, dz,
+                Planner3dSettings(variant=dz.planner3d_variant, planner2d=dz.planner),
+                priorities=self._priorities(), slow_speed_m_s=self._slow_speed(speeds),
+                climb_max_m_s=lim.climb_max_m_s, descent_max_m_s=lim.descent_max_m_s,
+            )
+        return self.modes3d
+
+    def _world_3d(self) -> CuboidMap:
+        """The 3-D obstacles: the mission file's space matrix (3-D maps are not sent over the link)."""
+        if self._world3d is None:
+            dz = self.mission.danger
+            self._world3d = build_cuboid_map(self.mission.cuboids(), dz, dz.buffer_m, self.n, self.mission.altitude_limits())
+        return self._world3d
+
+    @property
+    def plan_events(self) -> list[PlanEvent]:
+        """Every plan of this UAV's mode logic."""
+        m: Any = self.modes3d if self.dim == 3 else self.modes
+        return list(m.events) if m is not None else []
+
+    # ------------------------------------------------------------ map and gains
+    def _derive_map(self, current: GroundMap, d: ObstacleDelta) -> GroundMap:
+        """MapReceiver hook: add the ground's new raw obstacles to our lanes' graphs (incremental)."""
+        world = self._worlds.get(current.version)
+        if world is None and self.world is not None and self.world.version == current.version:
+            world = self.world
+        if world is None:
+            raise MapFormatError(f"no derived world for map v{current.version}")
+        dz = self.mission.danger
+        new_world = derive_obstacle_map(world, tuple(ConvexPolygon(p) for p in d.add_polygons), dz, dz.buffer_m,
+                                        self.lanes, d.new_version)
+        self._worlds[d.new_version] = new_world
+        return ground_map_from_obstacle_map(new_world, d.new_version, self.lanes)
+
+    def _validate_map(self, m: GroundMap) -> None:
+        """MapReceiver hook: the content must rebuild into an ObstacleMap (else rejected, old map kept)."""
+        dz = self.mission.danger
+        try:
+            world = obstacle_map_from_ground_map(m, dz, dz.buffer_m, self.n)
+        except MapFormatError:
+            raise
+        except (UavfError, ValueError) as exc:
+            raise MapFormatError(f"map v{m.version}: {exc}") from None
+        self._worlds[m.version] = world
+
+    def _apply_gains(self, g: ReceivedGains, t_s: float) -> None:
+        phi, gamma = closed_loop_transition(g.k_w, g.u_ff, self.n, self.dim, self.dt_s)
+        self._set_controller(SafeModeGains(g.k_w, g.u_ff, phi, gamma, self.dt_s, self.n, self.dim))
+        self.gains_version = g.version
+        self._statustext(mavlink.MAV_SEVERITY_INFO, f"gains v{g.version} applied", t_s)
+
+    def _set_controller(self, gains: SafeModeGains | None) -> None:
+        m = self.mission
+        obstacle_rows = bool(m.obstacles) or bool(m.space_matrix_m) or not m.in_formation
+        if gains is not None:
+            ctl = FlightController(self.index, gains, m.limits, self.mpc_settings, obstacle_constraints=obstacle_rows)
+        else:
+            init = m.initial_states()[self.index]
+            d = self.dim
+            ctl = FlightController(
+                self.index, None, m.limits, self.mpc_settings, obstacle_constraints=obstacle_rows,
+                hold_velocity_m_s=init[d:], hold_start_m=init[:d], dt_s=self.dt_s,
+                turn_accel_m_s2=m.danger.turn_accel_fraction * m.limits.accel_max_m_s2,
+            )
+        ctl.setup()  # builds OSQP's QP (imports scipy.sparse once)
+        self.controller = ctl
+
+    def _world_in_use(self) -> ObstacleMap | None:
+        """The map to fly on: the ground's map plus the obstacles this UAV detected itself.
+
+        An own detection is added to the own lanes' graphs at once
+        (incrementally) instead of waiting a ground round trip, and dropped
+        from the local additions once the ground's verified map holds it.
+        Other UAVs learn of it through the ground.
+        """
+        if self.world is None:
+            return None
+        if self._own_pending:
+            self._own_pending = [p for p in self._own_pending if not self._map_holds(p.vertices_m)]
+        if not self._own_pending:
+            return self.world
+        key = (self.world.version, len(self._own_pending))
+        if self._flown is None or self._flown[:2] != key:
+            dz = self.mission.danger
+            local = derive_obstacle_map(self.world, tuple(self._own_pending), dz, dz.buffer_m, self.lanes,
+                                        self.world.version + 100000 + len(self._own_pending))
+            self._flown = (key[0], key[1], local)
+        return self._flown[2]
+
+    def _map_holds(self, corners_m: FloatArray) -> bool:
+        """Whether the ground's map holds this obstacle (:func:`onboard.core.identity.holds_obstacle`)."""
+        if self.world is None or not self.world.obstacles:
+            return False
+        return holds_obstacle((o.vertices_m for o in self.world.obstacles), corners_m)
+
+    # ------------------------------------------------------------ sensing
+    def on_detection(self, poly: ConvexPolygon, t_s: float, obstacle_id: str = "") -> None:
+        """The sensor sees ``poly`` at ``t_s``: fly around it now and report it to the ground."""
+        if self._map_holds(poly.vertices_m) or holds_obstacle((p.vertices_m for p in self._own_pending), poly.vertices_m):
+            _log.info("UAV %d: obstacle %s in sensor range, already known", self.system_id, obstacle_id)
+            return
+        t = self.mission_time_s(t_s)
+        t = 0.0 if t is None else t
+        self._report_seq += 1
+        r = _Report(obstacle_id, self._report_seq, poly.vertices_m.copy(), t, self.maps.current_version)
+        self._reports.append(r)
+        self._own_pending.append(poly)  # fly around it now, not after the ground's round trip
+        self._statustext(mavlink.MAV_SEVERITY_NOTICE, f"obstacle {obstacle_id} detected at t={t:.1f}s", t_s)
+        self._send_report(r, t_s)
+
+    def _send_report(self, r: _Report, t_s: float) -> None:
+        v = np.asarray(r.poly, dtype=float)[:8]
+        xs = v[:, 0].tolist() + [0.0] * (8 - len(v))
+        ys = v[:, 1].tolist() + [0.0] * (8 - len(v))
+        r.last_tx_s = t_s
+        self.link.submit(self.link.mav.uavf_obstacle_report_encode(int(r.t_s * 1000), r.seq, len(v), xs, ys))
+
+    # ------------------------------------------------------------ messages
+    def _statustext(self, severity: int, text: str, t_s: float) -> None:
+        _log.info("UAV %d: %s", self.system_id, text)
+        self.events.append({"t_s": t_s, "text": text})
+        self.link.submit(self.link.mav.statustext_encode(severity, text.encode()[:50]))
+
+    def _offer_state(self, own: FloatArray, t_s: float) -> None:
+        d = self.dim
+        p = np.zeros(3)
+        v = np.zeros(3)
+        p[:d], v[:d] = own[:d], own[d:]
+        self.link.offer(
+            self.link.mav.uavf_state_enu_encode(int(round(t_s * 1000)), self.system_id, *p.tolist(), *v.tolist()),
+            source=self.system_id,
+        )
+
+    def _send_status(self, t_s: float) -> None:
+        c = self.codec.counters
+        fm = {"safe": mavlink.UAVF_FLIGHT_MODE_SAFE, "danger": mavlink.UAVF_FLIGHT_MODE_DANGER}.get(
+            self.mode_name, mavlink.UAVF_FLIGHT_MODE_AUTO)
+        if self.forced_mode == mavlink.UAVF_FLIGHT_MODE_HOLD:
+            fm = mavlink.UAVF_FLIGHT_MODE_HOLD
+        self.link.offer(self.link.mav.heartbeat_encode(
+            mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+            mavlink.MAV_STATE_ACTIVE if self.t_start_s is not None else mavlink.MAV_STATE_STANDBY))
+        self.link.offer(self.link.mav.uavf_link_status_encode(
+            self.maps.current_version, self.gains_version, c.bad_crc & 0xFFFF, c.security_rejects & 0xFFFF,
+            (self.maps.counters.rejected + self.gains.rejected) & 0xFFFF, fm))
+        for r in self._reports:  # obstacle reports are repeated until the map holds them
+            if not r.in_map and self._map_holds(r.poly):
+                r.in_map = True
+            if not r.in_map and t_s - r.last_tx_s >= 1.0:
+                self._send_report(r, t_s)
+
+    def on_ground_message(self, msg: Any, t_s: float) -> None:
+        """Dispatch one accepted ground-link message."""
+        mid = msg.get_msgId()
+        if msg.get_srcSystem() != self.ground_system_id:
+            return
+        if mid in (mavlink.MAVLINK_MSG_ID_UAVF_MAP_ANNOUNCE, mavlink.MAVLINK_MSG_ID_UAVF_MAP_FRAGMENT):
+            if getattr(msg, "target_system", self.system_id) not in (0, self.system_id):
+                return
+            for ev in self.maps.on_message(msg, t_s):
+                if isinstance(ev, MapApplied):
+                    self.world = self._worlds.get(ev.map.version) or obstacle_map_from_ground_map(
+                        ev.map, self.mission.danger, self.mission.danger.buffer_m, self.n)
+                    self._worlds = {ev.map.version: self.world}
+                    kind = "delta" if ev.kind else "full"
+                    self._statustext(mavlink.MAV_SEVERITY_INFO, f"map v{ev.map.version} applied ({kind}, {ev.blob_bytes} B)", t_s)
+                elif isinstance(ev, MapRejected):
+                    self._statustext(mavlink.MAV_SEVERITY_WARNING, f"map v{ev.version} rejected: {ev.reason}"[:50], t_s)
+        elif mid == mavlink.MAVLINK_MSG_ID_UAVF_GAINS:
+            if msg.target_system not in (0, self.system_id):
+                return
+            g = self.gains.on_message(msg)
+            if g is not None:
+                try:
+                    self._apply_gains(g, t_s)
+                except (ValueError, UavfError) as exc:
+                    self._statustext(mavlink.MAV_SEVERITY_WARNING, f"gains v{g.version} rejected: {exc}"[:50], t_s)
+        elif mid == mavlink.MAVLINK_MSG_ID_UAVF_STATE_ENU:
+            src = int(msg.source_system)
+            if src != self.system_id and src in self.ids:
+                v = np.array([msg.x_m, msg.y_m, msg.z_m, msg.vx_m_s, msg.vy_m_s, msg.vz_m_s], dtype=float)
+                if np.all(np.isfinite(v)):
+                    state = np.concatenate([v[: self.dim], v[3 : 3 + self.dim]])
+                    self.neighbours[src] = _Neighbour(msg.time_boot_ms / 1000.0, state, t_s)
+        elif mid == mavlink.MAVLINK_MSG_ID_COMMAND_LONG:
+            if msg.target_system in (0, self.system_id):
+                result = self.on_command(msg, t_s)
+                self.link.submit(self.link.mav.command_ack_encode(msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+        elif mid == mavlink.MAVLINK_MSG_ID_TIMESYNC:
+            if msg.tc1 == 0:
+                self.link.submit(self.link.mav.timesync_encode(int(t_s * 1e9), msg.ts1))
+
+    def on_command(self, msg: Any, t_s: float) -> int:
+        """Operator / ground-station command; returns the MAV_RESULT."""
+        if msg.command == MISSION_START:
+            if not self.ready:
+                return int(mavlink.MAV_RESULT_TEMPORARILY_REJECTED)  # no gains or map yet
+            if self.t_start_s is None:
+                delay = float(msg.param1) if math.isfinite(msg.param1) and 0 <= msg.param1 < 60 else 0.0
+                self.t_start_s = t_s + delay
+                _log.info("UAV %d: mission starts in %.2f s", self.system_id, delay)
+            return int(mavlink.MAV_RESULT_ACCEPTED)
+        if msg.command == mavlink.MAV_CMD_UAVF_SET_FLIGHT_MODE:
+            mode = int(msg.param1)
+            if mode in (mavlink.UAVF_FLIGHT_MODE_AUTO, mavlink.UAVF_FLIGHT_MODE_SAFE, mavlink.UAVF_FLIGHT_MODE_HOLD):
+                self.forced_mode = mode
+                if mode == mavlink.UAVF_FLIGHT_MODE_HOLD:
+                    self._hold_pending = True
+                self._statustext(mavlink.MAV_SEVERITY_NOTICE, f"flight mode {mavlink.enums['UAVF_FLIGHT_MODE'][mode].name[17:]}", t_s)
+                return int(mavlink.MAV_RESULT_ACCEPTED)
+            return int(mavlink.MAV_RESULT_UNSUPPORTED)
+        return int(mavlink.MAV_RESULT_UNSUPPORTED)
+
+    # ------------------------------------------------------------ report
+    def metrics(self) -> dict[str, Any]:
+        """JSON-ready summary of what the core did."""
+        return {
+            "system_id": self.system_id,
+            "index": self.index,
+            "mission": self.mission.name,
+            "map_version": self.maps.current_version,
+            "gains_version": self.gains_version,
+            "mpc_profile": self.mpc_profile,
+            "mpc_horizon_steps": self.mpc_settings.horizon_steps,
+            "mpc_polygon_sides": self.mpc_settings.polygon_sides,
+            "mpc_fallbacks": self.counters.mpc_fallbacks,
+            "mpc_fallback_reasons": dict(self.counters.fallback_reasons),
+            "mpc_inexact": self.counters.mpc_inexact,
+            "stale_neighbour_cycles": self.counters.stale_neighbour_cycles,
+            "link": self.codec.counters.as_dict(),
+            "map_receiver": self.maps.counters.as_dict(),
+            "gains_rejected": self.gains.rejected,
+            "scheduler_bytes_by_type": dict(self.link.sched.counters.bytes_by_type),
+            "reports": [{"id": r.id, "seq": r.seq, "t_s": r.t_s} for r in self._reports],
+            "events": self.events,
+            "trajectory_columns": trajectory_columns(self.dim),
+            "trajectory": self.trajectory,
+        }

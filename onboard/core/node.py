@@ -1,0 +1,101 @@
+"""One UAV's autonomy core wired to its ports: the cycle both ``uavf onboard`` and ``uavf sim`` run.
+
+:class:`OnboardNode` is the only place that turns the core's
+:class:`~onboard.core.autonomy.Command` into calls on the
+:class:`~onboard.ports.Vehicle` port and feeds the sensor's detections to the
+core.  The real driver (:mod:`onboard.program.process`) calls
+:meth:`OnboardNode.cycle` every control period and :meth:`OnboardNode.service`
+between them, with a real clock and a serial port; the fast-time simulator
+calls the same two methods on a simulated clock and an in-memory link, so the
+two cannot drift apart (``tests/test_parity.py``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from onboard.core.autonomy import AutonomyCore, Command
+from onboard.core.sensor import SimulatedSensor
+from onboard.ports import GroundLink, Vehicle
+
+__all__ = ["OnboardNode", "NodeOptions"]
+
+
+@dataclass(frozen=True)
+class NodeOptions:
+    """How the node treats its vehicle.
+
+    Attributes
+    ----------
+    prestream:
+        Fixed-wing on an external autopilot: the acceleration stream already runs from the
+        bring-up (straight and level, zero acceleration) until the mission start, so the aircraft
+        keeps its course instead of circling in its loiter mode.
+    """
+
+    prestream: bool = False
+
+
+class OnboardNode:
+    """The core, its vehicle, its sensor and its ground link.
+
+    Parameters
+    ----------
+    core:
+        The autonomy core.
+    vehicle:
+        The vehicle port.
+    link:
+        The ground-link byte pipe (None: the caller moves the core's bytes itself).
+    sensor:
+        A simulated sensor (None: no sensor, or detections come through :meth:`detect`).
+    options:
+        See :class:`NodeOptions`.
+    """
+
+    def __init__(self, core: AutonomyCore, vehicle: Vehicle, link: GroundLink | None = None,
+                 sensor: SimulatedSensor | None = None, options: NodeOptions = NodeOptions()) -> None:
+        self.core = core
+        self.vehicle = vehicle
+        self.link = link
+        self.sensor = sensor
+        self.options = options
+        #: every command the node gave the vehicle: (mission time s, accel), for parity tests
+        self.commands: list[tuple[float, Any]] = []
+        self.record_commands = False
+
+    def cycle(self, now_s: float) -> Command:
+        """One control cycle at ``now_s`` (the driver's clock)."""
+        core = self.core
+        started = core.mission_time_s(now_s) is not None
+        state = self.vehicle.state()
+        if started and self.sensor is not None:
+            for oid, poly in self.sensor.sense(state.position_enu_m):
+                core.on_detection(poly, now_s, oid)
+        cmd = core.step(state, now_s)
+        if cmd.hold:
+            self.vehicle.hold()
+        if cmd.start and not self.vehicle.streaming:
+            self.vehicle.start_offboard()
+        if cmd.accel_enu_m_s2 is not None:
+            self.vehicle.send_acceleration(cmd.accel_enu_m_s2, cmd.mission_time_s)
+            if self.record_commands:
+                self.commands.append((cmd.mission_time_s, cmd.accel_enu_m_s2.copy()))
+        elif self.options.prestream and not started and self.vehicle.streaming:
+            self.vehicle.send_acceleration(np.zeros(core.dim), now_s)
+        return cmd
+
+    def service(self, now_s: float, max_reads: int = 16) -> None:
+        """Move the ground link's bytes: read and dispatch what arrived, write what the scheduler releases."""
+        if self.link is None:
+            return
+        for _ in range(max_reads):
+            data = self.link.read(4096)
+            if not data:
+                break
+            self.core.receive(data, now_s)
+        for frame in self.core.transmit(now_s):
+            self.link.write(frame)
