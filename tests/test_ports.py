@@ -5,6 +5,7 @@ The type checker verifies the same statically (``onboard/autopilot/_conformance.
 
 from __future__ import annotations
 
+import importlib.util
 import inspect
 import time
 
@@ -79,6 +80,19 @@ def test_mavsdk_link_is_a_vehicle() -> None:
     for proto in (Vehicle, Telemetry, Action):
         _conforms(MavsdkLink, proto)
     assert not hasattr(MavsdkLink, "set_param")  # no Param role
+    if importlib.util.find_spec("mavsdk") is None:
+        return
+    from onboard.autopilot import connect
+    from sitl_scenarios.builtin_vehicle import DEFAULT_ORIGIN
+    from sitl_scenarios.builtin_vehicle.testing import free_port
+
+    link = connect(f"udpin:127.0.0.1:{free_port()}", "mavsdk-px4", origin=DEFAULT_ORIGIN, name="uav2")
+    try:
+        assert isinstance(link, MavsdkLink)
+        assert isinstance(link, Vehicle) and isinstance(link, Telemetry) and isinstance(link, Action)
+        assert link.streaming is False  # the runner's VehicleProxy reads it before start_offboard
+    finally:
+        link.close()
 
 
 def test_manual_clock() -> None:
