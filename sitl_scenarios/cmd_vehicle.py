@@ -144,7 +144,8 @@ def run(args: argparse.Namespace) -> int:
 
 def register(subparsers: argparse._SubParsersAction, name: str, help_text: str) -> argparse.ArgumentParser:  # type: ignore[type-arg]
     """Add the ``vehicle`` sub-parser and set ``func=run``."""
-    p = subparsers.add_parser(name, help=help_text, description=__doc__, formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p: argparse.ArgumentParser = subparsers.add_parser(
+        name, help=help_text, description=__doc__, formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     add_arguments(p)
     p.set_defaults(func=run)
     return p

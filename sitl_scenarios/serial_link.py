@@ -23,6 +23,12 @@ bytes between them through a :class:`WireModel`, which
   (delivered while the receiving end's buffer was full, hence discarded, as a
   UART overrun would).
 
+All of these are in *link time*, read from an :class:`onboard.ports.Clock`:
+real time by default; with ``uavf link --speedup K`` (a
+:class:`onboard.ports.ScaledClock`) the link runs K times faster than real
+time: 11,520 B/s of link time is 11,520 K B/s of real time, and latency and
+outages are K times shorter in real time (as for ``uavf vehicle --speedup``).
+
 The relay does not read more from the sending end than the line can carry, so a
 writer that outpaces the line fills the pty's kernel buffer and then blocks,
 as it would on a real UART; nothing is queued beyond what the line can carry.
@@ -49,13 +55,14 @@ import time
 import tty
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from onboard.errors import ConfigError, LinkError
+from onboard.ports import Clock, MonotonicClock, ScaledClock
 
 __all__ = [
     "LINE_RATE_B_S",
@@ -67,12 +74,20 @@ __all__ = [
     "LinkProcess",
     "spawn_link_process",
     "read_info_file",
+    "link_clock",
+    "MAX_SPEEDUP",
 ]
 
 _log = logging.getLogger(__name__)
 
 #: Longest gap of the relay's own scheduling that a backlogged line makes up for, s.
 _MAX_CATCHUP_S = 1.0
+
+#: Largest accepted ``--speedup``.
+MAX_SPEEDUP = 100.0
+
+#: Shortest real-time loop period of the relay, s (at high speedups).
+_MIN_REAL_TICK_S = 0.0002
 
 #: 115,200 baud, 8N1 (start + 8 data + stop = 10 bits per byte), in bytes per second.
 LINE_RATE_B_S: float = 115_200 / 10
@@ -303,7 +318,10 @@ class SerialLinkRelay:
         If given, a JSON status (see :meth:`status`) is rewritten there every
         ``status_period_s`` and at stop.
     status_period_s:
-        Period of status-file updates, seconds.
+        Period of status-file updates, seconds of link time.
+    clock:
+        Time source of the link (default real time; :func:`link_clock` for a
+        speedup; a :class:`onboard.ports.ManualClock` with :meth:`step` in tests).
 
     Examples
     --------
@@ -319,6 +337,7 @@ class SerialLinkRelay:
         settings: LinkSettings | None = None,
         status_file: str | Path | None = None,
         status_period_s: float = 0.5,
+        clock: Clock | None = None,
     ) -> None:
         if n_links < 1:
             raise ConfigError("uavf link", "links", f"must be >= 1, got {n_links}")
@@ -335,7 +354,9 @@ class SerialLinkRelay:
             raise
         self._status_file = Path(status_file) if status_file else None
         self._status_period_s = status_period_s
-        self._t0 = time.monotonic()
+        self.clock: Clock = clock if clock is not None else MonotonicClock()
+        self._t0 = self.clock.now_s()
+        self._next_status = 0.0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._lock = threading.Lock()
@@ -346,8 +367,13 @@ class SerialLinkRelay:
         return [{"ground": lk.ground.path, "air": lk.air.path} for lk in self._links]
 
     def now_s(self) -> float:
-        """Relay clock: seconds since the relay was created (monotonic)."""
-        return time.monotonic() - self._t0
+        """Link time: seconds of the relay's clock since the relay was created."""
+        return self.clock.now_s() - self._t0
+
+    def real_interval_s(self, interval_s: float) -> float:
+        """How long ``interval_s`` of link time lasts in real time."""
+        conv = getattr(self.clock, "real_interval_s", None)
+        return float(conv(interval_s)) if callable(conv) else interval_s
 
     def status(self) -> dict[str, Any]:
         """Counters per link and direction, with the relay clock ``t_s``.
@@ -410,35 +436,45 @@ class SerialLinkRelay:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
+    def step(self) -> float:
+        """One relay pass at the clock's current time: read what the lines can take, deliver what is due.
+
+        Returns the link time of the pass.  :meth:`run` calls it in a loop; with a
+        :class:`onboard.ports.ManualClock` a test calls it after each ``advance``.
+        """
+        with self._lock:
+            now = self.now_s()
+            for lk in self._links:
+                self._pump(lk.ground.master_fd, lk.up, now)
+                self._pump(lk.air.master_fd, lk.down, now)
+                self._deliver(lk.up, lk.air.master_fd, now)
+                self._deliver(lk.down, lk.ground.master_fd, now)
+        if self._status_file is not None and now >= self._next_status:
+            self.write_status()
+            self._next_status = now + self._status_period_s
+        return now
+
     def run(self, tick_s: float = 0.002) -> None:
         """Relay until :meth:`stop` (blocking; runs in the calling thread).
 
         Parameters
         ----------
         tick_s:
-            Loop period when idle, seconds (well below ``burst_s``).
+            Loop period when idle, seconds of link time (well below ``burst_s``);
+            in real time at least 0.2 ms.
         """
-        next_status = 0.0
+        real_tick_s = max(self.real_interval_s(tick_s), _MIN_REAL_TICK_S)
         masters = [fd for lk in self._links for fd in (lk.ground.master_fd, lk.air.master_fd)]
         try:
             while not self._stop.is_set():
                 # Sleep until any master has data or the tick elapses.
                 try:
-                    select.select(masters, [], [], tick_s)
+                    select.select(masters, [], [], real_tick_s)
                 except (OSError, ValueError):
                     break
-                with self._lock:
-                    now = self.now_s()
-                    for lk in self._links:
-                        self._pump(lk.ground.master_fd, lk.up, now)
-                        self._pump(lk.air.master_fd, lk.down, now)
-                        self._deliver(lk.up, lk.air.master_fd, now)
-                        self._deliver(lk.down, lk.ground.master_fd, now)
-                if self._status_file is not None and now >= next_status:
-                    self.write_status()
-                    next_status = now + self._status_period_s
+                self.step()
                 # Avoid a busy loop when data waits but the bucket is empty.
-                time.sleep(tick_s)
+                time.sleep(real_tick_s)
         finally:
             self.write_status()
 
@@ -498,7 +534,8 @@ class LinkProcess:
 
     def status(self) -> dict[str, Any]:
         """Last status written by the relay (see :meth:`SerialLinkRelay.status`)."""
-        return json.loads(self.status_file.read_text())
+        status: dict[str, Any] = json.loads(self.status_file.read_text())
+        return status
 
     def stop(self, timeout_s: float = 5.0) -> dict[str, Any]:
         """SIGTERM the relay, wait, and return its final status."""
@@ -518,6 +555,7 @@ def spawn_link_process(
     settings: LinkSettings | None = None,
     timeout_s: float = 10.0,
     status_period_s: float = 0.2,
+    speedup: float = 1.0,
 ) -> LinkProcess:
     """Start ``uavf link`` in its own process and wait until its ptys exist.
 
@@ -532,7 +570,9 @@ def spawn_link_process(
     timeout_s:
         How long to wait for the info file, seconds.
     status_period_s:
-        Status-file period, seconds.
+        Status-file period, seconds of link time.
+    speedup:
+        Link time runs this many times faster than real time (``uavf link --speedup``).
     """
     s = settings or LinkSettings()
     wd = Path(workdir)
@@ -545,7 +585,7 @@ def spawn_link_process(
         "--links", str(n_links), "--info-file", str(info), "--status-file", str(status),
         "--status-period", str(status_period_s), "--baud", str(s.baud),
         "--latency", str(s.latency_s), "--loss", str(s.loss_prob), "--ber", str(s.ber),
-        "--seed", str(s.seed), "--burst", str(s.burst_s), "--quiet",
+        "--seed", str(s.seed), "--burst", str(s.burst_s), "--speedup", repr(float(speedup)), "--quiet",
     ]
     for a, b in s.outages:
         cmd += ["--outage", str(a), str(b)]
@@ -575,18 +615,35 @@ def add_arguments(p: Any) -> None:
     p.add_argument("--burst", type=float, default=0.05, metavar="S", help="token-bucket depth [s of line time]")
     p.add_argument("--info-file", default=None, help="write the device paths here as JSON [path]")
     p.add_argument("--status-file", default=None, help="rewrite the counters here as JSON [path]")
-    p.add_argument("--status-period", type=float, default=0.5, metavar="S", help="status-file period [s]")
-    p.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after this long, 0 = until signal [s]")
+    p.add_argument("--status-period", type=float, default=0.5, metavar="S", help="status-file period [s of link time]")
+    p.add_argument("--speedup", type=float, default=1.0, metavar="K",
+                   help="link time runs K times faster than real time (byte rate, latency, outages), "
+                        f"0 < K <= {MAX_SPEEDUP:g} [ratio]")
+    p.add_argument("--duration", type=float, default=0.0, metavar="S",
+                   help="stop after this long, 0 = until signal [s of link time]")
     p.add_argument("--quiet", action="store_true", help="do not print paths and counters")
+
+
+def link_clock(speedup: float) -> Clock:
+    """The relay's clock for ``--speedup``: real time at 1, else a :class:`ScaledClock`.
+
+    Raises
+    ------
+    ConfigError: ``speedup`` is not a finite number in (0, :data:`MAX_SPEEDUP`] (exit status 2).
+    """
+    if not (np.isfinite(speedup) and 0.0 < speedup <= MAX_SPEEDUP):
+        raise ConfigError("--speedup", "", f"expected a finite number K with 0 < K <= {MAX_SPEEDUP:g}, got {speedup}")
+    return MonotonicClock() if speedup == 1.0 else ScaledClock(speedup)
 
 
 def run_cli(args: Any) -> int:
     """Body of ``uavf link``: create the ptys, print/write their paths, relay until a signal."""
+    clock = link_clock(args.speedup)
     settings = LinkSettings(
         baud=args.baud, latency_s=args.latency, loss_prob=args.loss, ber=args.ber,
         outages=tuple((float(a), float(b)) for a, b in args.outage), seed=args.seed, burst_s=args.burst,
     )
-    relay = SerialLinkRelay(args.links, settings, args.status_file, args.status_period)
+    relay = SerialLinkRelay(args.links, settings, args.status_file, args.status_period, clock=clock)
 
     def _on_signal(signum: int, frame: object) -> None:
         relay.stop()
@@ -602,7 +659,7 @@ def run_cli(args: Any) -> int:
         for i, p in enumerate(paths):
             print(f"link {i}: ground {p['ground']}  air {p['air']}", flush=True)
     if args.duration > 0:
-        threading.Timer(args.duration, relay.stop).start()
+        threading.Timer(relay.real_interval_s(args.duration), relay.stop).start()
     try:
         relay.run()
     finally:

@@ -12,6 +12,7 @@ import pytest
 
 from onboard.errors import ConfigError, LinkError
 from onboard.link.transport import open_serial
+from onboard.ports import ManualClock
 from sitl_scenarios.serial_link import (
     LINE_RATE_B_S,
     LinkSettings,
@@ -143,9 +144,13 @@ def test_pymavlink_opens_the_pty_like_a_serial_port() -> None:
 
 
 @pytest.mark.integration
-def test_throughput_through_pty_relay_process_is_11520_b_s(tmp_path: Path) -> None:
-    """Saturate ground->air for a few seconds; the relay's counters over its own clock give the rate."""
-    lp = spawn_link_process(tmp_path, 1, LinkSettings(), status_period_s=0.1)
+@pytest.mark.parametrize("speedup", [1.0, 5.0])
+def test_throughput_through_pty_relay_process_is_11520_b_s(tmp_path: Path, speedup: float) -> None:
+    """Saturate ground->air for a few seconds; the relay's counters over its own clock give the rate.
+
+    With ``--speedup 5`` the rate is the same in link time, and link time runs ~5x faster than the wall clock.
+    """
+    lp = spawn_link_process(tmp_path, 1, LinkSettings(), status_period_s=0.1 * speedup, speedup=speedup)
     stop = threading.Event()
     received = bytearray()
     try:
@@ -179,16 +184,20 @@ def test_throughput_through_pty_relay_process_is_11520_b_s(tmp_path: Path) -> No
 
         time.sleep(1.0)  # let the link saturate
         t1, b1 = snapshot()
+        w1 = time.monotonic()
         time.sleep(3.0)
         t2, b2 = snapshot()
+        w2 = time.monotonic()
         stop.set()
         rate = (b2 - b1) / (t2 - t1)
-        print(f"measured throughput {rate:.1f} B/s over {t2 - t1:.2f} s of relay time")
+        ratio = (t2 - t1) / (w2 - w1)
+        print(f"speedup {speedup:g}: throughput {rate:.1f} B/s over {t2 - t1:.2f} s of link time; link time / wall {ratio:.2f}")
         for th in threads:
             th.join(timeout=2.0)
         tx.close()
         rx.close()
         assert rate == pytest.approx(11_520.0, rel=0.02)
+        assert 0.8 * speedup < ratio < 1.2 * speedup  # status-file sampling jitter only
     finally:
         stop.set()
         final = lp.stop()
@@ -197,3 +206,45 @@ def test_throughput_through_pty_relay_process_is_11520_b_s(tmp_path: Path) -> No
     # What arrived is an in-order prefix of the written stream.
     pattern = bytes(range(256)) * ((len(received) // 256) + 2)
     assert bytes(received) == pattern[: len(received)]
+
+
+@pytest.mark.integration
+def test_relay_on_a_manual_clock_paces_and_delays_in_link_time() -> None:
+    """Driven step by step on a ManualClock: 2,304 bytes take 0.2 s of link time, plus the 50 ms latency."""
+    clock = ManualClock(50.0)
+    with SerialLinkRelay(1, LinkSettings(latency_s=0.05), clock=clock) as relay:
+        p = relay.paths()[0]
+        tx, rx = open_serial(p["ground"]), open_serial(p["air"])
+        try:
+            data = bytes(range(256)) * 9
+            assert tx.write(data) == len(data)
+            got, first, last = bytearray(), None, None
+            for _ in range(400):  # 0.4 s of link time in 1 ms steps
+                clock.advance(0.001)
+                t = relay.step()
+                time.sleep(0.0005)  # let the kernel move the bytes through the ptys
+                chunk = rx.read(65536)
+                if chunk:
+                    first = t if first is None else first
+                    last = t
+                    got.extend(chunk)
+            assert bytes(got) == data
+            assert first is not None and last is not None
+            assert 0.05 <= first < 0.06  # latency, then the first ~2 ms delivery group
+            assert last == pytest.approx(len(data) / 11_520.0 + 0.05, abs=0.004)
+            assert relay.status()["links"][0]["up"]["wire_time_s"] == pytest.approx(len(data) / 11_520.0, abs=0.002)
+        finally:
+            tx.close()
+            rx.close()
+
+
+@pytest.mark.parametrize("bad", ["0", "-2", "100.5", "nan"])
+def test_bad_link_speedup_is_a_one_line_error_with_status_2(bad: str) -> None:
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-m", "sitl_scenarios.serial_link", "--speedup", bad],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--speedup" in lines[0] and "0 < K <= 100" in lines[0]
