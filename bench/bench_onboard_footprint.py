@@ -4,7 +4,7 @@
    direct vehicle backend, the paper's obstacle mission file with its map and
    graphs sent from the ground), once per onboard MPC profile (``mission``: the
    mission file's controller.mpc, the baseline of the same run; ``486``:
-   ``onboard.program.process.MPC_PROFILES``): peak RSS of each onboard process
+   ``onboard.core.autonomy.MPC_PROFILES``): peak RSS of each onboard process
    (``ru_maxrss`` = /proc VmHWM) and thread CPU time per 10 Hz control cycle
    (median, p99).
 2. **Operation count per cycle** of the MPC and GNN *as implemented*, counted
@@ -271,7 +271,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--duration", type=float, default=20.0, help="real-time flight per profile, s")
     args = ap.parse_args()
-    from onboard.program.process import MPC_PROFILES
+    from onboard.core.autonomy import MPC_PROFILES
 
     budget = MFLOPS_486 * 1e6 / RATE_HZ
     out: dict[str, Any] = {

@@ -9,7 +9,7 @@ from typing import Any
 import yaml
 
 from groundstation.core import GroundCoreSettings
-from groundstation.links import GroundLinkAddress, LinkAddressError, parse_ground_link, parse_link_option
+from onboard.link.links import GroundLinkAddress, LinkAddressError, parse_ground_link, parse_link_option
 from onboard.errors import ConfigError
 from onboard.settings import SettingError
 
@@ -18,7 +18,7 @@ __all__ = ["LinkConfig", "GcsConfig", "load_gcs_config"]
 
 @dataclass(frozen=True)
 class LinkConfig:
-    """One UAV's ground link: ``serial_device`` (a path) or ``address`` (:mod:`groundstation.links` grammar).
+    """One UAV's ground link: ``serial_device`` (a path) or ``address`` (:mod:`onboard.link.links` grammar).
 
     Attributes
     ----------
@@ -117,7 +117,7 @@ def load_gcs_config(path: str | None, overrides: dict[str, Any]) -> GcsConfig:
     """Read a ground-station YAML config (optional) and apply ``overrides`` (None values ignored).
 
     ``overrides["links"]`` may be a list of ``"ADDRESS:SYSID"`` strings (``/dev/pts/5:1``,
-    ``serial:/dev/ttyUSB0:115200:1``, ``udpin:0.0.0.0:14551:1``; :func:`groundstation.links.parse_link_option`).
+    ``serial:/dev/ttyUSB0:115200:1``, ``udpin:0.0.0.0:14551:1``; :func:`onboard.link.links.parse_link_option`).
     """
     from onboard.mission.loader import build
 

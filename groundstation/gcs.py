@@ -3,7 +3,7 @@
 What the ground station decides lives in :class:`groundstation.core.GroundCore`
 (map authority, gains, neighbour relay, start, operator commands, metrics;
 no I/O, no clock).  This driver gives it the world: the configuration, one
-ground link per UAV (:mod:`groundstation.links`: serial port, UDP or TCP), a
+ground link per UAV (:mod:`onboard.link.links`: serial port, UDP or TCP), a
 ``.tlog`` per link, the operator's UDP socket on 127.0.0.1 (``command_port``),
 SIGTERM/SIGINT, a :class:`onboard.ports.Clock` (real time, or ``speedup``
 times faster) and one ``select`` loop over all ports (at most 10 ms per turn).
@@ -24,7 +24,7 @@ from typing import Any
 
 from groundstation.config import GcsConfig, LinkConfig, load_gcs_config
 from groundstation.core import GroundCore
-from groundstation.links import SelectableLink, open_ground_link
+from onboard.link.links import SelectableLink, open_ground_link
 from onboard.errors import ConfigError, UavfError
 from onboard.link.keys import load_key
 from onboard.link.tlog import TlogWriter

@@ -15,9 +15,11 @@ def register(sub: argparse._SubParsersAction, name: str, help_text: str) -> None
         name,
         help=help_text,
         description=(
-            "Fly a scenario in fast time (simulated clock, deterministic) with the whole "
-            "control stack against a vehicle model (the MPC's double integrator, or the "
-            "built-in fixed-wing dynamics behind the adapter's attitude conversion), and write "
+            "Fly a scenario in fast time (simulated clock, deterministic for a seed) with the whole "
+            "stack: one autonomy core per UAV and the ground core, exchanging signed MAVLink frames "
+            "over a model of each 115.2 kb/s link (the scenario's link section: rate, latency, loss, "
+            "bit errors, outages), against vehicle models (the MPC's double integrator, or the "
+            "built-in fixed-wing dynamics behind the adapter's attitude conversion); write "
             "DIR/metrics.json, DIR/trajectory.csv and PNG plots. Exit status: 0 when the "
             "scenario's pass criteria hold, 1 when one fails, 2 for bad input."
         ),
@@ -27,6 +29,11 @@ def register(sub: argparse._SubParsersAction, name: str, help_text: str) -> None
     p.add_argument("--vehicle-model", choices=("double-integrator", "fixedwing"), default="double-integrator",
                    help="vehicle dynamics: the MPC's own model (default), or the built-in fixed-wing (bank-angle lag, "
                         "airspeed limits) commanded through the adapter's bank/pitch/thrust conversion, as `uavf run` flies it (2-D)")
+    p.add_argument("--ideal-link", action="store_true",
+                   help="no link model: bytes arrive at once and every UAV sees the exact fleet state of each cycle (studies)")
+    p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the link impairments and the signing key [0]")
+    p.add_argument("--mpc-profile", choices=("mission", "486"), default="mission",
+                   help="onboard MPC profile every UAV flies (486: the PC-104 486 budget, docs/processes.md)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots (faster)")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no summary table")
     p.set_defaults(func=run)
@@ -51,7 +58,8 @@ def run(args: argparse.Namespace) -> int:
 
         bar = tqdm(total=scenario.steps, unit="step", desc=scenario.name, file=sys.stderr, leave=False)
     try:
-        result = simulate(scenario, progress=bar.update if bar else None, vehicle_model=args.vehicle_model)
+        result = simulate(scenario, progress=bar.update if bar else None, vehicle_model=args.vehicle_model,
+                          ideal_link=args.ideal_link, seed=args.seed, mpc_profile=args.mpc_profile)
     finally:
         if bar is not None:
             bar.close()
@@ -60,6 +68,10 @@ def run(args: argparse.Namespace) -> int:
     metrics["criteria"] = [{"name": v.name, "passed": v.passed, "detail": v.detail} for v in verdicts]
     metrics["passed"] = all(v.passed for v in verdicts)
     metrics["vehicle_model"] = args.vehicle_model
+    metrics["link_model"] = "ideal" if args.ideal_link else {
+        "baud": scenario.link.baud, "latency_s": scenario.link.latency_s, "loss_prob": scenario.link.loss_prob,
+        "ber": scenario.link.ber, "seed": args.seed, "startup_s": result.startup_s, "uavs": result.link}
+    metrics["mpc_profile"] = args.mpc_profile
     write_report(args.out, scenario, result, metrics, plots=not args.no_plots)
     (args.out / "timing.json").write_text(json.dumps({
         "wall_time_s": result.wall_time_s,

@@ -5,7 +5,7 @@ Processes (each in its own session, each with its own log file)::
     uavf vehicle  x N   built-in MAVLink vehicles (or external SITL via --autopilot)
     uavf link           the simulated 115.2 kb/s serial links (ptys)
     uavf gcs            ground station: map, gains, neighbour relay, mission start
-    onboard       x N   sitl_scenarios.runner_onboard: uavf onboard + autopilot bring-up
+    onboard       x N   uavf onboard --config onboard<ID>.yaml (bring-up settings in the file)
                         (MAVLink adapter: connect, arm, take off, stream)
 
 The runner watches them all; a part that exits early, SIGINT/SIGTERM to the
@@ -245,10 +245,14 @@ class _Processes(ProcessRun):
             gcs_cmd += ["--link", f"{lk['ground']}:{sid}"]
         self.gcs = self._spawn(gcs_cmd, self.log_dir / "gcs.log")
         for sid, lk, addr, b in zip(self.ids, self.links.links, self.autopilots, self.bringups):
-            cmd = [sys.executable, "-m", "sitl_scenarios.runner_onboard", "onboard", "--serial-device", lk["air"],
-                   "--system-id", str(sid), "--mission-file", str(self.mission_file), "--key-file", str(key),
-                   "--log-dir", str(wd), "--duration", str(self.duration_s + 2.0), "--autopilot", addr,
-                   "--autopilot-profile", self.profile, "--bringup-json", json.dumps(b)]
+            # exactly the program deploy/ starts: uavf onboard --config FILE (deploy/onboard.example.yaml)
+            cfg = wd / f"onboard{sid}.yaml"
+            cfg.write_text(yaml.safe_dump({
+                "serial_device": lk["air"], "system_id": sid, "mission_file": str(self.mission_file), "key_file": str(key),
+                "log_dir": str(wd), "duration_s": self.duration_s + 2.0, "autopilot": addr, "autopilot_profile": self.profile,
+                **b,
+            }, sort_keys=False))
+            cmd = uavf + ["onboard", "--config", str(cfg)]
             self.onboard.append(self._spawn(cmd, self.log_dir / f"onboard{sid}.log"))
 
 
@@ -397,9 +401,8 @@ class ScenarioRun:
 
             origin = DEFAULT_ORIGIN  # the schema has no origin key yet (see docs/runner.md)
             bring = [dict(origin_lat_deg=origin.lat_deg, origin_lon_deg=origin.lon_deg, origin_alt_m=origin.alt_m,
-                          takeoff_alt_m=self.altitude_m, ready_timeout_s=self.opt.connect_timeout_s,
-                          connect_timeout_s=self.opt.connect_timeout_s, arm_timeout_s=self.section.arm_timeout_s,
-                          vehicle_tlog=str(tlog_dir / f"vehicle{sid}.tlog"),
+                          takeoff_alt_m=self.altitude_m, autopilot_timeout_s=self.opt.connect_timeout_s,
+                          arm_timeout_s=self.section.arm_timeout_s, vehicle_tlog=str(tlog_dir / f"vehicle{sid}.tlog"),
                           # built-in airborne vehicles wait paused at their start state until commanded;
                           # external fixed-wing SITL circles in LOITER unless streamed to before the start
                           prestream=bool(self.external)) for sid in ids]

@@ -15,7 +15,7 @@ from typing import Any
 import pytest
 
 from groundstation.core import GroundCore, GroundCoreSettings
-from groundstation.links import LinkAddressError, parse_ground_link, parse_link_option
+from onboard.link.links import LinkAddressError, parse_ground_link, parse_link_option
 from onboard.link.codec import MavCodec
 from onboard.link.content import GainsAssembler
 from onboard.link.dialect import uavf_mavlink as mavlink

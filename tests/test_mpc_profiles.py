@@ -1,6 +1,6 @@
 """The onboard ``486`` MPC profile (bounded-time QP) flies the paper's scenarios (fast time).
 
-``onboard.program.process.MPC_PROFILES["486"]`` is what the deploy example runs on a
+``onboard.core.autonomy.MPC_PROFILES["486"]`` is what the deploy example runs on a
 486-class board: horizon 8, octagons, at most 15 OSQP iterations per step.
 Its operation count is bounded in ``bench/bench_onboard_footprint.py``; here
 its flight: the same criteria as the mission file's MPC, every QP within the cap.
@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import onboard.control.mpc as mpc_module
-from onboard.program.process import MPC_PROFILES
+from onboard.core.autonomy import MPC_PROFILES
 from sitl_scenarios.fasttime.simulator import simulate
 from sitl_scenarios.metrics import compute_metrics, evaluate_criteria
 from onboard.mission.schema import load_scenario

@@ -114,7 +114,7 @@ def _read_all(proc: object, master: int) -> None:
     import time
 
     for _ in range(5):
-        proc.service_link(time.monotonic())  # type: ignore[attr-defined]
+        proc.node.service(time.monotonic())  # type: ignore[attr-defined]
         time.sleep(0.01)
 
 
@@ -136,7 +136,7 @@ def test_corrupted_frames_counted_map_kept(tmp_path: Path, key: Path, pty_pair: 
         while (m := sender.next_message(0.0)) is not None:
             os.write(master, ground.encode(m))
         _read_all(proc, master)
-        assert proc.maps.current_version == 1 and proc.world is not None
+        assert proc.core.maps.current_version == 1 and proc.core.world is not None
         # corrupted frames: every byte of a state frame flipped in turn, a truncated frame, noise
         frame = ground.encode(ground.mav.uavf_state_enu_encode(100, 2, 1.0, 2.0, 0.0, 25.0, 0.0, 0.0))
         for i in range(10, len(frame)):
@@ -157,12 +157,12 @@ def test_corrupted_frames_counted_map_kept(tmp_path: Path, key: Path, pty_pair: 
         while (m := s3.next_message(0.0)) is not None:
             os.write(master, ground.encode(m))
         _read_all(proc, master)
-        c = proc.codec.counters
+        c = proc.core.codec.counters
         assert c.bad_crc + c.bad_frame > 0
         assert c.unsigned_rejected > 0
-        assert proc.maps.counters.invalid_content == 1
-        assert proc.maps.current_version == 1 and proc.world.version == 1
-        assert proc.neighbours == {} or all(np.isfinite(n.state).all() for n in proc.neighbours.values())
+        assert proc.core.maps.counters.invalid_content == 1
+        assert proc.core.maps.current_version == 1 and proc.core.world.version == 1
+        assert proc.core.neighbours == {} or all(np.isfinite(n.state).all() for n in proc.core.neighbours.values())
         assert len(blob) > 0
     finally:
         proc.shutdown()

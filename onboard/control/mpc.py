@@ -108,7 +108,7 @@ class MpcSettings:
         Faces of the inscribed polyhedra approximating them in 3-D.
     max_iter:
         OSQP iteration cap (the bound on the QP's work per step: a 486-class
-        onboard computer needs it small, see ``onboard.program.process.MPC_PROFILES``).
+        onboard computer needs it small, see ``onboard.core.autonomy.MPC_PROFILES``).
     inexact_residual:
         A QP stopped by ``max_iter`` is still used when OSQP's primal
         residual (its largest constraint violation, in each row's unit:

@@ -248,6 +248,8 @@ class AutonomyCore:
     def step(self, state: VehicleState | None, t_s: float) -> Command:
         """One control cycle at ``t_s`` on the vehicle's ``state`` (None: not known yet)."""
         hold, self._hold_pending = self._hold_pending, False
+        if self._last_status_s == -math.inf:
+            self.notice(f"onboard UAV {self.system_id} up", t_s)
         if t_s - self._last_status_s >= 1.0:
             self._last_status_s = t_s
             self._send_status(t_s)
@@ -507,6 +509,10 @@ class AutonomyCore:
         self.link.submit(self.link.mav.uavf_obstacle_report_encode(int(r.t_s * 1000), r.seq, len(v), xs, ys))
 
     # ------------------------------------------------------------ messages
+    def notice(self, text: str, t_s: float, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
+        """Log ``text`` as an event and send it to the ground as STATUSTEXT (first 50 bytes)."""
+        self._statustext(severity, text, t_s)
+
     def _statustext(self, severity: int, text: str, t_s: float) -> None:
         _log.info("UAV %d: %s", self.system_id, text)
         self.events.append({"t_s": t_s, "text": text})

@@ -151,6 +151,48 @@ class CriteriaConfig:
 
 
 @dataclass(frozen=True)
+class LinkConfig:
+    """The ground links as the fast-time simulator models them (``uavf sim``; ignored on board and by ``uavf run``,
+    whose links come from ``uavf link``).
+
+    Attributes
+    ----------
+    baud:
+        Line rate, bit/s (8N1: 10 bits per byte; 115,200 -> 11,520 B/s).
+    latency_s:
+        Delay from a byte's last bit leaving the sender to its delivery, s.
+    loss_prob:
+        Probability that a byte is lost.
+    ber:
+        Probability that each data bit is flipped.
+    outages:
+        ``[start_s, end_s]`` intervals of simulated time (since the ground's first map) without any byte.
+    seed:
+        Seed of the impairments (each UAV's link draws from its own stream).
+    """
+
+    baud: int = 115_200
+    latency_s: float = 0.0
+    loss_prob: float = 0.0
+    ber: float = 0.0
+    outages: list[list[float]] = field(default_factory=list)
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.baud, int) and 300 <= self.baud <= 100_000_000):
+            raise SettingError("baud", f"expected 300..1e8 bit/s, got {self.baud}")
+        if not (math.isfinite(self.latency_s) and 0.0 <= self.latency_s < 60.0):
+            raise SettingError("latency_s", f"expected [0, 60) s, got {self.latency_s}")
+        for name in ("loss_prob", "ber"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and 0.0 <= v <= 1.0):
+                raise SettingError(name, f"expected a probability in [0, 1], got {v}")
+        for i, iv in enumerate(self.outages):
+            if len(iv) != 2 or not all(math.isfinite(float(x)) for x in iv) or not 0.0 <= float(iv[0]) <= float(iv[1]):
+                raise SettingError(f"outages[{i}]", f"expected [start_s, end_s] with 0 <= start <= end, got {iv}")
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A whole scenario file."""
 
@@ -166,6 +208,7 @@ class Scenario:
     space_matrix_m: list[Any] = field(default_factory=list)
     danger: DangerConfig = field(default_factory=DangerConfig)
     criteria: CriteriaConfig = field(default_factory=CriteriaConfig)
+    link: LinkConfig = field(default_factory=LinkConfig)
     source: str = field(default="<memory>", compare=False)
 
     def __post_init__(self) -> None:

@@ -24,7 +24,9 @@ def register(subparsers: Any, name: str, help_text: str) -> argparse.ArgumentPar
         name, help=help_text, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     p.add_argument("--config", metavar="FILE", help="onboard settings YAML (keys as the options below, with _ for -)")
-    p.add_argument("--serial-device", metavar="PATH", help="ground-link serial port, e.g. /dev/ttyS0 or a uavf link pty")
+    p.add_argument("--serial-device", metavar="ADDRESS",
+                   help="ground link: a serial port (/dev/ttyS0, /dev/ttyUSB0:57600, serial:/dev/ttyS0:115200), "
+                        "a uavf link pty, udpin:HOST:PORT, udpout:HOST:PORT or tcp:HOST:PORT")
     p.add_argument("--baud", type=int, metavar="BIT_S", help="serial line rate, bit/s (default 115200)")
     p.add_argument("--system-id", type=int, metavar="ID", help="this UAV's MAVLink system id = its vehicle id in the mission file")
     p.add_argument("--ground-system-id", type=int, metavar="ID", help="the ground station's system id (default 255)")
@@ -38,13 +40,23 @@ def register(subparsers: Any, name: str, help_text: str) -> argparse.ArgumentPar
     p.add_argument("--mpc-profile", metavar="NAME",
                    help="MPC settings: 'mission' (the mission file's controller.mpc) or '486' (horizon 8, octagons, at most 15 QP "
                         "iterations: the PC-104 486 budget; see docs/processes.md)")
+    p.add_argument("--takeoff-alt", dest="takeoff_alt_m", type=float, metavar="M",
+                   help="bring-up: arm and take off to this height if the vehicle is on the ground (0: never; default)")
+    p.add_argument("--vehicle-tlog", metavar="FILE", help="record the vehicle link (what the autopilot sent) as a .tlog")
+    p.add_argument("--prestream", action="store_const", const=True, default=None,
+                   help="fixed-wing: stream straight-and-level from the bring-up until the mission start")
+    p.add_argument("--speedup", type=float, metavar="K",
+                   help="run K times faster than real time (built-in vehicles and links started with the same --speedup)")
+    p.add_argument("--simulate-sensor", dest="simulate_sensor", action=argparse.BooleanOptionalAction, default=None,
+                   help="detect the mission file's pop-up obstacles within danger.sensor_range_m (simulation; default on)")
     p.set_defaults(func=run)
     return p
 
 
 #: The options that override fields of the onboard config file (None: not given).
 CONFIG_KEYS = ("serial_device", "baud", "system_id", "ground_system_id", "mission_file", "key_file", "autopilot",
-               "autopilot_profile", "autopilot_system_id", "log_dir", "duration_s", "mpc_profile")
+               "autopilot_profile", "autopilot_system_id", "log_dir", "duration_s", "mpc_profile", "takeoff_alt_m",
+               "vehicle_tlog", "prestream", "speedup", "simulate_sensor")
 
 
 def run(args: argparse.Namespace) -> int:

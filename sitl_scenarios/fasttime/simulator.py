@@ -40,7 +40,7 @@ from groundstation.core import GroundCore, GroundCoreSettings
 from onboard.core.autonomy import AutonomyCore
 from onboard.core.node import OnboardNode
 from onboard.core.sensor import SimulatedSensor
-from onboard.danger.avoidance import Mode
+from onboard.errors import UavfError
 from onboard.danger.modes import ObstacleMap, PlanEvent
 from onboard.link.codec import MavCodec
 from onboard.link.keys import SigningKey
@@ -65,8 +65,10 @@ STARTUP_LIMIT_S = 60.0
 FloatArray = NDArray[np.float64]
 
 
-class SimulationError(RuntimeError):
-    """The simulated stack did not start (e.g. a map or the gains never got through the link)."""
+class SimulationError(UavfError):
+    """The simulated stack did not start (e.g. a map or the gains never got through the link): exit status 1."""
+
+    exit_status = 1
 
 
 @dataclass
@@ -113,6 +115,8 @@ class SimResult:
     link: dict[str, Any] = field(default_factory=dict)
     startup_s: float = 0.0
     ground: dict[str, Any] = field(default_factory=dict)
+    #: per UAV id: (mission time s, commanded acceleration) of every cycle (``record_commands``)
+    commands: dict[int, list[tuple[float, Any]]] = field(default_factory=dict)
 
 
 class _RecordingSensor(SimulatedSensor):
@@ -128,6 +132,41 @@ class _RecordingSensor(SimulatedSensor):
         for oid, _ in out:
             self._seen.append((oid, self._t(), self._index))
         return out
+
+
+class _TracingLink:
+    """A :class:`LinkEnd` that records what it reads and writes."""
+
+    def __init__(self, inner: Any, rec: dict[str, Any], clock: ManualClock) -> None:
+        self._inner, self._rec, self._clock = inner, rec, clock
+
+    def read(self, max_bytes: int = 4096) -> bytes:
+        data: bytes = self._inner.read(max_bytes)
+        if data:
+            self._rec["rx"].append((self._clock.t_s, data))
+        return data
+
+    def write(self, data: bytes) -> int:
+        self._rec["tx"].append((self._clock.t_s, bytes(data)))
+        return int(self._inner.write(data))
+
+    def close(self) -> None:
+        self._inner.close()
+
+
+class _TracingVehicle:
+    """A :class:`ModelVehicle` that records every state it reports."""
+
+    def __init__(self, inner: ModelVehicle, rec: dict[str, Any]) -> None:
+        self._inner, self._rec = inner, rec
+
+    def state(self) -> Any:
+        s = self._inner.state()
+        self._rec["states"].append(s)
+        return s
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._inner, name)
 
 
 def _vehicles(scenario: Scenario, clock: ManualClock, vehicle_model: str) -> list[ModelVehicle]:
@@ -157,6 +196,7 @@ def simulate(
     mpc_profile: str = "mission",
     service_s: float = 0.01,
     record_commands: bool = False,
+    trace: dict[int, dict[str, Any]] | None = None,
 ) -> SimResult:
     """Fly ``scenario`` in fast time through the whole stack and return its histories.
 
@@ -181,6 +221,10 @@ def simulate(
         How often the nodes and the ground service their links (the drivers' loop period), s.
     record_commands:
         Keep every node's commands (:attr:`OnboardNode.commands`) for parity tests.
+    trace:
+        If given, filled per UAV id with what crossed its node's ports: ``rx``/``tx`` (time, bytes) of the
+        ground link, ``states`` (every vehicle state read) and ``key`` (the signing key): the inputs that
+        drive ``uavf onboard`` to the same commands (``tests/test_parity.py``).
     """
     if vehicle_model not in VEHICLE_MODELS:
         raise ValueError(f"vehicle_model must be one of {VEHICLE_MODELS}, got {vehicle_model!r}")
@@ -200,18 +244,27 @@ def simulate(
     vehicles = _vehicles(scenario, clock, vehicle_model)
     seen: list[tuple[str, float, int]] = []
     t_zero = [math.nan]
-    shared = SimulatedSensor.popups_of(scenario)  # one obstacle field: whoever sees a pop-up first reports it
     nodes: list[OnboardNode] = []
     for i, uid in enumerate(ids):
         core = AutonomyCore(scenario, uid, MavCodec(uid, 191, key, link_id=uid, clock=signing),
                             mpc_profile=mpc_profile, record_trajectory=False, scheduler=sched)
-        sensor = _RecordingSensor(shared, i, seen, lambda: clock.t_s - t_zero[0])
-        node = OnboardNode(core, vehicles[i], links[i].air, sensor)
+        # each UAV its own sensor, as on board: a pop-up several UAVs see is reported by each, the ground keeps one
+        sensor = _RecordingSensor(SimulatedSensor.popups_of(scenario), i, seen, lambda: clock.t_s - t_zero[0])
+        air: Any = links[i].air
+        veh: Any = vehicles[i]
+        if trace is not None:
+            rec = trace[uid] = {"rx": [], "tx": [], "states": [], "key": key.secret}
+            air, veh = _TracingLink(air, rec, clock), _TracingVehicle(veh, rec)
+        node = OnboardNode(core, veh, air, sensor)
         node.record_commands = record_commands
         nodes.append(node)
 
+    ticks = [trace[uid].setdefault("ticks", []) for uid in ids] if trace is not None else None
+
     def service() -> None:
         for i, nd in enumerate(nodes):
+            if ticks is not None:
+                ticks[i].append(clock.t_s)
             nd.service(clock.t_s)
             lk = links[i]
             ground.receive(ids[i], lk.ground.read(1 << 20), clock.t_s)
@@ -225,7 +278,7 @@ def simulate(
 
     def relay_states() -> None:  # ideal link: every UAV's state of this instant reaches all before they decide
         for nd in nodes:
-            nd.core.publish_state(nd.vehicle.state(), clock.t_s)
+            nd.core.publish_state(vehicles[nodes.index(nd)].state(), clock.t_s)
         service()
 
     def cycle_all() -> list[float]:
@@ -282,7 +335,7 @@ def simulate(
     for k in range(steps):
         solve_s += cycle_all()
         for i, nd in enumerate(nodes):
-            acc[k, i] = nd.vehicle.accel_m_s2 if isinstance(nd.vehicle, ModelVehicle) else 0.0
+            acc[k, i] = vehicles[i].accel_m_s2
             c = nd.core.counters.mpc_fallbacks
             solved[k, i] = c == fallbacks[i]
             fallbacks[i] = c
@@ -310,6 +363,7 @@ def simulate(
                                                **lk.counters(), "codec_air": nodes[i].core.codec.counters.as_dict()}
                                     for i, (uid, lk) in enumerate(zip(ids, links))},
         startup_s=startup_s, ground=ground.metrics(0.0),
+        commands={uid: nd.commands for uid, nd in zip(ids, nodes)} if record_commands else {},
     )
 
 

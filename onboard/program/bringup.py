@@ -1,0 +1,88 @@
+"""Opening the onboard program's vehicle: the in-process model or an autopilot, and its bring-up.
+
+A configured function, not a subclass: ``uavf onboard`` (and through it
+``uavf run``, which starts exactly that program) calls :func:`open_vehicle`
+with the settings of its config file:
+
+1. connect with the mission origin (every state and setpoint is ENU about it)
+   and, if asked, a ``.tlog`` of the vehicle link;
+2. wait for HEARTBEAT, vehicle type, EKF origin and a position;
+3. if ``takeoff_alt_m > 0`` and the vehicle is on the ground (disarmed):
+   GUIDED first on ArduCopter, arm (retrying through pre-arm failures),
+   take off to ``takeoff_alt_m``;
+4. fixed-wing with ``prestream``: start the acceleration stream at once (the
+   node streams straight-and-level until the mission start), so the aircraft
+   keeps its course instead of circling in its loiter mode.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from onboard.mission.schema import Scenario
+from onboard.ports import Clock, Vehicle
+
+__all__ = ["BringupSettings", "open_vehicle"]
+
+_log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class BringupSettings:
+    """How the onboard program opens and brings up its vehicle (fields of :class:`OnboardConfig`)."""
+
+    autopilot: str
+    profile: str
+    system_id: int
+    target_system: int | None
+    origin_lat_deg: float
+    origin_lon_deg: float
+    origin_alt_m: float
+    ready_timeout_s: float = 30.0
+    takeoff_alt_m: float = 0.0
+    arm_timeout_s: float = 60.0
+    takeoff_timeout_s: float = 60.0
+    vehicle_tlog: str = ""
+    prestream: bool = False
+
+
+def open_vehicle(b: BringupSettings, mission: Scenario, index: int, clock: Clock) -> Vehicle:
+    """The vehicle port for ``b.autopilot`` (``direct``: the in-process model at the mission's initial state)."""
+    if b.autopilot == "direct":
+        from onboard.autopilot.direct import DirectVehicle
+
+        init = mission.initial_states()[index]
+        d = mission.dimension
+        return DirectVehicle(init[:d], init[d:], mission.limits.accel_max_m_s2, clock=clock.now_s)
+    from onboard.autopilot import GeoOrigin, connect
+    from onboard.autopilot.adapter import LinkSettings
+
+    name = f"uav{b.system_id}"
+    link = connect(
+        b.autopilot, b.profile, target_system=b.target_system,
+        origin=GeoOrigin(b.origin_lat_deg, b.origin_lon_deg, b.origin_alt_m), name=name,
+        settings=LinkSettings(tlog_path=Path(b.vehicle_tlog) if b.vehicle_tlog else None),
+        connect_timeout_s=b.ready_timeout_s,
+    )
+    try:
+        link.wait_ready(b.ready_timeout_s)
+        st = link.state()
+        _log.info("UAV %s ready: armed=%s mode=%s position %s", name, st.armed, st.mode, np.round(st.position_enu_m, 1))
+        if b.takeoff_alt_m > 0 and not st.armed:
+            profile = getattr(link, "profile", None)
+            if profile is not None and not profile.is_px4 and profile.takeoff_mode is None:
+                link.start_guided()  # ArduCopter: GUIDED before arming and takeoff
+            link.arm(b.arm_timeout_s)
+            link.takeoff(b.takeoff_alt_m, b.takeoff_timeout_s)
+            _log.info("UAV %s took off to %.1f m", name, b.takeoff_alt_m)
+        profile = getattr(link, "profile", None)
+        if b.prestream and profile is not None and profile.airframe != "multicopter":
+            link.start_offboard()
+    except BaseException:
+        link.close()
+        raise
+    return link

@@ -1,0 +1,141 @@
+"""One wiring: ``uavf onboard`` (the driver on a fake clock) and ``uavf sim`` give identical commands and frames.
+
+``uavf sim`` records, for one UAV, what crossed its node's ports: the bytes its
+ground link delivered and when, the vehicle states it read, and the times it
+serviced the link.  The real onboard program (:class:`OnboardProcess`, the
+driver ``deploy/`` starts) is then fed exactly those inputs on a fake clock:
+it must command the same accelerations at the same mission times, and write
+the same ground-link frames, byte for byte (signatures included).  Any drift
+between the two wirings (an extra message, a different order, a different
+time base, a setting one of them forgets) fails it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+
+from onboard.mission.schema import load_scenario
+from onboard.ports import ManualClock, VehicleState
+from onboard.program.process import OnboardProcess, load_onboard_config
+from sitl_scenarios.fasttime.simulator import simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+class ReplayLink:
+    """Delivers recorded ground-link bytes once the clock reaches their time; keeps what is written."""
+
+    def __init__(self, rx: list[tuple[float, bytes]], clock: ManualClock) -> None:
+        self._rx = list(rx)
+        self._clock = clock
+        self.tx: list[tuple[float, bytes]] = []
+
+    def read(self, max_bytes: int = 4096) -> bytes:
+        if self._rx and self._rx[0][0] <= self._clock.now_s():
+            return self._rx.pop(0)[1]
+        return b""
+
+    def write(self, data: bytes) -> int:
+        self.tx.append((self._clock.now_s(), bytes(data)))
+        return len(data)
+
+    def close(self) -> None:
+        pass
+
+
+class ReplayVehicle:
+    """Returns the recorded states in order; records the commands."""
+
+    def __init__(self, states: list[VehicleState]) -> None:
+        self._states = list(states)
+        self.commands: list[tuple[float, Any]] = []
+        self._streaming = False
+
+    @property
+    def streaming(self) -> bool:
+        return self._streaming
+
+    def state(self) -> VehicleState:
+        return self._states.pop(0)
+
+    def start_offboard(self, hold_altitude_m: float | None = None, timeout_s: float = 5.0) -> None:
+        self._streaming = True
+
+    def send_acceleration(self, accel_enu_m_s2: Any, t_s: float) -> None:
+        self.commands.append((t_s, np.asarray(accel_enu_m_s2, dtype=float).copy()))
+
+    def hold(self, timeout_s: float = 5.0) -> None:
+        self._streaming = False
+
+    def close(self) -> None:
+        pass
+
+
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory: pytest.TempPathFactory) -> tuple[Any, dict[int, dict[str, Any]], Path]:
+    """paper_obstacles_short for 32 s (formation, danger mode, pop-up D at 25.6 s) in ``uavf sim``, traced."""
+    d = tmp_path_factory.mktemp("parity")
+    doc = yaml.safe_load((ROOT / "sitl_scenarios" / "paper_obstacles_short.yaml").read_text())
+    doc["duration_s"] = 32.0
+    mission = d / "mission.yaml"
+    mission.write_text(yaml.safe_dump(doc))
+    trace: dict[int, dict[str, Any]] = {}
+    res = simulate(load_scenario(mission), trace=trace, record_commands=True)
+    return res, trace, mission
+
+
+@pytest.mark.parametrize("uav", [1, 2])
+def test_the_onboard_program_commands_what_uavf_sim_commands(flight: Any, uav: int, tmp_path: Path) -> None:
+    res, trace, mission = flight
+    rec = trace[uav]
+    key = tmp_path / "link.key"
+    key.write_bytes(rec["key"])
+    key.chmod(0o600)
+    clock = ManualClock(0.0)
+    link = ReplayLink(rec["rx"], clock)
+    vehicle = ReplayVehicle(rec["states"])
+    cfg = load_onboard_config(None, {"serial_device": "/dev/null", "system_id": uav, "mission_file": str(mission),
+                                     "key_file": str(key), "log_dir": str(tmp_path)})
+    proc = OnboardProcess(cfg, vehicle=vehicle, link=link, clock=clock)
+    try:
+        for t in rec["ticks"]:
+            clock.set(t)
+            proc.step()
+    finally:
+        proc.shutdown()
+    sim = res.commands[uav]
+    assert len(sim) > 250  # the flight: formation, danger mode, the pop-up
+    assert any(e.uav_index == uav - 1 for e in res.plan_events)  # this UAV planned in danger mode
+    assert len(vehicle.commands) == len(sim)
+    for (t_a, a), (t_b, b) in zip(vehicle.commands, sim):
+        assert t_a == t_b and np.array_equal(a, b), (t_a, a, t_b, b)
+    assert link.tx == rec["tx"]  # the same frames at the same times, signatures included
+
+
+def test_a_drifted_wiring_is_caught(flight: Any, tmp_path: Path) -> None:
+    """The comparison can fail: one setting changed on board (the MPC profile) changes the commands."""
+    res, trace, mission = flight
+    rec = trace[1]
+    key = tmp_path / "link.key"
+    key.write_bytes(rec["key"])
+    key.chmod(0o600)
+    clock = ManualClock(0.0)
+    vehicle = ReplayVehicle(rec["states"])
+    cfg = load_onboard_config(None, {"serial_device": "/dev/null", "system_id": 1, "mission_file": str(mission),
+                                     "key_file": str(key), "log_dir": str(tmp_path), "mpc_profile": "486"})
+    proc = OnboardProcess(cfg, vehicle=vehicle, link=ReplayLink(rec["rx"], clock), clock=clock)
+    try:
+        for t in rec["ticks"]:
+            clock.set(t)
+            proc.step()
+    finally:
+        proc.shutdown()
+    sim = res.commands[1]
+    differ = len(vehicle.commands) != len(sim) or any(
+        not np.array_equal(a, b) for (_, a), (_, b) in zip(vehicle.commands, sim))
+    assert differ
