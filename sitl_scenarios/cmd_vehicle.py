@@ -142,7 +142,9 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(subparsers: argparse._SubParsersAction, name: str, help_text: str) -> argparse.ArgumentParser:  # type: ignore[type-arg]
+def register(
+    subparsers: argparse._SubParsersAction[argparse.ArgumentParser], name: str, help_text: str
+) -> argparse.ArgumentParser:
     """Add the ``vehicle`` sub-parser and set ``func=run``."""
     p: argparse.ArgumentParser = subparsers.add_parser(
         name, help=help_text, description=__doc__, formatter_class=argparse.ArgumentDefaultsHelpFormatter)

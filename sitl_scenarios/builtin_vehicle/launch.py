@@ -104,8 +104,8 @@ def spawn(
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     err = open(log_path, "wb") if log_path is not None else subprocess.PIPE  # noqa: SIM115
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=err, env=env, start_new_session=True)
-    if log_path is not None:
-        err.close()  # type: ignore[union-attr]
+    if not isinstance(err, int):  # our log file (the child has its own copy); subprocess.PIPE is an int
+        err.close()
     assert proc.stdout is not None
     deadline = time.monotonic() + ready_timeout_s
     line = b""
