@@ -35,6 +35,9 @@ def register(sub: argparse._SubParsersAction, name: str, help_text: str) -> argp
                    help="adapter profile (default: from personality and airframe)")
     p.add_argument("--startup-timeout-s", type=float, default=120.0, metavar="S", help="time allowed until the mission starts, s")
     p.add_argument("--connect-timeout-s", type=float, default=10.0, metavar="S", help="per autopilot: TCP connect budget and HEARTBEAT/EKF-origin wait, s")
+    p.add_argument("--speedup", type=float, default=1.0, metavar="K",
+                   help="fly K times faster than real time (built-in vehicles, links, ground station and onboard programs "
+                        "on a K times faster clock, as ArduPilot SITL's --speedup) [1]")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--quiet", action="store_true", help="no summary")
     p.set_defaults(func=run)
@@ -49,6 +52,7 @@ def run(args: argparse.Namespace) -> int:
         scenario=args.scenario, out=args.out, duration_s=args.duration_s, personality=args.personality,
         airframe=args.airframe, autopilots=tuple(args.autopilots), profile=args.profile,
         startup_timeout_s=args.startup_timeout_s, connect_timeout_s=args.connect_timeout_s, plots=not args.no_plots,
+        speedup=args.speedup,
     )
     runner = ScenarioRun(opts)
     if not args.quiet:

@@ -149,6 +149,9 @@ class RunOptions:
     startup_timeout_s: time allowed from the start of the processes to the mission start, s.
     connect_timeout_s: TCP connect budget and HEARTBEAT wait per autopilot, s.
     plots: write the PNG plots.
+    speedup: fly K times faster than real time: the built-in vehicles, the links, the ground station and the
+        onboard programs all run on a clock K times faster (as ArduPilot SITL's ``--speedup``); built-in
+        vehicles only (an external autopilot sets its own speed).
     """
 
     scenario: Path
@@ -161,6 +164,7 @@ class RunOptions:
     startup_timeout_s: float = 120.0
     connect_timeout_s: float = 10.0
     plots: bool = True
+    speedup: float = 1.0
 
 
 def profile_for(personality: str, airframe: str) -> str:
@@ -221,8 +225,10 @@ class _Processes(ProcessRun):
     """:class:`ProcessRun` with the runner's onboard program (adapter bring-up) instead of ``uavf onboard``."""
 
     def __init__(self, workdir: Path, mission_file: Path, ids: list[int], duration_s: float, startup_timeout_s: float,
-                 autopilots: list[str], profile: str, bringups: list[dict[str, Any]], log_dir: Path) -> None:
+                 autopilots: list[str], profile: str, bringups: list[dict[str, Any]], log_dir: Path,
+                 speedup: float = 1.0) -> None:
         super().__init__(workdir, mission_file, ids, duration_s=duration_s)
+        self.speedup = speedup
         self.startup_timeout_s = startup_timeout_s
         self.autopilots = autopilots
         self.profile = profile
@@ -237,10 +243,11 @@ class _Processes(ProcessRun):
         wd = Path(self.workdir)
         key = wd / "link.key"
         write_new_key(key)
-        self.links = spawn_link_process(wd / "link", len(self.ids), self.link)
+        self.links = spawn_link_process(wd / "link", len(self.ids), self.link, speedup=self.speedup)
         uavf = [sys.executable, "-m", "onboard.program.cli"]
         gcs_cmd = uavf + ["gcs", "--mission-file", str(self.mission_file), "--key-file", str(key), "--log-dir", str(wd),
-                          "--duration", str(self.duration_s), "--startup-timeout", str(self.startup_timeout_s)]
+                          "--duration", str(self.duration_s), "--startup-timeout", str(self.startup_timeout_s),
+                          "--speedup", repr(self.speedup)]
         for sid, lk in zip(self.ids, self.links.links):
             gcs_cmd += ["--link", f"{lk['ground']}:{sid}"]
         self.gcs = self._spawn(gcs_cmd, self.log_dir / "gcs.log")
@@ -250,7 +257,7 @@ class _Processes(ProcessRun):
             cfg.write_text(yaml.safe_dump({
                 "serial_device": lk["air"], "system_id": sid, "mission_file": str(self.mission_file), "key_file": str(key),
                 "log_dir": str(wd), "duration_s": self.duration_s + 2.0, "autopilot": addr, "autopilot_profile": self.profile,
-                **b,
+                "speedup": self.speedup, **b,
             }, sort_keys=False))
             cmd = uavf + ["onboard", "--config", str(cfg)]
             self.onboard.append(self._spawn(cmd, self.log_dir / f"onboard{sid}.log"))
@@ -287,6 +294,11 @@ class ScenarioRun:
             raise ConfigError("--duration-s", "", f"expected more than record_from_s + 1 = {s.record_from_s + 1.0} s, got {self.duration_s}")
         if o.startup_timeout_s <= 0 or o.connect_timeout_s <= 0:
             raise ConfigError("--startup-timeout-s", "", "timeouts must be > 0 s")
+        if not (math.isfinite(o.speedup) and 0 < o.speedup <= 100):
+            raise ConfigError("--speedup", "", f"expected a finite number K with 0 < K <= 100, got {o.speedup}")
+        if o.speedup != 1.0 and self.external:
+            raise ConfigError("--speedup", "", "external autopilots run at their own speed; start them with their own "
+                              "--speedup and leave this at 1 (built-in vehicles only)")
         self.children: list[_Child] = []
         self._stop_reason: str | None = None
         self.events: list[str] = []
@@ -325,7 +337,7 @@ class ScenarioRun:
                 pos[2], vel = 0.0, [0.0, 0.0, 0.0]
             log = log_dir / f"vehicle{v.id}.log"
             proc = spawn(i, self.personality, self.airframe, pos, vel, sysid=v.id, port=port,
-                         prearm_delay_s=self.section.prearm_delay_s, extra_args=extra, log_path=log)
+                         prearm_delay_s=self.section.prearm_delay_s, extra_args=extra, log_path=log, speedup=self.opt.speedup)
             self.children.append(_Child("vehicle", v.id, proc, log))
             addrs.append(connect_address(self.personality, port))
         return addrs
@@ -406,14 +418,15 @@ class ScenarioRun:
                           # built-in airborne vehicles wait paused at their start state until commanded;
                           # external fixed-wing SITL circles in LOITER unless streamed to before the start
                           prestream=bool(self.external)) for sid in ids]
-            procs = _Processes(proc_dir, mission, ids, self.duration_s, self.opt.startup_timeout_s, addrs, self.profile, bring, log_dir)
+            procs = _Processes(proc_dir, mission, ids, self.duration_s, self.opt.startup_timeout_s, addrs, self.profile, bring, log_dir,
+                               speedup=self.opt.speedup)
             procs.start()
             assert procs.gcs is not None and procs.links is not None
             self.children.append(_Child("link", None, procs.links.process, None))
             self.children.append(_Child("gcs", None, procs.gcs, log_dir / "gcs.log"))
             self.children += [_Child("onboard", sid, p, log_dir / f"onboard{sid}.log") for sid, p in zip(ids, procs.onboard)]
             _log.info("started %d processes: %s", len(self.children), [(c.role, c.uav, c.proc.pid) for c in self.children])
-            deadline = time.monotonic() + self.opt.startup_timeout_s + self.duration_s + 30.0
+            deadline = time.monotonic() + (self.opt.startup_timeout_s + self.duration_s) / self.opt.speedup + 30.0
             start_file = proc_dir / "gcs_metrics.json"
             while True:
                 if self._stop_reason:
@@ -517,11 +530,12 @@ class ScenarioRun:
         for v in sc.vehicles:
             cycles[f"uav{v.id}"] = json.loads((proc_dir / f"uav{v.id}_metrics.json").read_text())["cycles"]
         (out / "timing.json").write_text(json.dumps({
-            "clock": "wall clock: every process runs in real time (real_time_factor 1 by construction)",
-            "real_time_factor": 1.0,
+            "clock": ("wall clock: every process runs in real time (real_time_factor 1 by construction)" if self.opt.speedup == 1.0
+                      else f"every process runs on a clock {self.opt.speedup:g} times faster than the wall clock"),
+            "real_time_factor": self.opt.speedup,
             "wall_time_s": wall,
             "flight_s": self.duration_s,
-            "setup_and_stop_s": wall - self.duration_s,
+            "setup_and_stop_s": wall - self.duration_s / self.opt.speedup,
             "mission_start_after_gcs_start_s": gcs_m.get("t_start_s"),
             "onboard_cycles": cycles,
             "cpu_s": cpu,

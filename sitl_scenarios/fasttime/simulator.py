@@ -130,7 +130,8 @@ class _RecordingSensor(SimulatedSensor):
     def sense(self, position_m: Any) -> list[Any]:
         out = super().sense(position_m)
         for oid, _ in out:
-            self._seen.append((oid, self._t(), self._index))
+            if all(s[0] != oid for s in self._seen):  # the first UAV to see it (as the runner reports it)
+                self._seen.append((oid, self._t(), self._index))
         return out
 
 
