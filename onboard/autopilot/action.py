@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import logging
 import math
-import time
 from typing import Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from onboard.autopilot.clock import clock_sleep
 from onboard.autopilot.common import LinkContext
 from onboard.autopilot.connection import MavlinkConnection, MavMessage
 from onboard.autopilot.errors import (
@@ -104,7 +104,8 @@ class MavlinkAction:
         ------
         ArmRejectedError: still refused at ``timeout_s``; names the last pre-arm STATUSTEXT.
         """
-        deadline = time.monotonic() + timeout_s
+        clock = self.ctx.clock
+        deadline = clock.now_s() + timeout_s
         last_result: int | None = None
         while True:
             if self._armed():
@@ -114,10 +115,10 @@ class MavlinkAction:
             except CommandRefusedError:
                 last_result = None
             if last_result == mav.MAV_RESULT_ACCEPTED:
-                if self.conn.wait(self._armed, max(1.0, min(5.0, deadline - time.monotonic()))):
+                if self.conn.wait(self._armed, max(1.0, min(5.0, deadline - clock.now_s()))):
                     log.info("UAV %s armed", self.ctx.name)
                     return
-            if time.monotonic() >= deadline:
+            if clock.now_s() >= deadline:
                 texts = self.telemetry.statustexts
                 pre = [t for t in texts if "prearm" in t.lower() or "preflight" in t.lower()]
                 other = [t for t in texts if "arm" in t.lower() or "fail" in t.lower()]
@@ -126,7 +127,7 @@ class MavlinkAction:
                     f"UAV {self.ctx.name}: arming refused for {timeout_s:.0f} s ({result_name(last_result)}); "
                     f"last pre-arm reason: {reason}",
                     mav.MAV_CMD_COMPONENT_ARM_DISARM, last_result, reason)
-            time.sleep(min(1.0, max(0.0, deadline - time.monotonic())))
+            clock_sleep(clock, min(1.0, max(0.0, deadline - clock.now_s())))
 
     def disarm(self) -> None:
         """Disarm (on the ground)."""

@@ -21,6 +21,13 @@ controller, target discovery, tlog), :class:`~onboard.autopilot.telemetry.Mavlin
 (setpoint stream thread at ``stream_hz``, stall watchdog, acceleration -> setpoint)
 and :class:`~onboard.autopilot.param.MavlinkParam` (PARAM_SET with echo check).
 It satisfies :class:`onboard.ports.Vehicle` and the roles of :mod:`onboard.autopilot.roles`.
+
+All plugins share one :class:`onboard.ports.Clock` (``connect(..., clock=)``, in the
+:class:`~onboard.autopilot.common.LinkContext`): state and setpoint times, time_boot_ms,
+timeouts, deadlines, the stream period and the watchdog are in its seconds, and a
+:class:`~onboard.ports.ScaledClock` makes the adapter run ``speedup`` times faster than
+real time, to fly a vehicle simulated as fast (``uavf vehicle --speedup K``).  The
+tlog's time stamps stay wall-clock Unix time.
 """
 
 from __future__ import annotations
@@ -40,7 +47,7 @@ from onboard.autopilot.param import MavlinkParam
 from onboard.autopilot.profiles import Profile, get_profile
 from onboard.autopilot.telemetry import MavlinkTelemetry
 from onboard.autopilot.watchdog import Watchdog
-from onboard.ports import VehicleState
+from onboard.ports import Clock, MonotonicClock, VehicleState
 
 if TYPE_CHECKING:
     from onboard.autopilot.mavsdk_backend import MavsdkLink
@@ -55,6 +62,7 @@ class AutopilotLink:
 
     The plugins are :attr:`connection`, :attr:`telemetry`, :attr:`param`,
     :attr:`action` and :attr:`offboard`; the methods below delegate to them.
+    They all read :attr:`clock`.
     """
 
     def __init__(
@@ -69,8 +77,9 @@ class AutopilotLink:
         name: str,
         settings: LinkSettings,
         connect_timeout_s: float,
+        clock: Clock | None = None,
     ) -> None:
-        self._ctx = LinkContext(address, profile, name, settings, origin)
+        self._ctx = LinkContext(address, profile, name, settings, origin, clock if clock is not None else MonotonicClock())
         self.connection = MavlinkConnection(self._ctx, sysid=sysid, compid=compid, target_system=target_system,
                                             connect_timeout_s=connect_timeout_s)
         self.telemetry = MavlinkTelemetry(self._ctx, self.connection)
@@ -109,6 +118,11 @@ class AutopilotLink:
     def origin(self) -> GeoOrigin:
         """The scenario origin."""
         return self._ctx.origin
+
+    @property
+    def clock(self) -> Clock:
+        """The link's clock (every time of the adapter is in its seconds)."""
+        return self._ctx.clock
 
     @property
     def sysid(self) -> int:
@@ -254,6 +268,7 @@ def connect(
     name: str | None = None,
     settings: LinkSettings | None = None,
     connect_timeout_s: float = 5.0,
+    clock: Clock | None = None,
 ) -> AutopilotLink | MavsdkLink:
     """Open a link to one autopilot.
 
@@ -267,7 +282,10 @@ def connect(
     origin: the scenario origin; all states and commands are in ENU about it.
     name: UAV name used in errors and logs (default: the address).
     settings: link settings.
-    connect_timeout_s: TCP connect retry budget, s.
+    connect_timeout_s: TCP connect retry budget, s (real time: pymavlink's retries).
+    clock: the link's time line (default :class:`~onboard.ports.MonotonicClock`): every time stamp, timeout,
+        deadline and period of the link is in its seconds; a :class:`~onboard.ports.ScaledClock` runs the
+        link ``speedup`` times faster than real time (sleeps of ``d`` clock-seconds last ``d / speedup`` s).
 
     Raises
     ------
@@ -278,13 +296,14 @@ def connect(
     if not (1 <= sysid <= 255 and 0 <= compid <= 255):
         raise ValueError(f"sysid must be 1..255 and compid 0..255, got {sysid}/{compid}")
     uav = name or str(addr)
+    clk: Clock = clock if clock is not None else MonotonicClock()
     if profile.startswith("mavsdk-"):
         from onboard.autopilot.mavsdk_backend import MavsdkLink
 
         return MavsdkLink(addr, get_profile(profile.removeprefix("mavsdk-") + "-copter"), sysid=sysid, compid=compid,
                           target_system=target_system, origin=origin, name=uav, settings=settings or LinkSettings(),
-                          connect_timeout_s=connect_timeout_s)
+                          connect_timeout_s=connect_timeout_s, clock=clk)
     return AutopilotLink(addr, get_profile(profile), sysid=sysid, compid=compid, target_system=target_system, origin=origin,
-                         name=uav, settings=settings or LinkSettings(), connect_timeout_s=connect_timeout_s)
+                         name=uav, settings=settings or LinkSettings(), connect_timeout_s=connect_timeout_s, clock=clk)
 
 

@@ -17,7 +17,7 @@ from onboard.autopilot.fixedwing import FixedWingSettings
 from onboard.autopilot.frames import GeoOrigin
 from onboard.autopilot.profiles import Profile
 from onboard.autopilot.reference import Reference, ReferenceLimits
-from onboard.ports import VehicleState
+from onboard.ports import Clock, MonotonicClock, VehicleState
 
 __all__ = ["LinkSettings", "Setpoint", "LinkContext", "VehicleState"]
 
@@ -67,7 +67,7 @@ class Setpoint:
     """What ``send_acceleration`` put on the wire (for logs and tests).
 
     ``reference`` is in scenario ENU; ``mask`` is the type_mask (position targets) or
-    the SET_ATTITUDE_TARGET mask (fixed-wing); ``t_wire_s`` the monotonic send time, s.
+    the SET_ATTITUDE_TARGET mask (fixed-wing); ``t_wire_s`` the send time on the link's clock, s.
     """
 
     reference: Reference | None
@@ -89,6 +89,8 @@ class LinkContext:
     name: UAV name used in errors and logs.
     settings: link settings.
     origin: the scenario origin; states and commands are ENU about it.
+    clock: the link's time line: every time stamp, deadline, period and timeout of the plugins is in its
+        seconds, and their sleeps last ``d / speedup`` real seconds (:mod:`onboard.autopilot.clock`).
     """
 
     address: Address
@@ -96,3 +98,4 @@ class LinkContext:
     name: str
     settings: LinkSettings
     origin: GeoOrigin
+    clock: Clock = field(default_factory=MonotonicClock)

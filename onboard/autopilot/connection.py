@@ -21,9 +21,11 @@ from typing import IO, Any, TypeAlias
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from onboard.autopilot.clock import clock_sleep, real_interval_s
 from onboard.autopilot.common import LinkContext
 from onboard.autopilot.errors import NoHeartbeatError
 from onboard.errors import LinkError
+from onboard.ports import Clock
 
 __all__ = ["MavMessage", "MessageHandler", "MavlinkConnection", "open_mavlink2"]
 
@@ -31,7 +33,7 @@ log = logging.getLogger(__name__)
 
 #: A pymavlink message (pymavlink ships no type information, so its fields are untyped).
 MavMessage: TypeAlias = Any
-#: Called under the connection lock with a message from the target system and its monotonic arrival time, s.
+#: Called under the connection lock with a message from the target system and its arrival time on the link's clock, s.
 MessageHandler: TypeAlias = Callable[[MavMessage, float], None]
 
 
@@ -69,7 +71,7 @@ class MavlinkConnection:
     ctx: the UAV's link context (address, name, settings).
     sysid, compid: our MAVLink ids.
     target_system: the autopilot's system id; None: the first autopilot HEARTBEAT decides.
-    connect_timeout_s: TCP connect retry budget, s.
+    connect_timeout_s: TCP connect retry budget, s (pymavlink's retries: real time).
 
     Raises
     ------
@@ -78,6 +80,8 @@ class MavlinkConnection:
 
     def __init__(self, ctx: LinkContext, *, sysid: int, compid: int, target_system: int | None, connect_timeout_s: float) -> None:
         self.ctx = ctx
+        #: the link's clock (``ctx.clock``): arrival times, ``t0``, :meth:`wait` timeouts, the HEARTBEAT period
+        self.clock: Clock = ctx.clock
         self.sysid = sysid
         self.compid = compid
         self.target_system = target_system
@@ -92,9 +96,9 @@ class MavlinkConnection:
         self._tlog: IO[bytes] | None = open(tlog_path, "wb") if tlog_path is not None else None  # noqa: SIM115
         self._tlog_lock = threading.Lock()
         self.closed = False
-        #: monotonic time of creation, s (the epoch of time_boot_ms in what we send)
-        self.t0 = time.monotonic()
-        #: monotonic time of the last message from the target system, s (under ``lock``)
+        #: clock time of creation, s (the epoch of time_boot_ms in what we send)
+        self.t0 = self.clock.now_s()
+        #: clock time of the last message from the target system, s (under ``lock``)
         self.t_last_msg_s = 0.0
         self._handlers: dict[str, list[MessageHandler]] = {}
         self._stop = threading.Event()
@@ -122,7 +126,7 @@ class MavlinkConnection:
         return self.mavfile.mav
 
     def subscribe(self, kinds: Iterable[str], handler: MessageHandler) -> None:
-        """Call ``handler(msg, t_monotonic_s)`` for every message of these types from the target system."""
+        """Call ``handler(msg, t_clock_s)`` for every message of these types from the target system."""
         for kind in kinds:
             self._handlers.setdefault(kind, []).append(handler)
 
@@ -155,7 +159,10 @@ class MavlinkConnection:
 
     # ------------------------------------------------------------ sending
     def _tlog_write(self, msg: MavMessage) -> None:
-        """Append one message to the tlog: 8-byte big-endian unix time (us), then the frame (both directions)."""
+        """Append one message to the tlog: 8-byte big-endian unix time (us), then the frame (both directions).
+
+        The time stamp is wall-clock ``time.time()`` whatever the link's clock (MAVProxy's tools read it).
+        """
         if self._tlog is None:
             return
         buf = msg.get_msgbuf()
@@ -182,14 +189,14 @@ class MavlinkConnection:
 
     # ------------------------------------------------------------ waiting
     def wait(self, pred: Callable[[], bool], timeout_s: float) -> bool:
-        """Wait (on the condition) until ``pred()`` holds; False at the timeout or when closed."""
-        deadline = time.monotonic() + timeout_s
+        """Wait (on the condition) until ``pred()`` holds; False at the timeout (clock-seconds) or when closed."""
+        deadline = self.clock.now_s() + timeout_s
         with self.cond:
             while not pred():
-                left = deadline - time.monotonic()
+                left = deadline - self.clock.now_s()
                 if left <= 0 or self.closed:
                     return False
-                self.cond.wait(min(left, 0.2))
+                self.cond.wait(min(real_interval_s(self.clock, left), 0.2))
         return True
 
     # ------------------------------------------------------------ threads
@@ -198,7 +205,7 @@ class MavlinkConnection:
         while not self.closed:
             self.send(self.mav.heartbeat_encode(mav.MAV_TYPE_ONBOARD_CONTROLLER, mav.MAV_AUTOPILOT_INVALID, 0, 0,
                                                 mav.MAV_STATE_ACTIVE))
-            self._stop.wait(period)
+            self._stop.wait(real_interval_s(self.clock, period))
 
     def _rx_loop(self) -> None:
         while not self.closed:
@@ -208,7 +215,7 @@ class MavlinkConnection:
                 if self.closed:
                     return
                 log.debug("UAV %s receive error: %s", self.ctx.name, exc)
-                time.sleep(0.1)
+                clock_sleep(self.clock, 0.1)
                 continue
             if msg is not None:
                 if msg.get_type() != "BAD_DATA":
@@ -221,7 +228,7 @@ class MavlinkConnection:
         if kind == "BAD_DATA":
             return
         src = msg.get_srcSystem()
-        now = time.monotonic()
+        now = self.clock.now_s()
         with self.cond:
             if kind == "HEARTBEAT":
                 if msg.autopilot == mav.MAV_AUTOPILOT_INVALID or msg.get_srcComponent() != mav.MAV_COMP_ID_AUTOPILOT1:

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import logging
 import math
-import time
 from typing import Any
 
 import numpy as np
@@ -21,6 +20,7 @@ import numpy.typing as npt
 from numpy.typing import NDArray
 
 from onboard.autopilot.address import Address
+from onboard.autopilot.clock import clock_sleep, real_interval_s
 from onboard.autopilot.common import LinkSettings, Setpoint
 from onboard.autopilot.errors import (
     ArmRejectedError,
@@ -35,7 +35,7 @@ from onboard.autopilot.frames import FrameMap, GeoOrigin
 from onboard.autopilot.profiles import MASK_PVA, Profile
 from onboard.autopilot.reference import ReferenceIntegrator
 from onboard.autopilot.watchdog import Watchdog
-from onboard.ports import VehicleState
+from onboard.ports import Clock, MonotonicClock, VehicleState
 
 __all__ = ["MavsdkLink"]
 
@@ -48,6 +48,8 @@ class MavsdkLink:
     Implements :class:`onboard.ports.Vehicle` and the :class:`~onboard.autopilot.roles.Telemetry` and
     :class:`~onboard.autopilot.roles.Action` roles (not :class:`~onboard.autopilot.roles.Param`).
     The ``mavsdk`` package has no type information: its objects are ``Any`` here.
+    Times (state, setpoints, deadlines, the watchdog) are on ``clock``; MAVSDK's own internal timeouts
+    and its 20 Hz setpoint re-send stay real time.
     """
 
     def __init__(
@@ -62,6 +64,7 @@ class MavsdkLink:
         name: str,
         settings: LinkSettings,
         connect_timeout_s: float,
+        clock: Clock | None = None,
     ) -> None:
         from mavsdk import ComponentType, Configuration, Mavsdk
 
@@ -71,6 +74,8 @@ class MavsdkLink:
         self.origin = origin
         self.settings = settings
         self.target_system = target_system
+        #: the link's clock (every time of this backend is in its seconds)
+        self.clock: Clock = clock if clock is not None else MonotonicClock()
         cfg = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
         cfg.system_id = sysid
         cfg.component_id = compid
@@ -85,8 +90,8 @@ class MavsdkLink:
         self._offboard: Any = None
         self._map: FrameMap | None = None
         self._integrator = ReferenceIntegrator(settings.limits)
-        self.watchdog = Watchdog(settings.stall_timeout_s)
-        self._t0 = time.monotonic()
+        self.watchdog = Watchdog(settings.stall_timeout_s, clock=self.clock)
+        self._t0 = self.clock.now_s()
         self._streaming = False
         self._yaw = 0.0
 
@@ -106,8 +111,9 @@ class MavsdkLink:
         from mavsdk.plugins.offboard import Offboard
         from mavsdk.plugins.telemetry import Telemetry
 
-        deadline = time.monotonic() + timeout_s
-        system = self._mavsdk.first_autopilot(timeout_s)
+        clock = self.clock
+        deadline = clock.now_s() + timeout_s
+        system = self._mavsdk.first_autopilot(real_interval_s(clock, timeout_s))
         if system is None:
             raise NoHeartbeatError(
                 f"UAV {self.name}: MAVSDK found no autopilot on {self.address.mavsdk_url()} within {timeout_s:.0f} s")
@@ -118,7 +124,7 @@ class MavsdkLink:
         self._telemetry = Telemetry(system)
         self._action = Action(system)
         self._offboard = Offboard(system)
-        while time.monotonic() < deadline:
+        while clock.now_s() < deadline:
             try:
                 o = self._telemetry.get_gps_global_origin()
                 self._map = FrameMap(self.origin, GeoOrigin(o.latitude_deg, o.longitude_deg, float(o.altitude_m)))
@@ -126,10 +132,10 @@ class MavsdkLink:
                 pv = self._telemetry.position_velocity_ned()
                 if np.isfinite(pv.position.north_m) and np.isfinite(pv.position.east_m):
                     return
-                time.sleep(0.2)
+                clock_sleep(clock, 0.2)
             except Exception as exc:  # MAVSDK raises TelemetryError until the EKF has an origin
                 log.debug("UAV %s: no origin yet: %s", self.name, exc)
-                time.sleep(0.5)
+                clock_sleep(clock, 0.5)
         raise TimeoutWaitingError(f"UAV {self.name}: no GPS global origin from MAVSDK within {timeout_s:.0f} s")
 
     def state(self) -> VehicleState:
@@ -140,7 +146,7 @@ class MavsdkLink:
         p = [pv.position.north_m, pv.position.east_m, pv.position.down_m]
         v = [pv.velocity.north_m_s, pv.velocity.east_m_s, pv.velocity.down_m_s]
         yaw_deg = tel.heading().heading_deg
-        now = time.monotonic()
+        now = self.clock.now_s()
         return VehicleState(
             self._map.position_to_scenario(p), self._map.vector_to_scenario(v),
             self._map.yaw_to_scenario(math.radians(yaw_deg)), bool(tel.armed()),
@@ -150,15 +156,16 @@ class MavsdkLink:
     def arm(self, timeout_s: float = 60.0) -> None:
         """Arm via Action, retrying while refused."""
         _, action, _ = self._plugins()
-        deadline = time.monotonic() + timeout_s
+        clock = self.clock
+        deadline = clock.now_s() + timeout_s
         last = ""
-        while time.monotonic() < deadline:
+        while clock.now_s() < deadline:
             try:
                 action.arm()
                 return
             except Exception as exc:  # ActionError
                 last = str(exc)
-                time.sleep(1.0)
+                clock_sleep(clock, 1.0)
         raise ArmRejectedError(f"UAV {self.name}: MAVSDK arm refused for {timeout_s:.0f} s: {last}", 400, None, last)
 
     def takeoff(self, alt_m: float, timeout_s: float = 60.0) -> None:
@@ -171,11 +178,12 @@ class MavsdkLink:
             raise CommandRefusedError(f"UAV {self.name}: MAVSDK takeoff refused: {exc}", 22, None) from exc
         assert self._map is not None
         home_z = float(self._map.vehicle_origin_enu_m[2])
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
+        clock = self.clock
+        deadline = clock.now_s() + timeout_s
+        while clock.now_s() < deadline:
             if float(self.state().position_enu_m[2]) - home_z >= alt_m - 0.5:
                 return
-            time.sleep(0.1)
+            clock_sleep(clock, 0.1)
         raise TimeoutWaitingError(f"UAV {self.name}: did not reach {alt_m} m within {timeout_s:.0f} s")
 
     def _set_pva(self, p_enu: NDArray[np.float64], v_enu: NDArray[np.float64], a_enu: NDArray[np.float64],
@@ -225,7 +233,7 @@ class MavsdkLink:
         st = self.state()
         ref = self._integrator.step(a, t_s, st.position_enu_m, st.velocity_enu_m_s)
         self._set_pva(ref.position_enu_m, ref.velocity_enu_m_s, ref.accel_enu_m_s2, self._yaw)
-        return Setpoint(ref, MASK_PVA, time.monotonic())
+        return Setpoint(ref, MASK_PVA, self.clock.now_s())
 
     def hold(self, timeout_s: float = 5.0) -> None:
         """Stop Offboard (MAVSDK switches to Hold)."""

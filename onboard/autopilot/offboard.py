@@ -13,13 +13,13 @@ from __future__ import annotations
 import logging
 import math
 import threading
-import time
 
 import numpy as np
 import numpy.typing as npt
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from onboard.autopilot.action import MavlinkAction
+from onboard.autopilot.clock import clock_sleep
 from onboard.autopilot.common import LinkContext, Setpoint
 from onboard.autopilot.connection import MavlinkConnection, MavMessage
 from onboard.autopilot.errors import CommandRefusedError, InvalidSetpointError, ModeRejectedError
@@ -43,13 +43,15 @@ class MavlinkOffboard:
         self.conn = conn
         self.telemetry = telemetry
         self.action = action
+        #: the link's clock (``ctx.clock``): send times, the stream period, the handover, the watchdog
+        self.clock = ctx.clock
         self.integrator = ReferenceIntegrator(ctx.settings.limits)
         self._streaming = False
         self._last_msg_out: MavMessage | None = None
-        #: multicopter handover stream (start_offboard until the first command): reference and its monotonic time
+        #: multicopter handover stream (start_offboard until the first command): reference and its clock time
         self._handover: tuple[Reference, float] | None = None
         self._t_last_out = 0.0
-        self.watchdog = Watchdog(ctx.settings.stall_timeout_s)
+        self.watchdog = Watchdog(ctx.settings.stall_timeout_s, clock=ctx.clock)
         self.last_setpoint: Setpoint | None = None
         conn.spawn(self._stream_loop, "timer")
 
@@ -69,7 +71,7 @@ class MavlinkOffboard:
         sp_period = 1.0 / settings.stream_hz
         tick = min(sp_period, 1.0 / settings.heartbeat_hz) / 4
         while not self.conn.closed:
-            now = time.monotonic()
+            now = self.clock.now_s()
             if self.watchdog.check():
                 log.error("UAV %s: onboard loop stalled > %.2f s: stop streaming, %s", self.ctx.name, settings.stall_timeout_s,
                           self.ctx.profile.hold_mode)
@@ -85,7 +87,7 @@ class MavlinkOffboard:
                 self.conn.send(msg)
                 with self.conn.lock:
                     self._t_last_out = now
-            time.sleep(tick)
+            clock_sleep(self.clock, tick)
 
     def _watchdog_hold(self) -> None:
         try:
@@ -94,9 +96,9 @@ class MavlinkOffboard:
             log.error("UAV %s: watchdog could not command %s: %s", self.ctx.name, self.ctx.profile.hold_mode, exc)
 
     # ------------------------------------------------------------ messages
-    def _handover_msg(self, ref: Reference, t_mono_s: float, now_s: float) -> MavMessage:
-        """The handover reference ``now_s`` (monotonic, s): continued at constant velocity for ``handover_s``, then held."""
-        tau = now_s - t_mono_s
+    def _handover_msg(self, ref: Reference, t_ref_s: float, now_s: float) -> MavMessage:
+        """The handover reference at ``now_s`` (link clock, s): continued at constant velocity for ``handover_s``, then held."""
+        tau = now_s - t_ref_s
         handover_s = self.ctx.settings.handover_s
         if tau <= handover_s:
             return self._position_target_msg(Reference(ref.position_enu_m + ref.velocity_enu_m_s * tau, ref.velocity_enu_m_s,
@@ -111,12 +113,13 @@ class MavlinkOffboard:
             # stopping it: a zero-velocity target here brakes a moving copter at the mode switch.
             v = st.velocity_enu_m_s.copy()
             v[2] = 0.0
-            p = st.position_enu_m + v * max(0.0, min(0.5, time.monotonic() - st.t_position_s))  # telemetry age
+            now = self.clock.now_s()
+            p = st.position_enu_m + v * max(0.0, min(0.5, now - st.t_position_s))  # telemetry age
             if self.integrator.hold_altitude_m is not None:
                 p[2] = self.integrator.hold_altitude_m
-            ref = Reference(p, v, np.zeros(3), time.monotonic() - self.conn.t0)
+            ref = Reference(p, v, np.zeros(3), now - self.conn.t0)
             with self.conn.lock:
-                self._handover = (ref, time.monotonic())
+                self._handover = (ref, now)
             msg = self._position_target_msg(ref)
         else:
             cmd = accel_to_attitude(np.zeros(2), st.velocity_enu_m_s, float(st.position_enu_m[2]),
@@ -125,10 +128,10 @@ class MavlinkOffboard:
         with self.conn.lock:
             self._last_msg_out = msg
         self.conn.send(msg)
-        self._t_last_out = time.monotonic()
+        self._t_last_out = self.clock.now_s()
 
     def _time_boot_ms(self) -> int:
-        return int((time.monotonic() - self.conn.t0) * 1000) & 0xFFFFFFFF
+        return int((self.clock.now_s() - self.conn.t0) * 1000) & 0xFFFFFFFF
 
     def _position_target_msg(self, ref: Reference) -> MavMessage:
         m = self.telemetry.frame_map
@@ -173,7 +176,7 @@ class MavlinkOffboard:
         self._queue_hold_setpoint(st)
         self._streaming = True
         if profile.stream_before_mode:
-            time.sleep(max(0.3, 3.0 / self.ctx.settings.stream_hz))
+            clock_sleep(self.clock, max(0.3, 3.0 / self.ctx.settings.stream_hz))
         if self.telemetry.mode_now() != profile.guided_mode:
             try:
                 self.action.set_mode(profile.guided_mode, timeout_s)
@@ -221,7 +224,7 @@ class MavlinkOffboard:
             msg = self._attitude_msg(cmd.roll_rad, cmd.pitch_rad, cmd.yaw_ned_rad, cmd.thrust)
             sp = Setpoint(None, profile.attitude_mask, 0.0, cmd.roll_rad, cmd.pitch_rad, cmd.thrust)
         self.conn.send(msg)
-        now = time.monotonic()
+        now = self.clock.now_s()
         with self.conn.lock:
             self._last_msg_out = msg
             self._t_last_out = now

@@ -10,7 +10,6 @@ STATUSTEXT (the last 20), POSITION_TARGET_LOCAL_NED (the autopilot's echo).
 from __future__ import annotations
 
 import logging
-import time
 from collections import deque
 
 import numpy as np
@@ -79,7 +78,7 @@ class MavlinkTelemetry:
             self.last_position_target = msg
 
     def wait_ready(self, timeout_s: float = 60.0) -> None:
-        """Wait for HEARTBEAT, check the vehicle type, get the EKF origin and a position.
+        """Wait for HEARTBEAT, check the vehicle type, get the EKF origin and a position (``timeout_s``: link clock, s).
 
         Raises
         ------
@@ -88,7 +87,7 @@ class MavlinkTelemetry:
         TimeoutWaitingError: no EKF origin / position within ``timeout_s``.
         """
         ctx, conn = self.ctx, self.conn
-        deadline = time.monotonic() + timeout_s
+        deadline = ctx.clock.now_s() + timeout_s  # clock-seconds, as conn.wait's timeouts
         if not conn.wait(lambda: self.heartbeat is not None, timeout_s):
             raise NoHeartbeatError(f"UAV {ctx.name}: no HEARTBEAT from an autopilot on {ctx.address} within {timeout_s:.0f} s")
         hb = self.heartbeat
@@ -109,7 +108,7 @@ class MavlinkTelemetry:
         interval_us = 1e6 / ctx.settings.telemetry_hz
         for msg_id in msg_ids:
             conn.send(conn.command_long(target, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, [msg_id, interval_us, 0, 0, 0, 0, 0]))
-        while time.monotonic() < deadline:
+        while ctx.clock.now_s() < deadline:
             if self.frame_map is None:
                 conn.send(conn.command_long(target, mav.MAV_CMD_REQUEST_MESSAGE, 0,
                                             [mav.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, 0, 0, 0, 0, 0, 0]))

@@ -5,23 +5,26 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
+from onboard.ports import Clock
+
 __all__ = ["Watchdog"]
 
 
 class Watchdog:
-    """Trip once if :meth:`feed` is not called for ``timeout_s`` seconds.
+    """Trip once if :meth:`feed` is not called for ``timeout_s`` seconds of its clock.
 
     Parameters
     ----------
     timeout_s: allowed gap between commands, s (default in the adapter: 0.5 s, five 10 Hz MPC steps).
-    clock: monotonic clock, s (injectable for tests).
+    clock: the time line, s: a :class:`~onboard.ports.Clock` (the link's) or a function returning seconds
+        (default ``time.monotonic``).
     """
 
-    def __init__(self, timeout_s: float, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(self, timeout_s: float, clock: Clock | Callable[[], float] = time.monotonic) -> None:
         if not timeout_s > 0:
             raise ValueError(f"watchdog timeout must be > 0 s, got {timeout_s}")
         self.timeout_s = timeout_s
-        self._clock = clock
+        self._clock: Callable[[], float] = clock.now_s if isinstance(clock, Clock) else clock
         self._last_s: float | None = None
         self.tripped = False
 
