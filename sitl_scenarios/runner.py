@@ -41,11 +41,11 @@ import numpy as np
 import yaml
 
 from onboard.errors import ConfigError, UavfError
-from sitl_scenarios.fasttime.simulator import SimResult
+from onboard.mission.schema import Scenario, parse_scenario
 from sitl_scenarios.fasttime.fixedwing import ALTITUDE_M as FIXEDWING_ALTITUDE_M
 from sitl_scenarios.fasttime.fixedwing import stall_speed_m_s
+from sitl_scenarios.fasttime.simulator import SimResult
 from sitl_scenarios.process_run import ProcessRun
-from onboard.mission.schema import Scenario, parse_scenario
 
 __all__ = ["popups_seen", "RunnerSection", "RunOptions", "RunFailedError", "RunInterruptedError", "ScenarioRun", "run_scenario",
            "load_run_scenario", "profile_for", "result_from_trajectories"]
@@ -248,10 +248,10 @@ class _Processes(ProcessRun):
         gcs_cmd = uavf + ["gcs", "--mission-file", str(self.mission_file), "--key-file", str(key), "--log-dir", str(wd),
                           "--duration", str(self.duration_s), "--startup-timeout", str(self.startup_timeout_s),
                           "--speedup", repr(self.speedup)]
-        for sid, lk in zip(self.ids, self.links.links):
+        for sid, lk in zip(self.ids, self.links.links, strict=False):
             gcs_cmd += ["--link", f"{lk['ground']}:{sid}"]
         self.gcs = self._spawn(gcs_cmd, self.log_dir / "gcs.log")
-        for sid, lk, addr, b in zip(self.ids, self.links.links, self.autopilots, self.bringups):
+        for sid, lk, addr, b in zip(self.ids, self.links.links, self.autopilots, self.bringups, strict=False):
             # exactly the program deploy/ starts: uavf onboard --config FILE (deploy/onboard.example.yaml)
             cfg = wd / f"onboard{sid}.yaml"
             cfg.write_text(yaml.safe_dump({
@@ -291,7 +291,8 @@ class ScenarioRun:
         self.altitude_m = s.altitude_m or (FIXEDWING_ALTITUDE_M if self.airframe == "fixedwing" else 10.0)
         self.duration_s = float(o.duration_s if o.duration_s is not None else self.scenario.duration_s)
         if not (math.isfinite(self.duration_s) and self.duration_s > s.record_from_s + 1.0):
-            raise ConfigError("--duration-s", "", f"expected more than record_from_s + 1 = {s.record_from_s + 1.0} s, got {self.duration_s}")
+            raise ConfigError("--duration-s", "",
+                              f"expected more than record_from_s + 1 = {s.record_from_s + 1.0} s, got {self.duration_s}")
         if o.startup_timeout_s <= 0 or o.connect_timeout_s <= 0:
             raise ConfigError("--startup-timeout-s", "", "timeouts must be > 0 s")
         if not (math.isfinite(o.speedup) and 0 < o.speedup <= 100):
@@ -320,7 +321,8 @@ class ScenarioRun:
             f = sc.formation_model()
             extra = ["--cruise-speed", repr(float(f.speed_m_s)), "--stall-speed", repr(stall_speed_m_s(lim.speed_min_m_s))]
         else:
-            extra = ["--max-speed", repr(max(12.0, 1.2 * lim.speed_max_m_s)), "--max-accel", repr(max(5.0, 1.5 * lim.accel_max_m_s2))]
+            extra = ["--max-speed", repr(max(12.0, 1.2 * lim.speed_max_m_s)),
+                     "--max-accel", repr(max(5.0, 1.5 * lim.accel_max_m_s2))]
         addrs = []
         init = sc.initial_states()
         d = sc.dimension
@@ -418,13 +420,15 @@ class ScenarioRun:
                           # built-in airborne vehicles wait paused at their start state until commanded;
                           # external fixed-wing SITL circles in LOITER unless streamed to before the start
                           prestream=bool(self.external)) for sid in ids]
-            procs = _Processes(proc_dir, mission, ids, self.duration_s, self.opt.startup_timeout_s, addrs, self.profile, bring, log_dir,
+            procs = _Processes(proc_dir, mission, ids, self.duration_s, self.opt.startup_timeout_s, addrs, self.profile,
+                               bring, log_dir,
                                speedup=self.opt.speedup)
             procs.start()
             assert procs.gcs is not None and procs.links is not None
             self.children.append(_Child("link", None, procs.links.process, None))
             self.children.append(_Child("gcs", None, procs.gcs, log_dir / "gcs.log"))
-            self.children += [_Child("onboard", sid, p, log_dir / f"onboard{sid}.log") for sid, p in zip(ids, procs.onboard)]
+            self.children += [_Child("onboard", sid, p, log_dir / f"onboard{sid}.log")
+                              for sid, p in zip(ids, procs.onboard, strict=False)]
             _log.info("started %d processes: %s", len(self.children), [(c.role, c.uav, c.proc.pid) for c in self.children])
             deadline = time.monotonic() + (self.opt.startup_timeout_s + self.duration_s) / self.opt.speedup + 30.0
             start_file = proc_dir / "gcs_metrics.json"
@@ -493,7 +497,8 @@ class ScenarioRun:
             shutil.rmtree(out)
         out.mkdir(parents=True)
         (out / "metrics.json").write_text(json.dumps(
-            {"scenario": self.scenario.name, "passed": False, "error": reason, "criteria": [], "run": self._run_info()}, indent=2) + "\n")
+            {"scenario": self.scenario.name, "passed": False, "error": reason, "criteria": [], "run": self._run_info()},
+            indent=2) + "\n")
         self._move_outputs(work, out)
         if self._stop_reason and reason == self._stop_reason:
             raise RunInterruptedError(f"{reason}; every process stopped; logs in {out / 'logs'}")
@@ -530,7 +535,8 @@ class ScenarioRun:
         for v in sc.vehicles:
             cycles[f"uav{v.id}"] = json.loads((proc_dir / f"uav{v.id}_metrics.json").read_text())["cycles"]
         (out / "timing.json").write_text(json.dumps({
-            "clock": ("wall clock: every process runs in real time (real_time_factor 1 by construction)" if self.opt.speedup == 1.0
+            "clock": ("wall clock: every process runs in real time (real_time_factor 1 by construction)"
+                      if self.opt.speedup == 1.0
                       else f"every process runs on a clock {self.opt.speedup:g} times faster than the wall clock"),
             "real_time_factor": self.opt.speedup,
             "wall_time_s": wall,
@@ -591,7 +597,7 @@ def result_from_trajectories(scenario: Scenario, tracks: list[np.ndarray], recor
     ValueError: a UAV recorded nothing, or the tracks do not overlap.
     """
     d, dt = scenario.dimension, scenario.controller.dt_s
-    for v, tr in zip(scenario.vehicles, tracks):
+    for v, tr in zip(scenario.vehicles, tracks, strict=False):
         if tr.ndim != 2 or len(tr) < 2:
             raise ValueError(f"UAV {v.id}: fewer than 2 telemetry samples recorded")
     t0 = max(float(tr[0, 0]) for tr in tracks)

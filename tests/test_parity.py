@@ -112,7 +112,7 @@ def test_the_onboard_program_commands_what_uavf_sim_commands(flight: Any, uav: i
     assert len(sim) > 250  # the flight: formation, danger mode, the pop-up
     assert any(e.uav_index == uav - 1 for e in res.plan_events)  # this UAV planned in danger mode
     assert len(vehicle.commands) == len(sim)
-    for (t_a, a), (t_b, b) in zip(vehicle.commands, sim):
+    for (t_a, a), (t_b, b) in zip(vehicle.commands, sim, strict=False):
         assert t_a == t_b and np.array_equal(a, b), (t_a, a, t_b, b)
     assert link.tx == rec["tx"]  # the same frames at the same times, signatures included
 
@@ -137,5 +137,5 @@ def test_a_drifted_wiring_is_caught(flight: Any, tmp_path: Path) -> None:
         proc.shutdown()
     sim = res.commands[1]
     differ = len(vehicle.commands) != len(sim) or any(
-        not np.array_equal(a, b) for (_, a), (_, b) in zip(vehicle.commands, sim))
+        not np.array_equal(a, b) for (_, a), (_, b) in zip(vehicle.commands, sim, strict=False))
     assert differ

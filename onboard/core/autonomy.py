@@ -35,7 +35,7 @@ from onboard.control.controller import FlightController
 from onboard.control.lqr import SafeModeGains
 from onboard.control.mpc import MpcSettings
 from onboard.core.identity import holds_obstacle
-from onboard.danger.avoidance import Mode
+from onboard.danger.avoidance import GuidanceReference, LoiterReference, Mode
 from onboard.danger.modes import ModeManager, ObstacleMap, PlanEvent
 from onboard.danger.modes3d import CuboidMap, ModeManager3d, build_cuboid_map
 from onboard.errors import UavfError
@@ -296,14 +296,15 @@ class AutonomyCore:
 
     def _own_vector(self, state: VehicleState) -> FloatArray:
         d = self.dim
-        return np.concatenate([np.asarray(state.position_enu_m, dtype=float)[:d], np.asarray(state.velocity_enu_m_s, dtype=float)[:d]])
+        p, v = np.asarray(state.position_enu_m, dtype=float), np.asarray(state.velocity_enu_m_s, dtype=float)
+        return np.concatenate([p[:d], v[:d]])
 
     def _control(self, fleet: FloatArray, t: float) -> tuple[FloatArray, bool, int, bool]:
         """Mode logic and controller on the fleet state; (accel, solved, iterations, danger)."""
         assert self.controller is not None
         d = self.dim
         world = self._world_in_use()
-        path = None
+        path: GuidanceReference | LoiterReference | None = None
         keep_out: tuple[Any, ...] = world.keep_out if world is not None else ()
         boxes = None
         danger = False
@@ -582,7 +583,8 @@ class AutonomyCore:
         elif mid == mavlink.MAVLINK_MSG_ID_COMMAND_LONG:
             if msg.target_system in (0, self.system_id):
                 result = self.on_command(msg, t_s)
-                self.link.submit(self.link.mav.command_ack_encode(msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+                ack = self.link.mav.command_ack_encode(msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+                self.link.submit(ack)
         elif mid == mavlink.MAVLINK_MSG_ID_TIMESYNC:
             if msg.tc1 == 0:
                 self.link.submit(self.link.mav.timesync_encode(int(t_s * 1e9), msg.ts1))
@@ -603,7 +605,8 @@ class AutonomyCore:
                 self.forced_mode = mode
                 if mode == mavlink.UAVF_FLIGHT_MODE_HOLD:
                     self._hold_pending = True
-                self._statustext(mavlink.MAV_SEVERITY_NOTICE, f"flight mode {mavlink.enums['UAVF_FLIGHT_MODE'][mode].name[17:]}", t_s)
+                name = mavlink.enums["UAVF_FLIGHT_MODE"][mode].name[17:]
+                self._statustext(mavlink.MAV_SEVERITY_NOTICE, f"flight mode {name}", t_s)
                 return int(mavlink.MAV_RESULT_ACCEPTED)
             return int(mavlink.MAV_RESULT_UNSUPPORTED)
         return int(mavlink.MAV_RESULT_UNSUPPORTED)

@@ -42,7 +42,7 @@ class SimulatedSensor:
     def popups_of(cls, mission: Scenario) -> SimulatedSensor:
         """The sensor that sees the mission file's pop-up obstacles."""
         polys = mission.obstacle_polygons()
-        return cls([(o.id, p) for p, o in zip(polys, mission.obstacles) if o.popup], mission.danger.sensor_range_m)
+        return cls([(o.id, p) for p, o in zip(polys, mission.obstacles, strict=False) if o.popup], mission.danger.sensor_range_m)
 
     @property
     def remaining(self) -> int:

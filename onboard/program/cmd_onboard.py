@@ -28,17 +28,22 @@ def register(subparsers: Any, name: str, help_text: str) -> argparse.ArgumentPar
                    help="ground link: a serial port (/dev/ttyS0, /dev/ttyUSB0:57600, serial:/dev/ttyS0:115200), "
                         "a uavf link pty, udpin:HOST:PORT, udpout:HOST:PORT or tcp:HOST:PORT")
     p.add_argument("--baud", type=int, metavar="BIT_S", help="serial line rate, bit/s (default 115200)")
-    p.add_argument("--system-id", type=int, metavar="ID", help="this UAV's MAVLink system id = its vehicle id in the mission file")
+    p.add_argument("--system-id", type=int, metavar="ID",
+                   help="this UAV's MAVLink system id = its vehicle id in the mission file")
     p.add_argument("--ground-system-id", type=int, metavar="ID", help="the ground station's system id (default 255)")
     p.add_argument("--mission-file", metavar="YAML", help="mission (scenario) file stored on board")
     p.add_argument("--key-file", metavar="FILE", help="32-byte ground-link signing key")
-    p.add_argument("--autopilot", metavar="ADDRESS", help="'direct' (in-process vehicle model) or an adapter address, e.g. udp:127.0.0.1:14540")
-    p.add_argument("--autopilot-profile", metavar="NAME", help="adapter profile: px4-copter, ardupilot-copter, ardupilot-plane, px4-plane, mavsdk-px4")
+    p.add_argument("--autopilot", metavar="ADDRESS",
+                   help="'direct' (in-process vehicle model) or an adapter address, e.g. udp:127.0.0.1:14540")
+    p.add_argument("--autopilot-profile", metavar="NAME",
+                   help="adapter profile: px4-copter, ardupilot-copter, ardupilot-plane, px4-plane, mavsdk-px4")
     p.add_argument("--autopilot-system-id", type=int, metavar="ID", help="autopilot system id (0: from its HEARTBEAT)")
     p.add_argument("--log-dir", metavar="DIR", help="directory for uav<ID>.tlog and uav<ID>_metrics.json")
-    p.add_argument("--duration", dest="duration_s", type=float, metavar="S", help="stop this many seconds after the mission start (0: never)")
+    p.add_argument("--duration", dest="duration_s", type=float, metavar="S",
+                   help="stop this many seconds after the mission start (0: never)")
     p.add_argument("--mpc-profile", metavar="NAME",
-                   help="MPC settings: 'mission' (the mission file's controller.mpc) or '486' (horizon 8, octagons, at most 15 QP "
+                   help="MPC settings: 'mission' (the mission file's controller.mpc) or '486' (horizon 8, octagons, "
+                        "at most 15 QP "
                         "iterations: the PC-104 486 budget; see docs/processes.md)")
     p.add_argument("--takeoff-alt", dest="takeoff_alt_m", type=float, metavar="M",
                    help="bring-up: arm and take off to this height if the vehicle is on the ground (0: never; default)")

@@ -102,7 +102,8 @@ class OnboardProcess:
                          clock=time.time if clock is None else (lambda: FAKE_CLOCK_EPOCH_UNIX_S + clk.now_s()))
         self.core = AutonomyCore(self.mission, c.system_id, codec, ground_system_id=c.ground_system_id, mpc_profile=c.mpc_profile)
         try:
-            self.vehicle = vehicle if vehicle is not None else open_vehicle(_bringup(c), self.mission, self.core.index, self.clock)
+            self.vehicle = vehicle if vehicle is not None else open_vehicle(
+                _bringup(c), self.mission, self.core.index, self.clock)
         except BaseException:
             self.port.close()
             self._tlog.close()
@@ -125,7 +126,7 @@ class OnboardProcess:
                 self._wait(0.01)
             return 0
         finally:
-            for s, h in zip((signal.SIGTERM, signal.SIGINT), old):
+            for s, h in zip((signal.SIGTERM, signal.SIGINT), old, strict=False):
                 signal.signal(s, h)
             self.shutdown()
 

@@ -40,8 +40,8 @@ from groundstation.core import GroundCore, GroundCoreSettings
 from onboard.core.autonomy import AutonomyCore
 from onboard.core.node import OnboardNode
 from onboard.core.sensor import SimulatedSensor
-from onboard.errors import UavfError
 from onboard.danger.modes import ObstacleMap, PlanEvent
+from onboard.errors import UavfError
 from onboard.link.codec import MavCodec
 from onboard.link.keys import SigningKey
 from onboard.link.scheduler import SchedulerSettings
@@ -122,7 +122,8 @@ class SimResult:
 class _RecordingSensor(SimulatedSensor):
     """The mission's pop-ups, recording who saw what when (mission time)."""
 
-    def __init__(self, base: SimulatedSensor, index: int, seen: list[tuple[str, float, int]], t_mission: Callable[[], float]) -> None:
+    def __init__(self, base: SimulatedSensor, index: int, seen: list[tuple[str, float, int]],
+                 t_mission: Callable[[], float]) -> None:
         super().__init__([], base.range_m)
         self._hidden, self._circles = base._hidden, base._circles  # noqa: SLF001 - same object, shared state
         self._index, self._seen, self._t = index, seen, t_mission
@@ -182,7 +183,7 @@ def _vehicles(scenario: Scenario, clock: ManualClock, vehicle_model: str) -> lis
         else:
             speeds = np.linalg.norm(init[:, dim:], axis=1)
         return [ModelVehicle(FixedWingModel(s[:dim], s[dim:], airframe_limits(float(c), lim.speed_min_m_s), FixedWingSettings()),
-                             clock.now_s) for s, c in zip(init, speeds)]
+                             clock.now_s) for s, c in zip(init, speeds, strict=False)]
     return [ModelVehicle(DoubleIntegrator(s[:dim], s[dim:]), clock.now_s) for s in init]
 
 
@@ -241,7 +242,8 @@ def simulate(
     ids = [v.id for v in scenario.vehicles]
     base = link if link is not None else _scenario_link(scenario)
     links = [ModelLink(_seeded(base, seed, uid), clock.now_s, ideal=ideal_link) for uid in ids]
-    ground = GroundCore(scenario, key, ids, GroundCoreSettings(start_delay_s=_start_delay(dt)), signing_clock=signing, scheduler=sched)
+    ground = GroundCore(scenario, key, ids, GroundCoreSettings(start_delay_s=_start_delay(dt)), signing_clock=signing,
+                        scheduler=sched)
     vehicles = _vehicles(scenario, clock, vehicle_model)
     seen: list[tuple[str, float, int]] = []
     t_zero = [math.nan]
@@ -356,15 +358,16 @@ def simulate(
     wall = time.perf_counter() - t0
     return SimResult(
         t_s=np.arange(steps + 1) * dt, position_m=pos, velocity_m_s=vel, accel_m_s2=acc,
-        formation_error_m=err, mpc_solved=solved, fallback_reasons=_merge_counts(nd.core.counters.fallback_reasons for nd in nodes),
+        formation_error_m=err, mpc_solved=solved,
+        fallback_reasons=_merge_counts(nd.core.counters.fallback_reasons for nd in nodes),
         wall_time_s=wall, mpc_solve_s=solve_s, danger=danger,
         plan_events=_own_plan_events(nodes, t_zero[0]), popups_seen=seen, final_map=ground.authority.world,
         threats=_own_entries(nodes, "threat_log", t_zero[0]), single_file=_own_entries(nodes, "single_file_log", t_zero[0]),
         link={} if ideal_link else {str(uid): {"bytes_ground_to_air": lk.bytes_sent[0], "bytes_air_to_ground": lk.bytes_sent[1],
                                                **lk.counters(), "codec_air": nodes[i].core.codec.counters.as_dict()}
-                                    for i, (uid, lk) in enumerate(zip(ids, links))},
+                                    for i, (uid, lk) in enumerate(zip(ids, links, strict=False))},
         startup_s=startup_s, ground=ground.metrics(0.0),
-        commands={uid: nd.commands for uid, nd in zip(ids, nodes)} if record_commands else {},
+        commands={uid: nd.commands for uid, nd in zip(ids, nodes, strict=False)} if record_commands else {},
     )
 
 
@@ -397,7 +400,6 @@ def _merge_counts(counts: Any) -> dict[str, int]:
 
 def _own_plan_events(nodes: list[OnboardNode], t_zero_s: float) -> list[PlanEvent]:
     """Each UAV's own plans, in time order (mission times)."""
-    from dataclasses import replace
 
     ev = [e for nd in nodes for e in nd.core.plan_events if e.uav_index == nd.core.index]
     ev.sort(key=lambda e: (e.t_s, e.uav_index))
