@@ -26,7 +26,8 @@ def register(subparsers: Any, name: str, help_text: str) -> argparse.ArgumentPar
     p.add_argument("--config", metavar="FILE", help="onboard settings YAML (keys as the options below, with _ for -)")
     p.add_argument("--serial-device", metavar="ADDRESS",
                    help="ground link: a serial port (/dev/ttyS0, /dev/ttyUSB0:57600, serial:/dev/ttyS0:115200), "
-                        "a uavf link pty, udpin:HOST:PORT, udpout:HOST:PORT or tcp:HOST:PORT")
+                        "a uavf link pty, udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, or tlog:FILE (replay a recorded "
+                        "flight in fast time, deterministically)")
     p.add_argument("--baud", type=int, metavar="BIT_S", help="serial line rate, bit/s (default 115200)")
     p.add_argument("--system-id", type=int, metavar="ID",
                    help="this UAV's MAVLink system id = its vehicle id in the mission file")

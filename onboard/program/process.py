@@ -3,7 +3,8 @@
 A thin driver around :class:`onboard.core.node.OnboardNode` (the autonomy
 core wired to its vehicle, sensor and ground link): it opens the ground link
 (:mod:`onboard.link.links` address grammar: a serial port, a pty of
-``uavf link``, UDP or TCP), the vehicle (:mod:`onboard.program.bringup`), the
+``uavf link``, UDP or TCP; or ``tlog:FILE``, a recorded flight replayed in fast time,
+:mod:`onboard.link.replay`), the vehicle (:mod:`onboard.program.bringup`), the
 tlog, and runs one loop on a :class:`onboard.ports.Clock`:
 
 * every ``dt_s`` (0.1 s, deadline-based: the next deadline is the previous one
@@ -38,9 +39,10 @@ from onboard.errors import ConfigError, UavfError
 from onboard.link.codec import MavCodec
 from onboard.link.keys import load_key
 from onboard.link.links import open_ground_link
+from onboard.link.replay import TLOG_SCHEME, TlogReplay
 from onboard.link.tlog import TlogWriter
 from onboard.mission.schema import load_scenario
-from onboard.ports import Clock, GroundLink, MonotonicClock, ScaledClock, Vehicle
+from onboard.ports import Clock, GroundLink, ManualClock, MonotonicClock, ScaledClock, Vehicle
 from onboard.program.bringup import BringupSettings, open_vehicle
 from onboard.program.config import OnboardConfig, load_onboard_config
 
@@ -89,17 +91,23 @@ class OnboardProcess:
         ids = [v.id for v in self.mission.vehicles]
         if c.system_id not in ids:
             raise ConfigError(c.mission_file, "vehicles", f"no vehicle with id {c.system_id} (system_id); ids are {ids}")
+        self._replay: TlogReplay | None = None
+        epoch = FAKE_CLOCK_EPOCH_UNIX_S
+        if link is None and c.serial_device.startswith(TLOG_SCHEME):  # a recorded flight, in fast time
+            clock = clock if isinstance(clock, ManualClock) else ManualClock(0.0)
+            self._replay = TlogReplay(c.serial_device[len(TLOG_SCHEME):], clock, c.ground_system_id)
+            link, epoch = self._replay, self._replay.t0_unix_s
         self.clock: Clock = clock or (ScaledClock(c.speedup) if c.speedup != 1.0 else MonotonicClock())
-        self._speedup = c.speedup
+        self._speedup = c.speedup if self._replay is None else 1.0
         key = load_key(c.key_file)
         self.log_dir = Path(c.log_dir)
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self.port = link if link is not None else open_ground_link(c.serial_device, c.baud)
-        self._tlog = TlogWriter(self.log_dir / f"uav{c.system_id}.tlog")
+        self._tlog = TlogWriter(self.log_dir / f"uav{c.system_id}{'_replay' if self._replay else ''}.tlog")
         clk = self.clock
         # signing timestamps: Unix time; on a given (fake) clock, a fixed epoch plus that clock (deterministic)
         codec = MavCodec(c.system_id, 191, key, link_id=c.system_id, tlog=self._tlog,
-                         clock=time.time if clock is None else (lambda: FAKE_CLOCK_EPOCH_UNIX_S + clk.now_s()))
+                         clock=time.time if clock is None else (lambda: epoch + clk.now_s()))
         self.core = AutonomyCore(self.mission, c.system_id, codec, ground_system_id=c.ground_system_id, mpc_profile=c.mpc_profile)
         try:
             self.vehicle = vehicle if vehicle is not None else open_vehicle(
@@ -122,6 +130,8 @@ class OnboardProcess:
         """The loop, until stopped or ``duration_s`` after the start; returns the exit status."""
         old = [signal.signal(s, self.request_stop) for s in (signal.SIGTERM, signal.SIGINT)]
         try:
+            if self._replay is not None:
+                return self._run_replay(self._replay)
             while not self._stop and not self.step():
                 self._wait(0.01)
             return 0
@@ -160,6 +170,18 @@ class OnboardProcess:
                 return True
         self.node.service(self.clock.now_s())
         return False
+
+    def _run_replay(self, replay: TlogReplay) -> int:
+        """Fast time on the replay clock: until ``duration_s`` after the start or 2 s after the last frame."""
+        clock = self.clock
+        assert isinstance(clock, ManualClock)
+        while not self._stop and not self.step():
+            if replay.exhausted and clock.now_s() > replay.end_s + 2.0 and not self.config.duration_s:
+                break
+            if replay.exhausted and clock.now_s() > replay.end_s + 2.0 and self.core.t_start_s is None:
+                break  # the recording never started the mission
+            clock.advance(0.01)
+        return 0
 
     def _wait(self, max_s: float) -> None:
         assert self._deadline is not None
