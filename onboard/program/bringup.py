@@ -66,7 +66,7 @@ def open_vehicle(b: BringupSettings, mission: Scenario, index: int, clock: Clock
         b.autopilot, b.profile, target_system=b.target_system,
         origin=GeoOrigin(b.origin_lat_deg, b.origin_lon_deg, b.origin_alt_m), name=name,
         settings=LinkSettings(tlog_path=Path(b.vehicle_tlog) if b.vehicle_tlog else None),
-        connect_timeout_s=b.ready_timeout_s,
+        connect_timeout_s=b.ready_timeout_s, clock=clock,
     )
     try:
         link.wait_ready(b.ready_timeout_s)
