@@ -1,7 +1,8 @@
 """The onboard process's own-path mode manager plans exactly what the fleet-wide one plans.
 
-``uavf onboard`` runs :class:`onboard.danger.modes.ModeManager` restricted to its own
-UAV (``ModeManager(..., planned=[own])``, as ``onboard.program.process`` builds it).  Replayed on the same
+Every autonomy core runs :class:`onboard.danger.modes.ModeManager` restricted to its own
+UAV (:func:`onboard.core.autonomy.make_mode_manager` with ``planned=[own]``, the one wiring
+``uavf onboard`` and ``uavf sim`` share).  Replayed on the same
 fleet states and maps, its path for that UAV must equal the fleet-wide
 manager's, and after a pop-up obstacle enters the map every UAV's new path
 must clear it.  (A lane-0 plan shared between UAVs once made a UAV in single
@@ -15,10 +16,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from onboard.core.autonomy import make_mode_manager
+from onboard.danger.modes import add_obstacle, build_map
 from onboard.geometry.planar import segment_clear
-from onboard.danger.modes import ModeManager, add_obstacle, build_map
-from sitl_scenarios.fasttime.simulator import simulate
 from onboard.mission.schema import load_scenario
+from sitl_scenarios.fasttime.simulator import simulate
 
 SCENARIO = Path(__file__).resolve().parents[1] / "sitl_scenarios" / "paper_obstacles.yaml"
 
@@ -30,16 +32,8 @@ def flight():
 
 
 def _managers(sc, own: int | None):
-    n, dz, lim = sc.n_vehicles, sc.danger, sc.limits
-    f = sc.formation_model()
-    speeds = np.full(n, f.speed_m_s)
-    courses = np.tile(f.velocity_enu_m_s() / f.speed_m_s, (n, 1))
-    args = (n, courses, speeds, sc.controller.dt_s, sc.controller.mpc.horizon_steps,
-            dz.turn_accel_fraction * lim.accel_max_m_s2, dz, dz.planner)
-    kw = dict(groups=[0] * n, priorities=list(range(1, n + 1)), slow_speed_m_s=max(lim.speed_min_m_s + 1.0, 0.8 * f.speed_m_s))
-    if own is None:
-        return ModeManager(*args, **kw)
-    return ModeManager(*args, **kw, planned=[own])
+    """The mode logic exactly as the autonomy core builds it: own path only, or (the oracle) every path."""
+    return make_mode_manager(sc, sc.controller.mpc, planned=None if own is None else [own])
 
 
 def _replay(sc, res, manager, own):
@@ -49,8 +43,8 @@ def _replay(sc, res, manager, own):
     """
     dz = sc.danger
     polys = sc.obstacle_polygons()
-    world = build_map([p for p, o in zip(polys, sc.obstacles) if not o.popup], dz, dz.buffer_m, sc.n_vehicles)
-    popups = {o.id: p for p, o in zip(polys, sc.obstacles) if o.popup}
+    world = build_map([p for p, o in zip(polys, sc.obstacles, strict=True) if not o.popup], dz, dz.buffer_m, sc.n_vehicles)
+    popups = {o.id: p for p, o in zip(polys, sc.obstacles, strict=True) if o.popup}
     seen = sorted((t, oid) for oid, t, _ in res.popups_seen)
     speeds: list[float] = []
     for k, t in enumerate(res.t_s[:-1]):
@@ -84,7 +78,7 @@ def test_own_path_equals_fleet_wide_plan(flight, own):
     a = [e for e in full.events if e.uav_index == own]
     b = [e for e in mine.events if e.uav_index == own]
     assert len(a) == len(b) > 10
-    for ea, eb in zip(a, b):
+    for ea, eb in zip(a, b, strict=True):
         assert ea.t_s == eb.t_s and ea.map_version == eb.map_version
         np.testing.assert_allclose(ea.waypoints_m, eb.waypoints_m, atol=1e-9)
     # every plan made on the map holding the pop-up clears its keep-out polygon

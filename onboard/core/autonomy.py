@@ -59,7 +59,8 @@ from onboard.planning.planner3d import Planner3dSettings
 from onboard.ports import VehicleState
 from onboard.settings import SettingError
 
-__all__ = ["AutonomyCore", "Command", "MPC_PROFILES", "MISSION_START", "NEIGHBOUR_STALE_S", "TRAJECTORY_COLUMNS"]
+__all__ = ["AutonomyCore", "Command", "MPC_PROFILES", "MISSION_START", "NEIGHBOUR_STALE_S", "TRAJECTORY_COLUMNS",
+           "make_mode_manager", "fleet_courses", "priorities", "slow_speed"]
 
 _log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
@@ -139,6 +140,43 @@ class CoreCounters:
     mpc_inexact: int = 0
     stale_neighbour_cycles: int = 0
     fallback_reasons: dict[str, int] = field(default_factory=dict)
+
+
+def fleet_courses(mission: Scenario) -> tuple[FloatArray, FloatArray, list[int]]:
+    """Speeds, unit course vectors and danger-mode groups of the fleet, as the mission defines them.
+
+    In formation: the formation's speed and course, one group.  ``formation.shape: none``: each
+    UAV's initial velocity, each UAV its own group.
+    """
+    n, d = mission.n_vehicles, mission.dimension
+    if mission.in_formation:
+        f = mission.formation_model()
+        speeds = np.full(n, f.speed_m_s)
+        return speeds, np.tile(f.velocity_enu_m_s() / f.speed_m_s, (n, 1)), [0] * n
+    init = mission.initial_states()
+    speeds = np.linalg.norm(init[:, d:], axis=1)
+    return speeds, init[:, d:] / speeds[:, None], list(range(n))
+
+
+def priorities(mission: Scenario) -> list[int]:
+    """Each UAV's priority index (the file's, default its position in the fleet, 1-based)."""
+    return [v.priority if v.priority is not None else i + 1 for i, v in enumerate(mission.vehicles)]
+
+
+def slow_speed(mission: Scenario, speeds_m_s: FloatArray) -> float:
+    """The speed a UAV slows to behind another in danger mode, m/s."""
+    return max(mission.limits.speed_min_m_s + 1.0, 0.8 * float(speeds_m_s.min()))
+
+
+def make_mode_manager(mission: Scenario, mpc: MpcSettings, planned: list[int] | None = None) -> ModeManager:
+    """The 2-D mode logic as every autonomy core builds it (``planned``: the UAVs whose paths it plans; None: all)."""
+    dz, lim = mission.danger, mission.limits
+    speeds, courses, groups = fleet_courses(mission)
+    return ModeManager(
+        mission.n_vehicles, courses[:, :2], speeds, mission.controller.dt_s, mpc.horizon_steps,
+        dz.turn_accel_fraction * lim.accel_max_m_s2, dz, dz.planner, groups=groups,
+        priorities=priorities(mission), slow_speed_m_s=slow_speed(mission, speeds), planned=planned,
+    )
 
 
 class AutonomyCore:
@@ -356,45 +394,21 @@ class AutonomyCore:
         return fleet
 
     # ------------------------------------------------------------ mode logic set-up
-    def _fleet_courses(self) -> tuple[FloatArray, FloatArray, list[int]]:
-        """Speeds, unit course vectors and danger-mode groups of the fleet (as the mission defines them)."""
-        m = self.mission
-        if m.in_formation:
-            f = m.formation_model()
-            speeds = np.full(self.n, f.speed_m_s)
-            courses = np.tile(f.velocity_enu_m_s() / f.speed_m_s, (self.n, 1))
-            return speeds, courses, [0] * self.n
-        init = m.initial_states()
-        speeds = np.linalg.norm(init[:, self.dim :], axis=1)
-        return speeds, init[:, self.dim :] / speeds[:, None], list(range(self.n))
-
-    def _priorities(self) -> list[int]:
-        return [v.priority if v.priority is not None else i + 1 for i, v in enumerate(self.mission.vehicles)]
-
-    def _slow_speed(self, speeds: FloatArray) -> float:
-        return max(self.mission.limits.speed_min_m_s + 1.0, 0.8 * float(speeds.min()))
-
     def _modes(self) -> ModeManager:
         """The fleet-wide mode logic; this UAV plans only its own path (``planned``)."""
         if self.modes is None:
-            dz, lim = self.mission.danger, self.mission.limits
-            speeds, courses, groups = self._fleet_courses()
-            self.modes = ModeManager(
-                self.n, courses[:, :2], speeds, self.dt_s, self.mpc_settings.horizon_steps,
-                dz.turn_accel_fraction * lim.accel_max_m_s2, dz, dz.planner, groups=groups,
-                priorities=self._priorities(), slow_speed_m_s=self._slow_speed(speeds), planned=[self.index],
-            )
+            self.modes = make_mode_manager(self.mission, self.mpc_settings, planned=[self.index])
         return self.modes
 
     def _modes3d(self) -> ModeManager3d:
         if self.modes3d is None:
-            dz, lim = self.mission.danger, self.mission.limits
-            speeds, courses, _ = self._fleet_courses()
+            m, dz, lim = self.mission, self.mission.danger, self.mission.limits
+            speeds, courses, _ = fleet_courses(m)
             self.modes3d = ModeManager3d(
                 self.n, courses, speeds, self.dt_s, self.mpc_settings.horizon_steps,
                 dz.turn_accel_fraction * lim.accel_max_m_s2, dz,
                 Planner3dSettings(variant=dz.planner3d_variant, planner2d=dz.planner),
-                priorities=self._priorities(), slow_speed_m_s=self._slow_speed(speeds),
+                priorities=priorities(m), slow_speed_m_s=slow_speed(m, speeds),
                 climb_max_m_s=lim.climb_max_m_s, descent_max_m_s=lim.descent_max_m_s,
             )
         return self.modes3d
