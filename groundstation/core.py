@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import logging
 import math
-import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -148,7 +147,7 @@ class GroundCore:
         uav_ids: Sequence[int],
         settings: GroundCoreSettings = GroundCoreSettings(),  # noqa: B008 - frozen, hence shareable
         *,
-        signing_clock: Callable[[], float] = time.time,
+        signing_clock: Callable[[], float] | None = None,
         tlogs: Mapping[int, TlogWriter] | None = None,
         scheduler: SchedulerSettings | None = None,
     ) -> None:
@@ -172,7 +171,8 @@ class GroundCore:
         tlogs = tlogs or {}
         self._uavs: dict[int, UavState] = {}
         for u in self.uav_ids:
-            codec = MavCodec(settings.system_id, _GCS_COMPONENT, key, link_id=u, clock=signing_clock, tlog=tlogs.get(u))
+            clock = {} if signing_clock is None else {"clock": signing_clock}  # default: the codec's Unix time
+            codec = MavCodec(settings.system_id, _GCS_COMPONENT, key, link_id=u, tlog=tlogs.get(u), **clock)
             link = LinkEndpoint(codec, scheduler)
             maps, gs = MapSender(u), GainsSender(u)
             link.add_source(maps.next_message)

@@ -80,3 +80,33 @@ def test_a_forbidden_edge_is_reported(tmp_path: Path) -> None:
     (tmp_path / "onboard" / "bad.py").write_text("def f():\n    import groundstation.gcs\n")
     (tmp_path / "groundstation" / "ok.py").write_text("import onboard.errors\n")
     assert violations(tmp_path) == ["onboard/bad.py:2: onboard imports groundstation"]
+
+
+#: Modules that may touch the world (I/O, clocks, processes, threads).
+_IO_MODULES = {"time", "socket", "select", "serial", "subprocess", "os", "threading", "signal", "asyncio", "pty", "tty"}
+CORES = [ROOT / "onboard" / "core", ROOT / "groundstation" / "core.py"]
+
+
+def io_uses(source: str, filename: str) -> list[str]:
+    """Imports of :data:`_IO_MODULES` and calls of ``open`` in ``source``."""
+    found = []
+    for node in ast.walk(ast.parse(source, filename)):
+        if isinstance(node, ast.Import):
+            found += [a.name for a in node.names if a.name.split(".")[0] in _IO_MODULES]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] in _IO_MODULES:
+            found.append(node.module)
+        elif isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "open":
+            found.append("open()")
+    return found
+
+
+def test_the_cores_do_no_io_and_read_no_clock() -> None:
+    """The autonomy core and the ground core get time and bytes passed in (docs/architecture.md)."""
+    files = [f for c in CORES for f in ([c] if c.is_file() else sorted(c.rglob("*.py")))]
+    assert len(files) >= 5
+    bad = {str(f.relative_to(ROOT)): io_uses(f.read_text(encoding="utf-8"), str(f)) for f in files}
+    assert {k: v for k, v in bad.items() if v} == {}
+
+
+def test_the_io_check_sees_clocks_and_files() -> None:
+    assert io_uses("import time\nfrom os import path\nopen('x')\n", "<t>") == ["time", "os", "open()"]
