@@ -171,8 +171,10 @@ class GroundCore:
         tlogs = tlogs or {}
         self._uavs: dict[int, UavState] = {}
         for u in self.uav_ids:
-            clock = {} if signing_clock is None else {"clock": signing_clock}  # default: the codec's Unix time
-            codec = MavCodec(settings.system_id, _GCS_COMPONENT, key, link_id=u, tlog=tlogs.get(u), **clock)
+            if signing_clock is None:  # the codec's default: Unix time
+                codec = MavCodec(settings.system_id, _GCS_COMPONENT, key, link_id=u, tlog=tlogs.get(u))
+            else:
+                codec = MavCodec(settings.system_id, _GCS_COMPONENT, key, link_id=u, tlog=tlogs.get(u), clock=signing_clock)
             link = LinkEndpoint(codec, scheduler)
             maps, gs = MapSender(u), GainsSender(u)
             link.add_source(maps.next_message)
