@@ -28,7 +28,7 @@ def parse_point(text: str, option: str, dim: int = 2) -> tuple[float, ...]:
     return values
 
 
-def register(sub: argparse._SubParsersAction, name: str, help_text: str) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser], name: str, help_text: str) -> None:
     from onboard.planning.planners import PLANNERS
 
     p = sub.add_parser(
@@ -56,15 +56,15 @@ def run(args: argparse.Namespace) -> int:
 
     from onboard.danger.avoidance import choose_target, push_out
     from onboard.geometry.planar import buffer_polygon
+    from onboard.mission.schema import load_scenario
     from onboard.planning.planners import plan
     from onboard.planning.visibility import StaticGraph
-    from onboard.mission.schema import load_scenario
 
     s = load_scenario(args.scenario)
     if s.dimension == 3:
         return _run3d(args, s)
     start = np.array(parse_point(args.start, "--from")) if args.start else np.array(s.vehicles[0].position_m, dtype=float)
-    polys = [p for p, o in zip(s.obstacle_polygons(), s.obstacles) if not (args.known_only and o.popup)]
+    polys = [p for p, o in zip(s.obstacle_polygons(), s.obstacles, strict=True) if not (args.known_only and o.popup)]
     buffered = [buffer_polygon(p, s.danger.buffer_m) for p in polys]
     if args.target:
         target = np.array(parse_point(args.target, "--to"))
@@ -99,8 +99,8 @@ def _run3d(args: argparse.Namespace, s) -> int:  # type: ignore[no-untyped-def]
     """3-D scenarios: the plane-of-motion planner (``danger.planner3d_variant``) on the buffered cuboids."""
     import numpy as np
 
-    from onboard.geometry.cuboids import buffer_cuboid
     from onboard.danger.modes3d import goal_past_boxes
+    from onboard.geometry.cuboids import buffer_cuboid
     from onboard.planning.planner3d import Planner3dSettings, plan3d
 
     start = np.array(parse_point(args.start, "--from", 3)) if args.start else np.array(s.vehicles[0].position_m, dtype=float)
@@ -114,7 +114,8 @@ def _run3d(args: argparse.Namespace, s) -> int:  # type: ignore[no-untyped-def]
         target = goal_past_boxes(start, course, reach, s.danger.target_beyond_m, buffered)
     planner = args.planner or s.danger.planner
     t0 = time.perf_counter()
-    res = plan3d(start, target, buffered, s.altitude_limits(), Planner3dSettings(variant=s.danger.planner3d_variant, planner2d=planner))
+    res = plan3d(start, target, buffered, s.altitude_limits(),
+                 Planner3dSettings(variant=s.danger.planner3d_variant, planner2d=planner))
     t1 = time.perf_counter()
     out = {"planner": f"plane-of-motion-{s.danger.planner3d_variant}+{planner}", **res.to_dict(),
            "plan_ms": round((t1 - t0) * 1e3, 3), "from_m": start.tolist(), "to_m": target.tolist(), "obstacles": len(buffered)}

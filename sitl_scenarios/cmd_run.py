@@ -25,16 +25,22 @@ def register(sub: argparse._SubParsersAction, name: str, help_text: str) -> argp
         ),
     )
     p.add_argument("scenario", type=Path, help="scenario YAML file (docs/scenarios.md; optional runner: section, docs/runner.md)")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="report directory (an earlier report there is replaced)")
-    p.add_argument("--duration-s", type=float, metavar="S", help="flight time after the mission start, s (default: the scenario's duration_s)")
-    p.add_argument("--personality", choices=("px4", "ardupilot"), help="built-in vehicle personality (default: runner.personality or px4)")
-    p.add_argument("--airframe", choices=("multicopter", "fixedwing"), help="built-in vehicle airframe (default: runner.airframe or fixedwing)")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR",
+                   help="report directory (an earlier report there is replaced)")
+    p.add_argument("--duration-s", type=float, metavar="S",
+                   help="flight time after the mission start, s (default: the scenario's duration_s)")
+    p.add_argument("--personality", choices=("px4", "ardupilot"),
+                   help="built-in vehicle personality (default: runner.personality or px4)")
+    p.add_argument("--airframe", choices=("multicopter", "fixedwing"),
+                   help="built-in vehicle airframe (default: runner.airframe or fixedwing)")
     p.add_argument("--autopilot", dest="autopilots", action="append", default=[], metavar="ADDRESS",
-                   help="external autopilot of the next UAV (repeat once per UAV, in vehicles order), e.g. tcp:127.0.0.1:5760 or udpin:0.0.0.0:14540")
+                   help="external autopilot of the next UAV (repeat once per UAV, in vehicles order), "
+                        "e.g. tcp:127.0.0.1:5760 or udpin:0.0.0.0:14540")
     p.add_argument("--profile", choices=("px4-copter", "px4-plane", "ardupilot-copter", "ardupilot-plane", "mavsdk-px4"),
                    help="adapter profile (default: from personality and airframe)")
     p.add_argument("--startup-timeout-s", type=float, default=120.0, metavar="S", help="time allowed until the mission starts, s")
-    p.add_argument("--connect-timeout-s", type=float, default=10.0, metavar="S", help="per autopilot: TCP connect budget and HEARTBEAT/EKF-origin wait, s")
+    p.add_argument("--connect-timeout-s", type=float, default=10.0, metavar="S",
+                   help="per autopilot: TCP connect budget and HEARTBEAT/EKF-origin wait, s")
     p.add_argument("--speedup", type=float, default=1.0, metavar="K",
                    help="fly K times faster than real time (built-in vehicles, links, ground station and onboard programs "
                         "on a K times faster clock, as ArduPilot SITL's --speedup) [1]")

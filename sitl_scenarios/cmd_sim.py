@@ -10,7 +10,7 @@ from pathlib import Path
 __all__ = ["register", "run"]
 
 
-def register(sub: argparse._SubParsersAction, name: str, help_text: str) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser], name: str, help_text: str) -> None:
     p = sub.add_parser(
         name,
         help=help_text,
@@ -25,10 +25,12 @@ def register(sub: argparse._SubParsersAction, name: str, help_text: str) -> None
         ),
     )
     p.add_argument("scenario", type=Path, help="scenario YAML file (see docs/scenarios.md)")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="report directory (created; an earlier report there is replaced)")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR",
+                   help="report directory (created; an earlier report there is replaced)")
     p.add_argument("--vehicle-model", choices=("double-integrator", "fixedwing"), default="double-integrator",
                    help="vehicle dynamics: the MPC's own model (default), or the built-in fixed-wing (bank-angle lag, "
-                        "airspeed limits) commanded through the adapter's bank/pitch/thrust conversion, as `uavf run` flies it (2-D)")
+                        "airspeed limits) commanded through the adapter's bank/pitch/thrust conversion, "
+                        "as `uavf run` flies it (2-D)")
     p.add_argument("--ideal-link", action="store_true",
                    help="no link model: bytes arrive at once and every UAV sees the exact fleet state of each cycle (studies)")
     p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the link impairments and the signing key [0]")
@@ -40,10 +42,10 @@ def register(sub: argparse._SubParsersAction, name: str, help_text: str) -> None
 
 
 def run(args: argparse.Namespace) -> int:
+    from onboard.mission.schema import load_scenario
     from sitl_scenarios.fasttime.simulator import simulate
     from sitl_scenarios.metrics import compute_metrics, evaluate_criteria
     from sitl_scenarios.report import check_out_dir, write_report
-    from onboard.mission.schema import load_scenario
 
     scenario = load_scenario(args.scenario)
     if args.vehicle_model == "fixedwing" and scenario.dimension != 2:
@@ -89,12 +91,14 @@ def run(args: argparse.Namespace) -> int:
             print("formation never settled below 1 m")
         if f.get("danger_phases"):
             print(f"danger mode at t = {f['break_time_s']:.1f} s, x = {f['break_x_m']:.0f} m (formation breaks); "
-                  + (f"regrouped at t = {f['regroup_time_s']:.1f} s, x = {f['regroup_x_m']:.0f} m" if f.get("regrouped") else "not regrouped"))
+                  + (f"regrouped at t = {f['regroup_time_s']:.1f} s, x = {f['regroup_x_m']:.0f} m"
+                     if f.get("regrouped") else "not regrouped"))
         for c in metrics["collision_avoidance"]:
             print(f"t = {c['t_s']:.1f} s: UAV {c['yielding_uav']} yields to UAV {c['avoided_uav']} (collision course)")
         for o in metrics["obstacles"]:
             seen = f", seen at x = {o['detected_x_m']:.0f} m" if o.get("detected_x_m") is not None else ""
-            print(f"obstacle {o['id']}: closest {o['min_distance_m']:.1f} m{' INSIDE BUFFER' if o['inside_buffer'] else ''}{seen}")
+            inside = " INSIDE BUFFER" if o["inside_buffer"] else ""
+            print(f"obstacle {o['id']}: closest {o['min_distance_m']:.1f} m{inside}{seen}")
         print(f"minimum separation {metrics['separation']['min_m']:.1f} m")
         print(f"simulated {result.t_s[-1]:.0f} s in {result.wall_time_s:.2f} s "
               f"({result.t_s[-1] / max(result.wall_time_s, 1e-9):.0f}x real time)")

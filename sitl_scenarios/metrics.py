@@ -7,8 +7,8 @@ from typing import Any
 
 import numpy as np
 
-from sitl_scenarios.fasttime.simulator import SimResult
 from onboard.mission.schema import Scenario
+from sitl_scenarios.fasttime.simulator import SimResult
 
 __all__ = ["FORMED_THRESHOLD_M", "compute_metrics", "Verdict", "evaluate_criteria"]
 
@@ -61,7 +61,7 @@ def _formation_metrics(result: SimResult, err: np.ndarray, glitch_s: float = 0.0
     glitch = int(round(glitch_s / dt))
     t, x = result.t_s, result.position_m[:, :, 0].mean(axis=1)
     k_all = err.size
-    danger = result.danger.any(axis=1) if result.danger is not None else np.zeros(k_all, dtype=bool)
+    danger: np.ndarray = np.asarray(result.danger.any(axis=1)) if result.danger is not None else np.zeros(k_all, dtype=bool)
     on, off = _transitions(danger)
     first_break = int(on[0]) if on.size else (0 if danger[0] else k_all)
     out: dict[str, Any] = {"threshold_m": FORMED_THRESHOLD_M}
@@ -132,7 +132,7 @@ def _obstacle_metrics(scenario: Scenario, result: SimResult) -> list[dict[str, A
     buffer_m = scenario.danger.buffer_m
     seen = {oid: (t, i) for oid, t, i in result.popups_seen}
     out = []
-    for o, poly in zip(scenario.obstacles, scenario.obstacle_polygons()):
+    for o, poly in zip(scenario.obstacles, scenario.obstacle_polygons(), strict=True):
         bb = poly.bbox_m
         dx = np.maximum(np.maximum(bb[0] - pts[:, 0], pts[:, 0] - bb[2]), 0.0)
         dy = np.maximum(np.maximum(bb[1] - pts[:, 1], pts[:, 1] - bb[3]), 0.0)
@@ -196,7 +196,9 @@ def compute_metrics(scenario: Scenario, result: SimResult) -> dict[str, Any]:
         "altitude": _altitude_metrics(scenario, result) if scenario.dimension == 3 else None,
         "plans": {
             "count": len(result.plan_events),
-            "statuses": {st: sum(1 for e in result.plan_events if e.status == st) for st in sorted({e.status for e in result.plan_events})},
+            "statuses": {
+                st: sum(1 for e in result.plan_events if e.status == st) for st in sorted({e.status for e in result.plan_events})
+            },
         },
         "mpc": {
             "steps": int(result.mpc_solved.size),
@@ -222,17 +224,20 @@ def evaluate_criteria(scenario: Scenario, metrics: dict[str, Any]) -> list[Verdi
     out: list[Verdict] = []
     lim = metrics["limits"]
     bad = lim["samples_speed_low"] + lim["samples_speed_high"] + lim["samples_accel_high"]
-    out.append(Verdict("limits", bad == 0, f"{bad} samples outside speed/acceleration limits (tolerance {c.limit_tolerance:.0%})"))
+    out.append(Verdict("limits", bad == 0,
+                       f"{bad} samples outside speed/acceleration limits (tolerance {c.limit_tolerance:.0%})"))
     alt = metrics.get("altitude")
     if alt is not None:
         bad = sum(alt[k] for k in ("samples_below_ground", "samples_altitude_low", "samples_altitude_high",
                                    "samples_climb_high", "samples_descent_high"))
-        out.append(Verdict("altitude", bad == 0, f"{bad} samples below ground, outside the altitude band or the climb/descent limits"))
+        out.append(Verdict("altitude", bad == 0,
+                           f"{bad} samples below ground, outside the altitude band or the climb/descent limits"))
     form = metrics["formation"] or {"formed": False}
     if c.form_by_s is not None:
         ok = form["formed"] and form["formed_time_s"] <= c.form_by_s
         t = f"{form['formed_time_s']:.1f} s" if form["formed"] else "never"
-        out.append(Verdict("form_by_s", bool(ok), f"formed (error < {FORMED_THRESHOLD_M} m for good) at {t}; required by {c.form_by_s} s"))
+        out.append(Verdict("form_by_s", bool(ok),
+                           f"formed (error < {FORMED_THRESHOLD_M} m for good) at {t}; required by {c.form_by_s} s"))
     if c.regroup_by_s is not None:
         ok = bool(form.get("regrouped")) and form["regroup_time_s"] <= c.regroup_by_s
         t = f"{form['regroup_time_s']:.1f} s (x = {form['regroup_x_m']:.0f} m)" if form.get("regrouped") else "never"
@@ -240,7 +245,9 @@ def evaluate_criteria(scenario: Scenario, metrics: dict[str, Any]) -> list[Verdi
     if c.rms_formation_error_max_m is not None:
         rms = form.get("rms_error_after_formed_m")
         ok = rms is not None and rms <= c.rms_formation_error_max_m
-        out.append(Verdict("rms_formation_error_max_m", bool(ok), f"RMS error after forming {rms if rms is None else round(rms, 3)} m; limit {c.rms_formation_error_max_m} m"))
+        out.append(Verdict("rms_formation_error_max_m", bool(ok),
+                           f"RMS error after forming {rms if rms is None else round(rms, 3)} m; "
+                           f"limit {c.rms_formation_error_max_m} m"))
     if c.obstacle_clearance_min_m is not None and metrics["obstacles"]:
         worst = min(metrics["obstacles"], key=lambda r: r["min_distance_m"])
         d = worst["min_distance_m"]
@@ -248,5 +255,6 @@ def evaluate_criteria(scenario: Scenario, metrics: dict[str, Any]) -> list[Verdi
                            f"closest approach {d:.2f} m to obstacle {worst['id']}; required {c.obstacle_clearance_min_m} m"))
     if c.separation_min_m is not None:
         sep = metrics["separation"]["min_m"]
-        out.append(Verdict("separation_min_m", sep >= c.separation_min_m, f"minimum separation {sep:.1f} m; required {c.separation_min_m} m"))
+        out.append(Verdict("separation_min_m", sep >= c.separation_min_m,
+                           f"minimum separation {sep:.1f} m; required {c.separation_min_m} m"))
     return out

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
+from onboard.mission.schema import Scenario
 from sitl_scenarios.fasttime.simulator import SimResult
 from sitl_scenarios.metrics import FORMED_THRESHOLD_M
-from onboard.mission.schema import Scenario
 
 __all__ = ["write_plots", "save_png"]
 
@@ -96,7 +96,7 @@ def write_plots(scenario: Scenario, result: SimResult, out_dir: Path) -> list[Pa
         paths += write_plots3d(scenario, result, out_dir)
     if result.danger is not None and result.danger.any():
         fig, ax = plt.subplots(figsize=(8, 2.5 + 0.3 * len(ids)))
-        for i, vid in enumerate(ids):
+        for i, _vid in enumerate(ids):
             ax.fill_between(t, i - 0.4, i - 0.4 + 0.8 * result.danger[:, i], step="post", color="tab:red", alpha=0.7)
         ax.set_yticks(range(len(ids)), [f"UAV {v}" for v in ids])
         ax.set_xlabel("time [s]")
@@ -114,7 +114,7 @@ def _draw_trajectories(ax, scenario: Scenario, result: SimResult) -> None:  # ty
     for i, vid in enumerate(ids):
         ax.plot(pos[:, i, 0], pos[:, i, 1], lw=1.2, color=f"C{i}", label=f"UAV {vid}")
         ax.plot(pos[0, i, 0], pos[0, i, 1], "o", color=f"C{i}")
-    danger = result.danger.any(axis=1) if result.danger is not None else np.zeros(len(t), dtype=bool)
+    danger: np.ndarray = np.asarray(result.danger.any(axis=1)) if result.danger is not None else np.zeros(len(t), dtype=bool)
     for k in np.linspace(0, len(t) - 1, 9).astype(int)[1:]:
         if danger[k] or not scenario.in_formation:
             continue
@@ -132,7 +132,7 @@ def _draw_obstacles(ax, scenario: Scenario, result: SimResult) -> None:  # type:
     from onboard.geometry.planar import buffer_polygon
 
     seen = {oid: t for oid, t, _ in result.popups_seen}
-    for o, poly in zip(scenario.obstacles, scenario.obstacle_polygons()):
+    for o, poly in zip(scenario.obstacles, scenario.obstacle_polygons(), strict=True):
         v = np.vstack([poly.vertices_m, poly.vertices_m[:1]])
         if o.popup:
             ax.fill(v[:, 0], v[:, 1], facecolor="mistyrose", edgecolor="tab:red", hatch="//", lw=0.8)

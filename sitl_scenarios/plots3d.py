@@ -6,9 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
+from onboard.mission.schema import Scenario
 from sitl_scenarios.fasttime.simulator import SimResult
 from sitl_scenarios.plots import save_png
-from onboard.mission.schema import Scenario
 
 __all__ = ["write_plots3d"]
 
@@ -44,6 +44,7 @@ def write_plots3d(scenario: Scenario, result: SimResult, out_dir: Path) -> list[
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.patches import Rectangle
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     cubs = scenario.cuboids()
@@ -59,7 +60,8 @@ def write_plots3d(scenario: Scenario, result: SimResult, out_dir: Path) -> list[
     for i, v in enumerate(scenario.vehicles):
         ax.plot(pos[:, i, 0], pos[:, i, 1], pos[:, i, 2], color=f"C{i}", lw=1.4, label=f"UAV {v.id} (MPC)")
         if len(upper[i]):
-            ax.plot(upper[i][:, 0], upper[i][:, 1], upper[i][:, 2], "--", color=f"C{i}", lw=0.9, label=f"UAV {v.id} (upper layer)")
+            ax.plot(upper[i][:, 0], upper[i][:, 1], upper[i][:, 2], "--", color=f"C{i}", lw=0.9,
+                    label=f"UAV {v.id} (upper layer)")
     ax.set_xlabel("x east [m]")
     ax.set_ylabel("y north [m]")
     ax.set_zlabel("z up [m]")
@@ -69,11 +71,12 @@ def write_plots3d(scenario: Scenario, result: SimResult, out_dir: Path) -> list[
 
     fig, (top, side) = plt.subplots(2, 1, figsize=(11, 8), sharex=True)
     for c in cubs:
-        top.add_patch(plt.Rectangle((c.lo_m[0], c.lo_m[1]), c.hi_m[0] - c.lo_m[0], c.hi_m[1] - c.lo_m[1], color="0.6"))
-        side.add_patch(plt.Rectangle((c.lo_m[0], c.lo_m[2]), c.hi_m[0] - c.lo_m[0], c.hi_m[2] - c.lo_m[2], color="0.6", alpha=0.6))
+        top.add_patch(Rectangle((c.lo_m[0], c.lo_m[1]), c.hi_m[0] - c.lo_m[0], c.hi_m[1] - c.lo_m[1], color="0.6"))
+        side.add_patch(Rectangle((c.lo_m[0], c.lo_m[2]), c.hi_m[0] - c.lo_m[0], c.hi_m[2] - c.lo_m[2],
+                                 color="0.6", alpha=0.6))
         b = scenario.danger.buffer_m
-        top.add_patch(plt.Rectangle((c.lo_m[0] - b, c.lo_m[1] - b), c.hi_m[0] - c.lo_m[0] + 2 * b, c.hi_m[1] - c.lo_m[1] + 2 * b,
-                                    fill=False, ls="--", lw=0.5))
+        top.add_patch(Rectangle((c.lo_m[0] - b, c.lo_m[1] - b), c.hi_m[0] - c.lo_m[0] + 2 * b, c.hi_m[1] - c.lo_m[1] + 2 * b,
+                                fill=False, ls="--", lw=0.5))
     for i, v in enumerate(scenario.vehicles):
         for ax2, k in ((top, 1), (side, 2)):
             ax2.plot(pos[:, i, 0], pos[:, i, k], color=f"C{i}", lw=1.3, label=f"UAV {v.id} (MPC)")

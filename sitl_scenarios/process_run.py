@@ -86,12 +86,12 @@ class ProcessRun:
         uavf = [sys.executable, "-m", "onboard.program.cli"]
         gcs_cmd = uavf + ["gcs", "--mission-file", str(self.mission_file), "--key-file", str(key),
                           "--log-dir", str(wd), "--duration", str(self.duration_s), "--startup-timeout", "60"]
-        for sid, lk in zip(self.ids, self.links.links):
+        for sid, lk in zip(self.ids, self.links.links, strict=False):
             gcs_cmd += ["--link", f"{lk['ground']}:{sid}"]
         self.gcs = self._spawn(gcs_cmd + self.gcs_args, wd / "gcs.log")
         if self.autopilots and len(self.autopilots) != len(self.ids):
             raise ValueError(f"{len(self.autopilots)} autopilot addresses for {len(self.ids)} UAVs")
-        for k, (sid, lk) in enumerate(zip(self.ids, self.links.links)):
+        for k, (sid, lk) in enumerate(zip(self.ids, self.links.links, strict=False)):
             cmd = uavf + ["onboard", "--serial-device", lk["air"], "--system-id", str(sid),
                           "--mission-file", str(self.mission_file), "--key-file", str(key), "--log-dir", str(wd),
                           "--duration", str(self.duration_s + 2.0)]
@@ -158,7 +158,8 @@ class ProcessRun:
 
     def gcs_metrics(self) -> dict[str, Any]:
         """``gcs_metrics.json``."""
-        return json.loads((Path(self.workdir) / "gcs_metrics.json").read_text())
+        metrics: dict[str, Any] = json.loads((Path(self.workdir) / "gcs_metrics.json").read_text())
+        return metrics
 
 
 def read_tlog(path: str | Path) -> list[tuple[float, Any]]:
@@ -221,7 +222,8 @@ def fleet_track(tlog_paths: dict[int, Path], ids: list[int], dim: int = 2) -> tu
         per.append(d)
     common = sorted(set.intersection(*(set(d) for d in per))) if per else []
     t = np.array(common, dtype=float) * 0.1
-    st = np.array([[np.concatenate([d[k][:dim], d[k][3 : 3 + dim]]) for d in per] for k in common]).reshape(len(common), len(ids), 2 * dim)
+    st = np.array([[np.concatenate([d[k][:dim], d[k][3 : 3 + dim]]) for d in per] for k in common])
+    st = st.reshape(len(common), len(ids), 2 * dim)
     return t, st
 
 

@@ -11,8 +11,8 @@ from pathlib import Path
 from typing import Any
 
 from onboard.errors import ConfigError
-from sitl_scenarios.fasttime.simulator import SimResult
 from onboard.mission.schema import Scenario
+from sitl_scenarios.fasttime.simulator import SimResult
 
 __all__ = ["check_out_dir", "write_report", "REPORT_MARKER"]
 
@@ -48,7 +48,9 @@ def _write_csv(path: Path, scenario: Scenario, r: SimResult) -> None:
                 )
 
 
-def write_report(out_dir: Path, scenario: Scenario, result: SimResult, metrics: dict[str, Any], *, plots: bool = True) -> list[Path]:
+def write_report(
+    out_dir: Path, scenario: Scenario, result: SimResult, metrics: dict[str, Any], *, plots: bool = True
+) -> list[Path]:
     """Write every report file into a temporary directory, then move it into place."""
     out_dir = Path(out_dir)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
