@@ -9,8 +9,8 @@ from typing import Any
 import yaml
 
 from groundstation.core import GroundCoreSettings
-from onboard.link.links import GroundLinkAddress, LinkAddressError, parse_ground_link, parse_link_option
 from onboard.errors import ConfigError
+from onboard.link.links import GroundLinkAddress, LinkAddressError, parse_ground_link, parse_link_option
 from onboard.settings import SettingError
 
 __all__ = ["LinkConfig", "GcsConfig", "load_gcs_config"]

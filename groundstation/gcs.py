@@ -24,9 +24,9 @@ from typing import Any
 
 from groundstation.config import GcsConfig, LinkConfig, load_gcs_config
 from groundstation.core import GroundCore
-from onboard.link.links import SelectableLink, open_ground_link
 from onboard.errors import ConfigError, UavfError
 from onboard.link.keys import load_key
+from onboard.link.links import SelectableLink, open_ground_link
 from onboard.link.tlog import TlogWriter
 from onboard.ports import Clock, MonotonicClock, ScaledClock
 
