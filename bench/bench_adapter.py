@@ -15,6 +15,7 @@ import platform
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -36,19 +37,21 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=10.0, help="measuring window [s]")
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "adapter.json", help="JSON output [path]")
     args = ap.parse_args()
-    procs, links = [], []
+    procs: list[Any] = []
+    links: list[Any] = []  # px4-copter profile: pymavlink links (their .connection is instrumented below)
     try:
         for i in range(args.vehicles):
             port = free_port(pair=True)
             procs.append(spawn(i, "px4", "multicopter", (10.0 * i, 0.0, 0.0), port=port, sysid=i + 1, prearm_delay_s=0.5))
-            links.append(connect(connect_address("px4", port), "px4-copter", origin=DEFAULT_ORIGIN, name=f"uav{i + 1}", target_system=i + 1))
+            links.append(connect(connect_address("px4", port), "px4-copter", origin=DEFAULT_ORIGIN, name=f"uav{i + 1}",
+                                 target_system=i + 1))
         idle_cpu = []
         for link in links:
             link.wait_ready(20.0)
         t_idle = time.monotonic()
         c_idle = [_cpu_s(p.pid) for p in procs]
         time.sleep(3.0)
-        idle_cpu = [(_cpu_s(p.pid) - c) / (time.monotonic() - t_idle) for p, c in zip(procs, c_idle)]
+        idle_cpu = [(_cpu_s(p.pid) - c) / (time.monotonic() - t_idle) for p, c in zip(procs, c_idle, strict=True)]
         for link in links:
             link.arm(20.0)
             link.takeoff(3.0, 30.0)
@@ -77,7 +80,7 @@ def main() -> int:
             n += 1
             time.sleep(max(0.0, 0.1 - (time.monotonic() - tick)))
         wall = time.monotonic() - t0
-        cpu = [(_cpu_s(p.pid) - c) / wall for p, c in zip(procs, c0)]
+        cpu = [(_cpu_s(p.pid) - c) / wall for p, c in zip(procs, c0, strict=True)]
         adapter_cpu = (time.process_time() - a0) / wall
     finally:
         for link in links:
@@ -103,7 +106,9 @@ def main() -> int:
         "cpus": os.cpu_count(),
     }
     print(f"{'metric':<44}{'value':>12}")
-    for key in ("latency_ms_median", "latency_ms_p99", "vehicle_cpu_fraction_total_flying", "adapter_process_cpu_fraction_all_links"):
+    for key in (
+        "latency_ms_median", "latency_ms_p99", "vehicle_cpu_fraction_total_flying", "adapter_process_cpu_fraction_all_links",
+    ):
         print(f"{key:<44}{result[key]:>12}")
     print(f"{'vehicle_cpu_fraction_each_flying':<44}{str(result['vehicle_cpu_fraction_each_flying']):>12}")
     print(f"target: 4 vehicles < 10% of one core -> {'PASS' if result['vehicle_cpu_fraction_total_flying'] < 0.10 else 'FAIL'}")

@@ -24,17 +24,14 @@ import os
 import platform
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from onboard.danger.avoidance import DangerSettings
+from onboard.danger.modes import add_obstacle, build_map
 from onboard.geometry.planar import ConvexPolygon
 from onboard.link.codec import MavCodec
-from onboard.link.keys import SigningKey
-from onboard.link.mapsync import MapApplied, MapReceiver, MapSender
-from onboard.link.scheduler import LinkScheduler
-from onboard.link.transport import open_serial
-from onboard.link.mapcodec import ObstacleDelta
 from onboard.link.content import (
     derive_obstacle_map,
     float32_polygon,
@@ -42,7 +39,11 @@ from onboard.link.content import (
     lanes_for_uav,
     obstacle_map_from_ground_map,
 )
-from onboard.danger.modes import add_obstacle, build_map
+from onboard.link.keys import SigningKey
+from onboard.link.mapcodec import ObstacleDelta
+from onboard.link.mapsync import MapApplied, MapReceiver, MapSender
+from onboard.link.scheduler import LinkScheduler
+from onboard.link.transport import open_serial
 from sitl_scenarios.serial_link import LinkSettings, SerialLinkRelay
 
 BUFFER_M = 4.0
@@ -95,7 +96,8 @@ def deliver(relay: SerialLinkRelay, ground_path: str, air_path: str, old_world: 
             validated[d.new_version] = w
             return ground_map_from_obstacle_map(w, d.new_version, HELD)
 
-        recv = MapReceiver(validator=lambda m: validated.__setitem__(m.version, obstacle_map_from_ground_map(m, settings, BUFFER_M, LANES)),
+        recv = MapReceiver(validator=lambda m: validated.__setitem__(
+                               m.version, obstacle_map_from_ground_map(m, settings, BUFFER_M, LANES)),
                            current=cur, deriver=derive)  # type: ignore[arg-type]
         gs.add_source(sender.next_message)
         as_.add_source(recv.next_message)
@@ -143,12 +145,13 @@ def main() -> None:
         "clean": LinkSettings(),
         "impaired": LinkSettings(loss_prob=1 - (1 - frame_loss) ** (1 / 270), ber=1e-4, seed=7),
     }
-    results: dict[str, dict[str, object]] = {}
+    results: dict[str, dict[str, Any]] = {}
     for cname, ls in conditions.items():
         for case, (old, new, popup) in cases.items():
             times, blob = [], 0
-            for r in range(args.repeats):
-                s = LinkSettings(ls.baud, ls.bits_per_byte, ls.latency_s, ls.loss_prob, ls.ber, ls.outages, ls.seed + r, ls.burst_s)
+            for rep in range(args.repeats):
+                s = LinkSettings(ls.baud, ls.bits_per_byte, ls.latency_s, ls.loss_prob, ls.ber, ls.outages, ls.seed + rep,
+                                 ls.burst_s)
                 with SerialLinkRelay(1, s) as relay:
                     relay.start()
                     p = relay.paths()[0]
@@ -158,11 +161,11 @@ def main() -> None:
             results.setdefault(case, {})[cname] = {"median_s": float(np.median(times)), "max_s": float(max(times)),
                                                    "times_s": times, "blob_bytes": blob}
     for case, r in results.items():
-        clean, imp = r["clean"], r["impaired"]  # type: ignore[index]
-        r["slowdown_impaired_vs_clean"] = imp["median_s"] / clean["median_s"]  # type: ignore[index]
+        clean, imp = r["clean"], r["impaired"]
+        r["slowdown_impaired_vs_clean"] = imp["median_s"] / clean["median_s"]
         r["target_s"] = TARGET_S[case]
-        r["target_met"] = imp["max_s"] <= TARGET_S[case] and clean["max_s"] <= TARGET_S[case]  # type: ignore[index]
-        print(f"{case:9s} blob {clean['blob_bytes']:6d} B  clean median {clean['median_s']:.3f} s  "  # type: ignore[index]
+        r["target_met"] = imp["max_s"] <= TARGET_S[case] and clean["max_s"] <= TARGET_S[case]
+        print(f"{case:9s} blob {clean['blob_bytes']:6d} B  clean median {clean['median_s']:.3f} s  "
               f"impaired median {imp['median_s']:.3f} s  slowdown x{r['slowdown_impaired_vs_clean']:.2f}  "
               f"target {TARGET_S[case]} s  {'met' if r['target_met'] else 'MISSED'}")
     out = {"benchmark": "map_delivery", "when": time.strftime("%Y-%m-%dT%H:%M:%S"), "machine": platform.platform(),

@@ -76,13 +76,13 @@ RATE_HZ = 10.0
 PROFILES = ("mission", "486")
 
 
-def _instrumented_flight(overrides: dict[str, Any]) -> tuple[Any, dict[str, Any], Any]:
+def _instrumented_flight(overrides: dict[str, Any]) -> tuple[Any, list[dict[str, list[int]]], tuple[list[Any], Any]]:
     """Fly paper_obstacles in fast time with ``overrides`` of controller.mpc; every UAV's QP instrumented."""
     import osqp
 
     from onboard.control.mpc import MpcTracker
-    from sitl_scenarios.fasttime.simulator import simulate
     from onboard.mission.schema import load_scenario
+    from sitl_scenarios.fasttime.simulator import simulate
 
     sc = load_scenario(ROOT / "sitl_scenarios" / "paper_obstacles.yaml")
     sc = replace(sc, controller=replace(sc.controller, mpc=replace(sc.controller.mpc, **overrides)))
@@ -128,11 +128,12 @@ def _instrumented_flight(overrides: dict[str, Any]) -> tuple[Any, dict[str, Any]
         self._bench_rec = rec
         trackers.append(self)
 
-    osqp.OSQP.setup, MpcTracker.setup = osqp_setup, setup
+    # instrumentation for this one flight: the patched methods are restored below
+    osqp.OSQP.setup, MpcTracker.setup = osqp_setup, setup  # type: ignore[method-assign]
     try:
         result = simulate(sc)
     finally:
-        osqp.OSQP.setup, MpcTracker.setup = orig_osqp_setup, orig_setup
+        osqp.OSQP.setup, MpcTracker.setup = orig_osqp_setup, orig_setup  # type: ignore[method-assign]
     return sc, [t._bench_rec for t in trackers], (trackers, result)
 
 
@@ -166,7 +167,9 @@ def op_counts(overrides: dict[str, Any]) -> dict[str, Any]:
         checks = np.ceil(iters / st.check_termination) + 1
         refac = ((np.array(rec["mat_updates"]) > 0).astype(float) + np.array(rec["type_changes"], dtype=float)
                  + np.array(rec["rho"], dtype=float))
-        return dense + iters * per_iter + checks * per_check + np.array(rec["warm"], dtype=float) * per_warm + refac * refactor
+        total: np.ndarray = (dense + iters * per_iter + checks * per_check + np.array(rec["warm"], dtype=float) * per_warm
+                             + refac * refactor)
+        return total
 
     per_uav = [flops(r) for r in recs]
     mpc = np.concatenate(per_uav)
@@ -202,12 +205,15 @@ def op_counts(overrides: dict[str, Any]) -> dict[str, Any]:
         "mpc_steps": int(mpc.size),
         "mpc_iterations_median": float(np.median(iters)), "mpc_iterations_p99": float(np.percentile(iters, 99)),
         "mpc_iterations_max": float(iters.max()),
-        "mpc_refactorisations": int(sum(int(np.sum(np.array(r["mat_updates"]) > 0)) + sum(r["type_changes"]) + sum(r["rho"]) for r in recs)),
+        "mpc_refactorisations": int(sum(
+            int(np.sum(np.array(r["mat_updates"]) > 0)) + sum(r["type_changes"]) + sum(r["rho"]) for r in recs
+        )),
         "mpc_rho_updates": int(sum(sum(r["rho"]) for r in recs)),
         "mpc_type_changes": int(sum(sum(r["type_changes"]) for r in recs)),
         "mpc_flops_per_iteration": float(per_iter), "mpc_flops_per_check": float(per_check),
         "mpc_flops_per_refactorisation": refactor, "mpc_dense_flops_per_step": float(dense),
-        "mpc_flops_median": float(np.median(mpc)), "mpc_flops_p99": float(np.percentile(mpc, 99)), "mpc_flops_max": float(mpc.max()),
+        "mpc_flops_median": float(np.median(mpc)), "mpc_flops_p99": float(np.percentile(mpc, 99)),
+        "mpc_flops_max": float(mpc.max()),
         "mpc_flops_max_per_uav": [float(f.max()) for f in per_uav],
         "gnn_graph": repr(g), "gnn_iterations": int(res.iterations), "gnn_flops_per_plan": float(gnn_plan),
         "gnn_plans_per_uav": plans, "gnn_flops_per_cycle_mean": float(gnn_mean),
@@ -221,9 +227,9 @@ def op_counts(overrides: dict[str, Any]) -> dict[str, Any]:
 
 def tracking(overrides: dict[str, Any]) -> dict[str, Any]:
     """What the profile costs in tracking: ``uavf sim``'s metrics of paper_square and paper_obstacles (fast time)."""
+    from onboard.mission.schema import load_scenario
     from sitl_scenarios.fasttime.simulator import simulate
     from sitl_scenarios.metrics import compute_metrics, evaluate_criteria
-    from onboard.mission.schema import load_scenario
 
     out: dict[str, Any] = {}
     for name in ("paper_square", "paper_obstacles"):
@@ -302,15 +308,18 @@ def main() -> None:
               f"peak RSS {meas['peak_rss_max_mb']:.1f} MB (target 64 MB)")
         print(f"[{prof}] ops per cycle median {ops['ops_per_cycle_median']:,.0f}, p99 {ops['ops_per_cycle_p99']:,.0f}, "
               f"worst {ops['ops_per_cycle_worst']:,.0f} flops vs {budget:,.0f} ({MFLOPS_486} MFLOPS at {RATE_HZ:.0f} Hz): "
-              f"ratio {ops['ops_per_cycle_median'] / budget:.2f} / {ops['ops_per_cycle_p99'] / budget:.2f} / {ops['ops_per_cycle_worst'] / budget:.2f}")
+              f"ratio {ops['ops_per_cycle_median'] / budget:.2f} / {ops['ops_per_cycle_p99'] / budget:.2f} "
+              f"/ {ops['ops_per_cycle_worst'] / budget:.2f}")
         bound = ops["ops_per_cycle_bound"]
         print(f"[{prof}] MPC + planning, worst cycle by construction: {bound:,.0f} flops, ratio {bound / budget:.2f}; "
               f"QP steps stopped at the cap and used: {ops['mpc_inexact_steps']}, fallbacks {ops['mpc_fallback_steps']} "
               f"of {ops['mpc_steps']} (all {ops['uavs_counted']} UAVs)")
         print(f"[{prof}] MPC {ops['mpc_variables']} variables, {ops['mpc_constraints']} rows, nnz(A) {ops['mpc_nnz_a']}, "
-              f"{ops['mpc_iterations_median']:.0f}/{ops['mpc_iterations_p99']:.0f} iterations, {ops['mpc_refactorisations']} refactorisations")
+              f"{ops['mpc_iterations_median']:.0f}/{ops['mpc_iterations_p99']:.0f} iterations, "
+              f"{ops['mpc_refactorisations']} refactorisations")
         for name, t in trk.items():
-            print(f"[{prof}] {name}: passed {t['passed']}, formed {t['formed_time_s']} s, RMS {t['rms_error_after_formed_m']:.3f} m, "
+            print(f"[{prof}] {name}: passed {t['passed']}, formed {t['formed_time_s']} s, "
+                  f"RMS {t['rms_error_after_formed_m']:.3f} m, "
                   f"max {t['max_error_after_formed_m']:.3f} m, min obstacle distance {t['min_obstacle_distance_m']}")
     base, new = out["profiles"]["mission"], out["profiles"]["486"]
     out["ratio_486_to_mission"] = {

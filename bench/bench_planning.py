@@ -31,8 +31,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from onboard.planning.planners import GnnExactSettings, GnnPaperSettings, PlanStatus, plan  # noqa: E402
-from sitl_scenarios.scenes import random_scene  # noqa: E402
 from onboard.planning.visibility import StaticGraph  # noqa: E402
+from sitl_scenarios.scenes import random_scene  # noqa: E402
 
 __all__ = ["main", "bench_timing", "bench_ratios"]
 
@@ -70,7 +70,7 @@ def bench_timing(
     overlapping buffers; otherwise the paper-like fixed 1000 m x 600 m field.
     """
     rng = np.random.default_rng(seed)
-    rows = []
+    rows: list[dict[str, Any]] = []
     for n in counts:
         scale = float(np.sqrt(n / 7.0)) if constant_density else 1.0
         field = (1000.0 * scale, 600.0 * scale)
@@ -81,20 +81,20 @@ def bench_timing(
         for _ in range(scenes):
             sc = random_scene(rng, n, field_m=field, band_m=band)
             build_reps = 1 if n >= 100 else 3
-            build_t.append(_median_time_s(lambda: StaticGraph.build(sc.buffered), build_reps))
+            build_t.append(_median_time_s(lambda sc=sc: StaticGraph.build(sc.buffered), build_reps))
             g = StaticGraph.build(sc.buffered)
             g_minus = StaticGraph.build(sc.buffered[:-1])
-            add_t.append(_median_time_s(lambda: g_minus.add_obstacle(sc.buffered[-1]), build_reps))
+            add_t.append(_median_time_s(lambda g_minus=g_minus, sc=sc: g_minus.add_obstacle(sc.buffered[-1]), build_reps))
             nodes.append(g.n_nodes)
             edges.append(len(g.edges))
-            ep_t.append(_median_time_s(lambda: g.with_endpoints(sc.start_m, sc.target_m), reps))
+            ep_t.append(_median_time_s(lambda g=g, sc=sc: g.with_endpoints(sc.start_m, sc.target_m), reps))
             for name, planner, cfg in VARIANTS:
 
-                def replan(planner: str = planner, cfg: Any = cfg) -> None:
+                def replan(planner: str = planner, cfg: Any = cfg, g: StaticGraph = g, sc: Any = sc) -> None:
                     plan(g.with_endpoints(sc.start_m, sc.target_m), planner=planner, settings=cfg)
 
                 plan_t[name].append(_median_time_s(replan, reps))
-        row = {
+        row: dict[str, Any] = {
             "obstacles": n,
             "field_m": list(field),
             "nodes_median": statistics.median(nodes),
@@ -193,9 +193,12 @@ def _print_timing(title: str, timing: dict[str, Any]) -> None:
 def _print_ratios(result: dict[str, Any]) -> None:
     print("\nPath length / Dijkstra (over solvable scenes; failures excluded from ratio stats)")
     print(f"{'obst':>5} {'planner':26s} {'ok':>5} {'fail %':>7} {'mean':>8} {'p99':>8} {'max':>8} {'<=1.0001':>9}")
+
+    def fmt(v: float | None) -> str:
+        return f"{v:8.4f}" if v is not None else f"{'-':>8}"
+
     for n, res in result["ratios"].items():
         for name, p in res["planners"].items():
-            fmt = lambda v: f"{v:8.4f}" if v is not None else f"{'-':>8}"  # noqa: E731
             within = p["fraction_within_1.0001_of_solvable"]
             print(
                 f"{n:>5} {name:26s} {p['ok']:5d} {100 * p['failure_fraction']:6.1f}% {fmt(p['ratio_mean'])} "

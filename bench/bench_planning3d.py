@@ -156,7 +156,8 @@ def ratios(scenes_per_count: int, seed: int, error_check: int) -> dict[str, Any]
         print(f"all {n_scenes} scenes, {v}: mean {s['mean']:.4f} median {s['median']:.4f} p99 {s['p99']:.4f} max {s['max']:.4f}")
     for v in VARIANTS:
         s = out["nontrivial"][v]
-        print(f"{out['nontrivial']['scenes']} scenes without a straight path, {v}: mean {s['mean']:.4f} median {s['median']:.4f} p99 {s['p99']:.4f} max {s['max']:.4f}")
+        print(f"{out['nontrivial']['scenes']} scenes without a straight path, {v}: "
+              f"mean {s['mean']:.4f} median {s['median']:.4f} p99 {s['p99']:.4f} max {s['max']:.4f}")
     print(f"improved vs paper: {better} shorter, {equal} equal, {worse} longer")
     print(
         f"reference error (10 m vs 2.5 m spacing, {len(e)} non-trivial scenes): "

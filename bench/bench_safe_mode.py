@@ -16,7 +16,6 @@ Usage: ``python bench/bench_safe_mode.py [--quick]``
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import math
 import os
@@ -24,28 +23,30 @@ import platform
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from onboard.control.mpc import MpcTracker  # noqa: E402
-from sitl_scenarios.fasttime.simulator import simulate  # noqa: E402
 from onboard.mission.schema import load_scenario, parse_scenario  # noqa: E402
+from sitl_scenarios.fasttime.simulator import simulate  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _fleet_doc(n: int, horizon: int, duration_s: float) -> dict:
+def _fleet_doc(n: int, horizon: int, duration_s: float) -> dict[str, Any]:
     rng = np.random.default_rng(n)
     vehicles = [{"id": i + 1, "position_m": [float(rng.uniform(-150, 150)), float(rng.uniform(-150, 150))],
                  "velocity_m_s": [25.0, 0.0]} for i in range(n)]
     return {"name": f"line-{n}", "duration_s": duration_s, "vehicles": vehicles,
-            "formation": {"shape": "line_abreast" if n != 4 else "square", "spacing_m": 20.0, "course_deg": 90.0, "speed_m_s": 25.0},
+            "formation": {"shape": "line_abreast" if n != 4 else "square", "spacing_m": 20.0, "course_deg": 90.0,
+                          "speed_m_s": 25.0},
             "controller": {"mpc": {"horizon_steps": horizon}}}
 
 
-def bench_mpc(horizons: list[int], fleets: list[int], duration_s: float) -> list[dict]:
+def bench_mpc(horizons: list[int], fleets: list[int], duration_s: float) -> list[dict[str, Any]]:
     rows = []
     for h in horizons:
         for n in fleets:
@@ -55,15 +56,18 @@ def bench_mpc(horizons: list[int], fleets: list[int], duration_s: float) -> list
             rows.append({"horizon_steps": h, "n_vehicles": n, "median_ms": float(np.median(t)),
                          "p99_ms": float(np.percentile(t, 99)), "samples": int(t.size),
                          "fallbacks": int((~r.mpc_solved).sum())})
-            print(f"  MPC H_z={h:3d} N={n:3d}: median {rows[-1]['median_ms']:.3f} ms  p99 {rows[-1]['p99_ms']:.3f} ms  ({t.size} steps)")
+            print(f"  MPC H_z={h:3d} N={n:3d}: median {rows[-1]['median_ms']:.3f} ms  "
+                  f"p99 {rows[-1]['p99_ms']:.3f} ms  ({t.size} steps)")
     return rows
 
 
-def bench_rebuild_baseline(horizon: int, steps: int) -> dict:
+def bench_rebuild_baseline(horizon: int, steps: int) -> dict[str, Any]:
     """Set up OSQP from scratch each step (same QP) vs the build-once tracker."""
     s = parse_scenario(_fleet_doc(4, horizon, 10.0), "<bench>")
     x = np.array([0.0, 0.0, 25.0, 0.0])
-    ref = np.column_stack([25 * 0.1 * np.arange(1, horizon + 1), np.full(horizon, 5.0), np.full(horizon, 25.0), np.zeros(horizon)])
+    ref = np.column_stack(
+        [25 * 0.1 * np.arange(1, horizon + 1), np.full(horizon, 5.0), np.full(horizon, 25.0), np.zeros(horizon)]
+    )
     warm, cold = [], []
     m = MpcTracker(2, 0.1, s.limits, s.controller.mpc)
     m.setup()
@@ -82,7 +86,7 @@ def bench_rebuild_baseline(horizon: int, steps: int) -> dict:
     return {"horizon_steps": horizon, "update_median_ms": wm, "rebuild_median_ms": cm, "speedup": cm / wm}
 
 
-def bench_sim(fleets: list[int], duration_s: float) -> dict:
+def bench_sim(fleets: list[int], duration_s: float) -> dict[str, Any]:
     paper = load_scenario(ROOT / "sitl_scenarios" / "paper_square.yaml")
     walls = []
     for _ in range(3):
