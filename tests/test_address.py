@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from onboard.errors import LinkError
 from onboard.autopilot.address import Address, AddressError, parse_address
+from onboard.errors import LinkError
 
 
 @pytest.mark.parametrize(

@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
+from onboard.mission.schema import load_scenario, parse_scenario
 from sitl_scenarios.fasttime.simulator import simulate
 from sitl_scenarios.metrics import compute_metrics, evaluate_criteria
-from onboard.mission.schema import load_scenario, parse_scenario
 
 
 def _fleet_doc(n: int, shape: str, spacing: float = 25.0, course_deg: float = 90.0, duration: float = 70.0) -> dict:

@@ -10,12 +10,12 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from onboard.program.cli import main
-from onboard.errors import ConfigError
 from onboard.control.mpc import MpcSettings, MpcTracker, VehicleLimits
+from onboard.errors import ConfigError
+from onboard.mission.schema import load_scenario, parse_scenario
+from onboard.program.cli import main
 from sitl_scenarios.fasttime.simulator import simulate
 from sitl_scenarios.metrics import compute_metrics, evaluate_criteria
-from onboard.mission.schema import load_scenario, parse_scenario
 
 LIM3 = VehicleLimits(8.0, 25.0, 4.9, climb_max_m_s=5.0, descent_max_m_s=4.0, altitude_min_m=5.0, altitude_max_m=200.0)
 

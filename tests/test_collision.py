@@ -7,11 +7,11 @@ import pytest
 import yaml
 
 from onboard.danger.avoidance import DangerSettings
-from onboard.geometry.planar import point_in_interior
 from onboard.danger.modes import keepout_rectangle
+from onboard.geometry.planar import point_in_interior
+from onboard.mission.schema import load_scenario, parse_scenario
 from sitl_scenarios.fasttime.simulator import simulate
 from sitl_scenarios.metrics import compute_metrics
-from onboard.mission.schema import load_scenario, parse_scenario
 
 
 def test_keepout_rectangle_geometry() -> None:

@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from onboard.errors import ConfigError, GeometryError
 from onboard.geometry.cuboids import (
     AltitudeLimits,
     BoxSet,
@@ -22,7 +23,6 @@ from onboard.geometry.cuboids import (
     segment_blocked_3d,
     segments_blocked_3d,
 )
-from onboard.errors import ConfigError, GeometryError
 
 BOX = Cuboid(0.0, 10.0, 0.0, 10.0, 0.0, 10.0)
 
@@ -210,5 +210,5 @@ def test_vectorised_equals_single() -> None:
     a = rng.uniform(-5, 30, (200, 3))
     b = rng.uniform(-5, 30, (200, 3))
     vec = segments_blocked_3d(a, b, boxes, AltitudeLimits(-1e9))
-    single = [any(segment_blocked_3d(p, q, c) for c in boxes) for p, q in zip(a, b)]
+    single = [any(segment_blocked_3d(p, q, c) for c in boxes) for p, q in zip(a, b, strict=True)]
     assert vec.tolist() == single

@@ -2,10 +2,9 @@
 
 import numpy as np
 
-from onboard.danger.avoidance import PathReference, choose_target, corridor_blocked, corridors_blocked, separating_halfplanes
-from onboard.geometry.planar import segment_intersects_interior
-from onboard.geometry.planar import ConvexPolygon, buffer_polygon
 from onboard.control.mpc import MpcSettings, MpcTracker, VehicleLimits
+from onboard.danger.avoidance import PathReference, choose_target, corridor_blocked, corridors_blocked, separating_halfplanes
+from onboard.geometry.planar import ConvexPolygon, buffer_polygon, segment_intersects_interior
 
 
 def test_path_reference_follows_polyline_at_speed() -> None:
@@ -91,9 +90,9 @@ def test_irrelevant_popup_obstacle_leaves_the_path_unchanged() -> None:
 
 
 def test_paper_obstacle_scenario_acceptance() -> None:
+    from onboard.mission.schema import load_scenario
     from sitl_scenarios.fasttime.simulator import simulate
     from sitl_scenarios.metrics import compute_metrics, evaluate_criteria
-    from onboard.mission.schema import load_scenario
 
     s = load_scenario("sitl_scenarios/paper_obstacles.yaml")
     r = simulate(s)
@@ -123,9 +122,9 @@ def test_paper_obstacle_scenario_acceptance() -> None:
 def test_enclosed_uavs_loiter_and_never_enter_a_buffer(tmp_path) -> None:
     """No path out (a closed ring of walls around the UAVs): loiter, never hold a course into a wall."""
     from onboard.geometry.planar import point_in_interior
+    from onboard.mission.schema import parse_scenario
     from sitl_scenarios.fasttime.simulator import simulate
     from sitl_scenarios.metrics import compute_metrics
-    from onboard.mission.schema import parse_scenario
 
     doc = {
         "name": "ring", "duration_s": 150.0,

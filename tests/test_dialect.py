@@ -9,9 +9,9 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from onboard.link.codec import MavCodec
 from onboard.link.dialect import uavf_mavlink as mavlink
 from onboard.link.dialect.generate import MODULE_PATH, XML_PATH, generate_source
-from onboard.link.codec import MavCodec
 from sitl_scenarios.serial_link import LinkSettings, WireModel
 
 OUR_IDS = set(range(43000, 43007))

@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 
 from onboard.autopilot.fixedwing import FixedWingSettings
-from sitl_scenarios.fasttime.simulator import simulate
-from sitl_scenarios.fasttime.fixedwing import FixedWingModel, airframe_limits
-from sitl_scenarios.metrics import compute_metrics, evaluate_criteria
 from onboard.mission.schema import load_scenario
+from sitl_scenarios.fasttime.fixedwing import FixedWingModel, airframe_limits
+from sitl_scenarios.fasttime.simulator import simulate
+from sitl_scenarios.metrics import compute_metrics, evaluate_criteria
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -44,7 +44,7 @@ def test_lateral_command_turns_at_a_over_v_to_its_side(side: float) -> None:
     m = _plane()  # eastbound: left = north
     a = 4.0
     headings = []
-    for k in range(60):
+    for _k in range(60):
         v = m.velocity_m_s
         left = np.array([-v[1], v[0]]) / np.linalg.norm(v)
         m.step(side * a * left, 0.1)
@@ -79,7 +79,7 @@ def test_closed_loop_obstacle_flight_matches_the_double_integrator() -> None:
     (di, m_di), (fw, m_fw) = runs["double-integrator"], runs["fixedwing"]
     # the airframe's bank lag moves the tracks by metres, not tens of metres
     assert np.abs(fw.position_m - di.position_m).max() < 5.0
-    for a, b in zip(m_di["obstacles"], m_fw["obstacles"]):
+    for a, b in zip(m_di["obstacles"], m_fw["obstacles"], strict=True):
         assert abs(a["min_distance_m"] - b["min_distance_m"]) < 1.0
     assert abs(m_fw["formation"]["regroup_time_s"] - m_di["formation"]["regroup_time_s"]) < 3.0
 

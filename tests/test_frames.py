@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from onboard.errors import ConfigError
 from onboard.autopilot import frames as fr
+from onboard.errors import ConfigError
 
 ZURICH = fr.GeoOrigin(47.397742, 8.545594, 488.0)
 finite = st.floats(-1e4, 1e4, allow_nan=False)
@@ -25,7 +25,10 @@ def test_enu_ned_swap_closed_form() -> None:
 
 @pytest.mark.parametrize(
     ("yaw_enu", "yaw_ned"),
-    [(0.0, math.pi / 2), (math.pi / 2, 0.0), (math.pi, -math.pi / 2), (-math.pi / 2, -math.pi), (math.radians(30), math.radians(60))],
+    [
+        (0.0, math.pi / 2), (math.pi / 2, 0.0), (math.pi, -math.pi / 2), (-math.pi / 2, -math.pi),
+        (math.radians(30), math.radians(60)),
+    ],
 )
 def test_yaw_conversion_closed_form(yaw_enu: float, yaw_ned: float) -> None:
     assert math.isclose(fr.wrap_pi(fr.yaw_enu_to_ned(yaw_enu) - yaw_ned), 0.0, abs_tol=1e-12)
@@ -74,7 +77,8 @@ def test_frame_map_shifted_origin() -> None:
     m = fr.FrameMap(ZURICH, home)
     np.testing.assert_allclose(m.vehicle_origin_enu_m, [30.0, 40.0, 2.0], atol=1e-6)
     # Vehicle 5 m north, 1 m east, 10 m up of its home = scenario (31, 45, 12).
-    np.testing.assert_allclose(m.position_to_scenario([5.0, 1.0, -10.0]), [31.0, 45.0, 12.0], atol=1e-3)  # tangent planes tilt ~8 urad
+    # tangent planes tilt ~8 urad
+    np.testing.assert_allclose(m.position_to_scenario([5.0, 1.0, -10.0]), [31.0, 45.0, 12.0], atol=1e-3)
     np.testing.assert_allclose(m.position_to_vehicle([31.0, 45.0, 12.0]), [5.0, 1.0, -10.0], atol=1e-3)
     np.testing.assert_allclose(m.vector_to_scenario([1.0, 2.0, 3.0]), [2.0, 1.0, -3.0], atol=1e-4)
 

@@ -15,12 +15,12 @@ from typing import Any
 import pytest
 
 from groundstation.core import GroundCore, GroundCoreSettings
-from onboard.link.links import LinkAddressError, parse_ground_link, parse_link_option
 from onboard.link.codec import MavCodec
 from onboard.link.content import GainsAssembler
 from onboard.link.dialect import uavf_mavlink as mavlink
 from onboard.link.endpoint import LinkEndpoint
 from onboard.link.keys import SigningKey
+from onboard.link.links import LinkAddressError, parse_ground_link, parse_link_option
 from onboard.link.mapsync import MapReceiver
 from onboard.mission.schema import load_scenario
 from onboard.ports import ManualClock

@@ -5,10 +5,10 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.linalg import solve_continuous_are
 
-from onboard.errors import SolverError
-from onboard.model.formation import Formation, shape_offsets
 from onboard.control.lqr import LqrWeights, formation_system, safe_mode_gains, solve_care, solve_tracking_lqr
 from onboard.control.reference import SafeModeReference
+from onboard.errors import SolverError
+from onboard.model.formation import Formation, shape_offsets
 from onboard.model.vehicle import fleet_model
 
 

@@ -8,8 +8,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
-from onboard.link.dialect import uavf_mavlink as mavlink
 from onboard.link.codec import MavCodec
+from onboard.link.dialect import uavf_mavlink as mavlink
 from onboard.link.keys import SigningKey
 from onboard.link.mapcodec import GroundMap, MapFormatError, encode_map, map_crc32
 from onboard.link.mapsync import (

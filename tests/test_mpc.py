@@ -52,7 +52,9 @@ def _ref(x: np.ndarray, heading: float, speed: float, offset: np.ndarray, h: int
     u_mag=st.floats(0.0, 4.4),
     u_angle=st.floats(-math.pi, math.pi),
 )
-def test_constraints_hold_over_the_whole_horizon(tracker, speed, vel_angle, ref_angle, ref_speed, off_x, off_y, u_mag, u_angle) -> None:
+def test_constraints_hold_over_the_whole_horizon(
+    tracker, speed, vel_angle, ref_angle, ref_speed, off_x, off_y, u_mag, u_angle
+) -> None:
     v = speed * np.array([math.cos(vel_angle), math.sin(vel_angle)])
     x = np.concatenate([[100.0, -50.0], v])
     u_prev = u_mag * np.array([math.cos(u_angle), math.sin(u_angle)])

@@ -16,9 +16,9 @@ import pytest
 
 import onboard.control.mpc as mpc_module
 from onboard.core.autonomy import MPC_PROFILES
+from onboard.mission.schema import load_scenario
 from sitl_scenarios.fasttime.simulator import simulate
 from sitl_scenarios.metrics import compute_metrics, evaluate_criteria
-from onboard.mission.schema import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -2,9 +2,9 @@
 
 import numpy as np
 
+from onboard.mission.schema import load_scenario
 from sitl_scenarios.fasttime.simulator import simulate
 from sitl_scenarios.metrics import compute_metrics, evaluate_criteria
-from onboard.mission.schema import load_scenario
 
 
 def test_single_file_through_the_gap_then_regroup() -> None:

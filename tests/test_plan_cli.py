@@ -5,8 +5,8 @@ import json
 import pytest
 import yaml
 
-from onboard.program.cli import main
 from onboard.geometry.planar import ConvexPolygon, buffer_polygon, segment_clear
+from onboard.program.cli import main
 
 
 def _scenario(tmp_path, obstacles):
@@ -34,8 +34,9 @@ def test_plan_prints_obstacle_free_path(tmp_path, capsys, planner) -> None:
     w = out["waypoints_m"]
     assert w[0] == [0.0, 0.0] and w[-1] == [500.0, 0.0]
     buffered = [buffer_polygon(ConvexPolygon.from_rectangle(r[:2], r[2:]), 4.0) for r in rects]
-    assert all(segment_clear(a, b, buffered) for a, b in zip(w, w[1:]))
-    assert out["length_m"] == pytest.approx(sum(((b[0] - a[0]) ** 2 + (b[1] - a[1]) ** 2) ** 0.5 for a, b in zip(w, w[1:])), abs=0.01)
+    assert all(segment_clear(a, b, buffered) for a, b in zip(w, w[1:], strict=False))
+    length = sum(((b[0] - a[0]) ** 2 + (b[1] - a[1]) ** 2) ** 0.5 for a, b in zip(w, w[1:], strict=False))
+    assert out["length_m"] == pytest.approx(length, abs=0.01)
 
 
 def test_statuses_for_blocked_and_enclosed(tmp_path, capsys) -> None:

@@ -9,11 +9,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from onboard.geometry.cuboids import AltitudeLimits, BoxSet, Cuboid, buffer_cuboid, parse_space_matrix
 from onboard.errors import ConfigError, GeometryError
+from onboard.geometry.cuboids import AltitudeLimits, BoxSet, Cuboid, buffer_cuboid, parse_space_matrix
 from onboard.planning.planner3d import (
-    PlaneOfMotionPlanner,
     Plan3dStatus,
+    PlaneOfMotionPlanner,
     Planner3dSettings,
     beside_plane,
     pencil_plane,
@@ -46,7 +46,7 @@ def independent_clear(w: np.ndarray, boxes: list[Cuboid], limits: AltitudeLimits
     """Oracle: sample every segment densely; no sample deeper than 1 mm in a box, none below ground / above ceiling."""
     lo = np.array([c.lo_m for c in boxes]).reshape(-1, 3)
     hi = np.array([c.hi_m for c in boxes]).reshape(-1, 3)
-    for a, b in zip(w[:-1], w[1:]):
+    for a, b in zip(w[:-1], w[1:], strict=True):
         k = max(2, int(np.linalg.norm(b - a) / step_m))
         pts = a + np.linspace(0, 1, k)[:, None] * (b - a)
         if len(lo):
@@ -186,7 +186,9 @@ def test_touching_cuboids_form_a_wall() -> None:
         ([0, 300, 40], [1000, 300, 140], AltitudeLimits(0, 130), Plan3dStatus.ABOVE_CEILING),
     ],
 )
-def test_blocked_endpoints_are_statuses(start: list[float], target: list[float], limits: AltitudeLimits | None, status: Plan3dStatus) -> None:
+def test_blocked_endpoints_are_statuses(
+    start: list[float], target: list[float], limits: AltitudeLimits | None, status: Plan3dStatus
+) -> None:
     boxes = buffered(PAPER_THREE)
     for variant in ("paper", "improved"):
         r = plan3d(start, target, boxes, limits, variant=variant)

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from onboard.errors import ConfigError, GeometryError, PlanningError
 from onboard.geometry.planar import ConvexPolygon, buffer_polygon, convex_hull, point_in_interior, segment_clear
+from onboard.planning.gnn import exact_potentials_m, paper_activities
 from onboard.planning.planners import (
     PLANNERS,
     DijkstraSettings,
@@ -21,9 +22,8 @@ from onboard.planning.planners import (
     default_settings,
     plan,
 )
-from onboard.planning.gnn import exact_potentials_m, paper_activities
-from sitl_scenarios.scenes import random_scene
 from onboard.planning.visibility import QueryGraph, StaticGraph
+from sitl_scenarios.scenes import random_scene
 
 ALL_VARIANTS: list[tuple[str, object]] = [
     ("gnn", None),
@@ -48,7 +48,7 @@ def assert_valid_path(r: PlanResult, start: np.ndarray, target: np.ndarray, poly
     assert w.shape[1] == 2 and len(w) >= 2
     np.testing.assert_array_equal(w[0], start)
     np.testing.assert_array_equal(w[-1], target)
-    for p, q in zip(w[:-1], w[1:]):
+    for p, q in zip(w[:-1], w[1:], strict=True):
         assert segment_clear(p, q, polys), (p, q)
     assert r.length_m == pytest.approx(float(np.hypot(*np.diff(w, axis=0).T).sum()), rel=1e-12)
 

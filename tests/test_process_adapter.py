@@ -16,9 +16,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from sitl_scenarios.process_run import ProcessRun, fleet_track
 from onboard.mission.schema import load_scenario
 from sitl_scenarios.builtin_vehicle.testing import running_vehicle
+from sitl_scenarios.process_run import ProcessRun, fleet_track
 
 pytestmark = pytest.mark.integration
 
@@ -78,7 +78,7 @@ def test_onboard_ran_through_the_adapter(flown: dict[str, Any]) -> None:
 
 
 def test_flew_the_commanded_course(flown: dict[str, Any]) -> None:
-    for sid, m in flown["uav"].items():
+    for _sid, m in flown["uav"].items():
         assert m["mpc_fallbacks"] == 0
         tr = np.array(m["trajectory"])
         # the autopilot's telemetry shows the vehicle flying the commanded course (east, 8 m/s)

@@ -17,13 +17,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from onboard.program.cli import main
-from onboard.link.dialect import uavf_mavlink as mavlink
+from onboard.control.lqr import safe_mode_gains
+from onboard.danger.modes import build_map
 from onboard.link.codec import MavCodec
-from onboard.link.keys import load_key, write_new_key
-from onboard.link.mapcodec import GroundMap, MapFormatError, encode_map
-from onboard.link.mapsync import MapSender
-from onboard.link.transport import open_serial
 from onboard.link.content import (
     GainsAssembler,
     closed_loop_transition,
@@ -32,9 +28,12 @@ from onboard.link.content import (
     ground_map_from_obstacle_map,
     obstacle_map_from_ground_map,
 )
-from onboard.control.lqr import safe_mode_gains
-from onboard.danger.modes import build_map
+from onboard.link.keys import load_key, write_new_key
+from onboard.link.mapcodec import GroundMap, MapFormatError, encode_map
+from onboard.link.mapsync import MapSender
+from onboard.link.transport import open_serial
 from onboard.mission.schema import load_scenario
+from onboard.program.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 OBSTACLES = ROOT / "sitl_scenarios" / "paper_obstacles.yaml"
@@ -101,7 +100,9 @@ def test_unknown_config_key_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture
     assert "baud_rate" in capsys.readouterr().err
 
 
-def test_system_id_not_in_mission_exit_2(tmp_path: Path, key: Path, pty_pair: tuple[int, str], capsys: pytest.CaptureFixture[str]) -> None:
+def test_system_id_not_in_mission_exit_2(
+    tmp_path: Path, key: Path, pty_pair: tuple[int, str], capsys: pytest.CaptureFixture[str]
+) -> None:
     argv = _onboard(tmp_path, pty_pair[1], key)
     argv[argv.index("--system-id") + 1] = "9"
     assert main(argv) == 2
@@ -128,7 +129,7 @@ def test_corrupted_frames_counted_map_kept(tmp_path: Path, key: Path, pty_pair: 
     try:
         mission = load_scenario(OBSTACLES)
         ground = MavCodec(255, 190, load_key(key), link_id=1)
-        world = build_map([p for p, o in zip(mission.obstacle_polygons(), mission.obstacles) if not o.popup],
+        world = build_map([p for p, o in zip(mission.obstacle_polygons(), mission.obstacles, strict=True) if not o.popup],
                           mission.danger, mission.danger.buffer_m, mission.n_vehicles, version=1)
         good = ground_map_from_obstacle_map(world, 1)
         sender = MapSender(1)
@@ -216,7 +217,7 @@ def test_map_round_trip_every_lane() -> None:
     content = ground_map_from_obstacle_map(world, 1)
     back = obstacle_map_from_ground_map(content, s.danger, s.danger.buffer_m, s.n_vehicles)
     assert len(back.lanes) == len(world.lanes)
-    for a, b in zip(world.lanes, back.lanes):
+    for a, b in zip(world.lanes, back.lanes, strict=True):
         assert a.graph.edge_set() == b.graph.edge_set()
         np.testing.assert_allclose(a.graph.nodes_m, b.graph.nodes_m, atol=1e-3)
     with pytest.raises(MapFormatError):  # an edge across lanes

@@ -28,8 +28,8 @@ import yaml
 
 from onboard.geometry.planar import distance_point_polygon
 from onboard.link.mapsync import APPLIED
-from sitl_scenarios.process_run import ProcessRun, fleet_track, read_tlog, window_peak_b_s
 from onboard.mission.schema import load_scenario
+from sitl_scenarios.process_run import ProcessRun, fleet_track, read_tlog, window_peak_b_s
 
 pytestmark = pytest.mark.integration
 
@@ -125,7 +125,7 @@ def test_no_obstacle_was_entered(flown: dict[str, Any]) -> None:
     for sid, m in flown["uav"].items():
         tr = np.array(m["trajectory"])
         xy = tr[:, 1:3]
-        for poly, ob in zip(polys, mission.obstacles):
+        for poly, ob in zip(polys, mission.obstacles, strict=True):
             closest = min(distance_point_polygon(p, poly) for p in xy)
             # no obstacle entered (the check), nor its buffer (uavf sim: 10.0 m)
             assert closest > mission.danger.buffer_m, f"UAV {sid} came within {closest:.1f} m of obstacle {ob.id}"

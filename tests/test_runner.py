@@ -206,6 +206,7 @@ def test_bad_input_exits_2_and_starts_nothing(tmp_path: Path) -> None:
     doc = yaml.safe_load(sc.read_text())
     doc["runner"]["wings"] = 2
     sc.write_text(yaml.safe_dump(doc))
-    r = subprocess.run(UAVF + ["run", str(sc), "--out", str(tmp_path / "o")], cwd=ROOT, capture_output=True, text=True, timeout=30)
+    r = subprocess.run(UAVF + ["run", str(sc), "--out", str(tmp_path / "o")], cwd=ROOT, capture_output=True, text=True,
+                       timeout=30)
     assert r.returncode == 2 and "runner.wings" in r.stderr and "unknown key" in r.stderr
     assert not (tmp_path / "o").exists()

@@ -53,7 +53,9 @@ def test_short_obstacle_scenario_passes_its_criteria(flown: dict[str, object]) -
     assert flown["status"] == 0, (flown["stdout"], flown["stderr"])
     m = flown["metrics"]
     assert isinstance(m, dict) and m["passed"]
-    assert {c["name"] for c in m["criteria"]} >= {"form_by_s", "regroup_by_s", "obstacle_clearance_min_m", "separation_min_m", "limits"}
+    assert {c["name"] for c in m["criteria"]} >= {
+        "form_by_s", "regroup_by_s", "obstacle_clearance_min_m", "separation_min_m", "limits",
+    }
     assert m["run"]["profile"] == "px4-plane"
 
 

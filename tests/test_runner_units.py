@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from sitl_scenarios.runner import popups_seen
 from onboard.mission.schema import load_scenario
+from sitl_scenarios.runner import popups_seen
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -9,9 +9,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from onboard.program.cli import main
 from onboard.errors import ConfigError
 from onboard.mission.schema import parse_scenario
+from onboard.program.cli import main
 
 
 def _write(tmp_path: Path, doc, name: str = "s.yaml") -> Path:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from onboard.link.dialect import uavf_mavlink as mavlink
 from onboard.link.codec import MavCodec
+from onboard.link.dialect import uavf_mavlink as mavlink
 from onboard.link.keys import SigningKey
 from onboard.link.mapcodec import GroundMap
 from onboard.link.mapsync import MapSender

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from onboard.link.dialect import uavf_mavlink as mavlink
 from onboard.errors import ConfigError
 from onboard.link.codec import MavCodec
+from onboard.link.dialect import uavf_mavlink as mavlink
 from onboard.link.keys import KEY_LEN, KeyFileError, SigningKey, load_key, write_new_key
 from onboard.link.tlog import TlogWriter
 
@@ -82,7 +82,7 @@ def test_tlog_is_readable_by_pymavlink(tmp_path: Path, key: SigningKey) -> None:
 
     with TlogWriter(tmp_path / "g.tlog") as tlog:
         g = MavCodec(255, 190, key, tlog=tlog)
-        for i in range(5):
+        for _i in range(5):
             g.encode(g.mav.heartbeat_encode(6, 8, 0, 0, 0))
     m = mavutil.mavlink_connection(str(tmp_path / "g.tlog"))
     got = [m.recv_match(type="HEARTBEAT") for _ in range(5)]

@@ -29,7 +29,8 @@ def _wait(conn: mavutil.mavfile, kind: str, cond=lambda m: True, timeout_s: floa
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if stream_mask is not None:
-            conn.mav.set_position_target_local_ned_send(0, 1, 1, mav.MAV_FRAME_LOCAL_NED, stream_mask, 0, 0, -5, 0, 0, 0, 0, 0, 0, 0, 0)
+            conn.mav.set_position_target_local_ned_send(0, 1, 1, mav.MAV_FRAME_LOCAL_NED, stream_mask,
+                                                        0, 0, -5, 0, 0, 0, 0, 0, 0, 0, 0)
         m = conn.recv_match(type=kind, blocking=True, timeout=0.1 if stream_mask is not None else 0.5)
         if m is not None and cond(m):
             return m
@@ -84,7 +85,8 @@ def test_px4_personality_sequence() -> None:
         assert _cmd(c, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_ACCEPTED
         _stream(c, 3072)
         assert _cmd(c, mav.MAV_CMD_DO_SET_MODE, 1, 6, 0) == mav.MAV_RESULT_ACCEPTED
-        _wait(c, "HEARTBEAT", lambda m: m.custom_mode == 6 << 16 and m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED, stream_mask=3072)
+        _wait(c, "HEARTBEAT", lambda m: m.custom_mode == 6 << 16 and m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED,
+              stream_mask=3072)
         _wait(c, "LOCAL_POSITION_NED", lambda m: m.z < -1.0, stream_mask=3072)  # climbing toward 5 m
         # stop streaming: COM_OF_LOSS_T (1 s) -> Hold
         _wait(c, "STATUSTEXT", lambda m: "offboard" in m.text.lower(), timeout_s=8.0)
@@ -127,7 +129,8 @@ def test_ardupilot_personality_sequence() -> None:
 
 
 def test_arduplane_guided_accepts_attitude_and_only_altitude_from_global_target() -> None:
-    with running_vehicle("ardupilot", "fixedwing", prearm_delay_s=0.5, start_enu_m=(0.0, 0.0, 100.0), start_vel_enu_m_s=(0.0, 20.0, 0.0)) as (_, address):
+    with running_vehicle("ardupilot", "fixedwing", prearm_delay_s=0.5, start_enu_m=(0.0, 0.0, 100.0),
+                         start_vel_enu_m_s=(0.0, 20.0, 0.0)) as (_, address):
         c = _open(address)
         hb = _wait(c, "HEARTBEAT")
         assert hb.type == mav.MAV_TYPE_FIXED_WING and hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED
@@ -147,7 +150,8 @@ def test_arduplane_guided_accepts_attitude_and_only_altitude_from_global_target(
         # SET_POSITION_TARGET_GLOBAL_INT changes only the altitude
         gp0 = _fresh(c, "GLOBAL_POSITION_INT")
         for _ in range(3):
-            c.mav.set_position_target_global_int_send(0, 1, 1, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 0b110111111000, 473000000, 85000000, 120.0, 0, 0, 0, 0, 0, 0, 0, 0)
+            c.mav.set_position_target_global_int_send(0, 1, 1, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 0b110111111000,
+                                                      473000000, 85000000, 120.0, 0, 0, 0, 0, 0, 0, 0, 0)
             time.sleep(0.1)
         _wait(c, "GLOBAL_POSITION_INT", lambda m: m.relative_alt > 105000, timeout_s=15.0)
         gp = _fresh(c, "GLOBAL_POSITION_INT")
@@ -160,7 +164,8 @@ def test_arduplane_takes_the_quaternion_yaw_as_rudder() -> None:
     # is a rudder command (cdeg, full at 4500): wings level, "yaw = the current heading" (90 deg)
     # yaws the aircraft; with the attitude bit set and the yaw-rate bit set (132) only roll and
     # pitch are taken (ArduPlane's mask rules), and the heading holds.
-    with running_vehicle("ardupilot", "fixedwing", prearm_delay_s=0.5, start_enu_m=(0.0, 0.0, 100.0), start_vel_enu_m_s=(20.0, 0.0, 0.0)) as (_, address):
+    with running_vehicle("ardupilot", "fixedwing", prearm_delay_s=0.5, start_enu_m=(0.0, 0.0, 100.0),
+                         start_vel_enu_m_s=(20.0, 0.0, 0.0)) as (_, address):
         c = _open(address)
         _wait(c, "GPS_GLOBAL_ORIGIN")
         assert _cmd(c, mav.MAV_CMD_DO_SET_MODE, 1, 15) == mav.MAV_RESULT_ACCEPTED

@@ -12,8 +12,8 @@ from hypothesis import strategies as st
 
 from onboard.errors import GeometryError
 from onboard.geometry.planar import ConvexPolygon, buffer_polygon, convex_hull, segment_clear
-from sitl_scenarios.scenes import random_scene
 from onboard.planning.visibility import StaticGraph
+from sitl_scenarios.scenes import random_scene
 
 
 def rect(x0: float, y0: float, x1: float, y1: float) -> ConvexPolygon:
