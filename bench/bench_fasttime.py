@@ -22,6 +22,7 @@ import statistics
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -34,7 +35,8 @@ ROOT = Path(__file__).resolve().parents[1]
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5, help="runs per scenario and link model [5]")
-    ap.add_argument("--scenario", action="append", default=None, help="scenario name in sitl_scenarios/ [paper_obstacles, paper_square]")
+    ap.add_argument("--scenario", action="append", default=None,
+                    help="scenario name in sitl_scenarios/ [paper_obstacles, paper_square]")
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "fasttime.json", help="JSON output [path]")
     args = ap.parse_args()
     names = args.scenario or ["paper_obstacles", "paper_square"]
@@ -49,7 +51,7 @@ def main() -> None:
                 wall[kind].append(r.wall_time_s)
                 _ = time.perf_counter() - t
         med = {k: statistics.median(v) for k, v in wall.items()}
-        res = {
+        res: dict[str, Any] = {
             "simulated_s": sc.duration_s,
             "wall_median_s": med,
             "wall_all_s": wall,
