@@ -70,9 +70,7 @@ def test_closed_loop_obstacle_flight_matches_the_double_integrator() -> None:
     sc = load_scenario(ROOT / "sitl_scenarios" / "paper_obstacles_short.yaml")
     runs = {}
     for model in ("double-integrator", "fixedwing"):
-        # the ideal link isolates the vehicle model: over the modelled link, one-cycle-old neighbour
-        # states shift the danger-mode decisions of both runs differently (up to 30 m, docs/simulation.md)
-        res = simulate(sc, vehicle_model=model, ideal_link=True)
+        res = simulate(sc, vehicle_model=model)
         met = compute_metrics(sc, res)
         assert all(v.passed for v in evaluate_criteria(sc, met)), (model, evaluate_criteria(sc, met))
         runs[model] = (res, met)

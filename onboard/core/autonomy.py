@@ -118,6 +118,7 @@ class _Neighbour:
     t_s: float  # mission time of the state at its source
     state: FloatArray  # [p, v] (trimmed to the mission dimension)
     rx_s: float  # core time it arrived
+    accel: FloatArray  # acceleration it commanded from t_s on (zeros: none or unknown)
 
 
 @dataclass
@@ -300,14 +301,17 @@ class AutonomyCore:
         if not self._released and self.forced_mode != mavlink.UAVF_FLIGHT_MODE_HOLD:
             self._released = True
             start = True
-        own, t = self.publish_state(state, t_s)
+        own, t = self._state_time(state, t_s)
         if self.controller is None or self.forced_mode == mavlink.UAVF_FLIGHT_MODE_HOLD:
+            self._offer_if_new(own, t, None)
             return Command(start=start, hold=hold, mission_time_s=t)
         fleet = self.fleet_state(own, t)
         if fleet is None:
+            self._offer_if_new(own, t, None)
             self._set_mode_name("waiting", t)
             return Command(start=start, hold=hold, mission_time_s=t)
         accel, solved, iters, danger = self._control(fleet, t)
+        self._offer_if_new(own, t, accel)  # after the control: the neighbours predict with the new command
         self._set_mode_name("danger" if danger else "safe", t)
         self.last_accel = accel
         if self.record_trajectory:
@@ -322,15 +326,22 @@ class AutonomyCore:
         fast-time simulator's ideal link calls it first for every UAV, so that
         all see each other's states of the same instant.  Call after the start only.
         """
+        own, t = self._state_time(state, t_s)
+        self._offer_if_new(own, t, None)
+        return own, t
+
+    def _state_time(self, state: VehicleState, t_s: float) -> tuple[FloatArray, float]:
+        """The own state vector and its mission time (the state's own, never later than ``t_s``)."""
         t = self.mission_time_s(t_s)
-        assert t is not None and self.t_start_s is not None, "publish_state before the mission start"
-        own = self._own_vector(state)
+        assert t is not None and self.t_start_s is not None, "a state before the mission start"
         if math.isfinite(state.t_position_s):
             t = max(0.0, min(t, state.t_position_s - self.t_start_s))
+        return self._own_vector(state), t
+
+    def _offer_if_new(self, own: FloatArray, t: float, accel: FloatArray | None) -> None:
         if t > self._last_state_t:  # else no new position since the last cycle (slow autopilot telemetry)
             self._last_state_t = t
-            self._offer_state(own, t)
-        return own, t
+            self._offer_state(own, t, accel)
 
     def _own_vector(self, state: VehicleState) -> FloatArray:
         d = self.dim
@@ -387,8 +398,10 @@ class AutonomyCore:
                 return None
             age = t_s - nb.t_s
             stale |= age > NEIGHBOUR_STALE_S
-            fleet[j, :d] = nb.state[:d] + nb.state[d:] * max(0.0, min(age, NEIGHBOUR_STALE_S))
-            fleet[j, d:] = nb.state[d:]
+            # predicted to now under the acceleration it commanded (double integrator), at most 1 s ahead
+            tau = max(0.0, min(age, NEIGHBOUR_STALE_S))
+            fleet[j, :d] = nb.state[:d] + nb.state[d:] * tau + 0.5 * nb.accel * tau * tau
+            fleet[j, d:] = nb.state[d:] + nb.accel * tau
         if stale:
             self.counters.stale_neighbour_cycles += 1
         return fleet
@@ -533,13 +546,16 @@ class AutonomyCore:
         self.events.append({"t_s": t_s, "text": text})
         self.link.submit(self.link.mav.statustext_encode(severity, text.encode()[:50]))
 
-    def _offer_state(self, own: FloatArray, t_s: float) -> None:
+    def _offer_state(self, own: FloatArray, t_s: float, accel: FloatArray | None = None) -> None:
         d = self.dim
         p = np.zeros(3)
         v = np.zeros(3)
+        a = np.zeros(3)
         p[:d], v[:d] = own[:d], own[d:]
+        if accel is not None:
+            a[:d] = accel[:d]
         self.link.offer(
-            self.link.mav.uavf_state_enu_encode(int(round(t_s * 1000)), self.system_id, *p.tolist(), *v.tolist()),
+            self.link.mav.uavf_state_enu_encode(int(round(t_s * 1000)), self.system_id, *p.tolist(), *v.tolist(), *a.tolist()),
             source=self.system_id,
         )
 
@@ -590,10 +606,11 @@ class AutonomyCore:
         elif mid == mavlink.MAVLINK_MSG_ID_UAVF_STATE_ENU:
             src = int(msg.source_system)
             if src != self.system_id and src in self.ids:
-                v = np.array([msg.x_m, msg.y_m, msg.z_m, msg.vx_m_s, msg.vy_m_s, msg.vz_m_s], dtype=float)
+                v = np.array([msg.x_m, msg.y_m, msg.z_m, msg.vx_m_s, msg.vy_m_s, msg.vz_m_s,
+                              msg.ax_m_s2, msg.ay_m_s2, msg.az_m_s2], dtype=float)
                 if np.all(np.isfinite(v)):
                     state = np.concatenate([v[: self.dim], v[3 : 3 + self.dim]])
-                    self.neighbours[src] = _Neighbour(msg.time_boot_ms / 1000.0, state, t_s)
+                    self.neighbours[src] = _Neighbour(msg.time_boot_ms / 1000.0, state, t_s, v[6 : 6 + self.dim])
         elif mid == mavlink.MAVLINK_MSG_ID_COMMAND_LONG:
             if msg.target_system in (0, self.system_id):
                 result = self.on_command(msg, t_s)

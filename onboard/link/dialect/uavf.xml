@@ -166,6 +166,10 @@
       <field type="float" name="vx_m_s" units="m/s">Velocity x, east.</field>
       <field type="float" name="vy_m_s" units="m/s">Velocity y, north.</field>
       <field type="float" name="vz_m_s" units="m/s">Velocity z, up.</field>
+      <extensions/>
+      <field type="float" name="ax_m_s2" units="m/s/s">Acceleration x, east, commanded from this time on (0: none or unknown); receivers predict the state with it.</field>
+      <field type="float" name="ay_m_s2" units="m/s/s">Acceleration y, north, commanded from this time on.</field>
+      <field type="float" name="az_m_s2" units="m/s/s">Acceleration z, up, commanded from this time on.</field>
     </message>
     <message id="43006" name="UAVF_LINK_STATUS">
       <description>UAV to ground, 1 Hz: what the UAV flies on and what its ground link rejected.</description>

@@ -1188,22 +1188,22 @@ class MAVLink_uavf_state_enu_message(MAVLink_message):
 
     id = MAVLINK_MSG_ID_UAVF_STATE_ENU
     msgname = "UAVF_STATE_ENU"
-    fieldnames = ["time_boot_ms", "source_system", "x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s"]
-    ordered_fieldnames = ["time_boot_ms", "x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "source_system"]
-    fieldtypes = ["uint32_t", "uint8_t", "float", "float", "float", "float", "float", "float"]
+    fieldnames = ["time_boot_ms", "source_system", "x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "ax_m_s2", "ay_m_s2", "az_m_s2"]
+    ordered_fieldnames = ["time_boot_ms", "x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "source_system", "ax_m_s2", "ay_m_s2", "az_m_s2"]
+    fieldtypes = ["uint32_t", "uint8_t", "float", "float", "float", "float", "float", "float", "float", "float", "float"]
     fielddisplays_by_name: Dict[str, str] = {}
     fieldenums_by_name: Dict[str, str] = {}
-    fieldunits_by_name: Dict[str, str] = {"time_boot_ms": "ms", "x_m": "m", "y_m": "m", "z_m": "m", "vx_m_s": "m/s", "vy_m_s": "m/s", "vz_m_s": "m/s"}
-    native_format = bytearray(b"<IffffffB")
-    orders = [0, 7, 1, 2, 3, 4, 5, 6]
-    lengths = [1, 1, 1, 1, 1, 1, 1, 1]
-    array_lengths = [0, 0, 0, 0, 0, 0, 0, 0]
+    fieldunits_by_name: Dict[str, str] = {"time_boot_ms": "ms", "x_m": "m", "y_m": "m", "z_m": "m", "vx_m_s": "m/s", "vy_m_s": "m/s", "vz_m_s": "m/s", "ax_m_s2": "m/s/s", "ay_m_s2": "m/s/s", "az_m_s2": "m/s/s"}
+    native_format = bytearray(b"<IffffffBfff")
+    orders = [0, 7, 1, 2, 3, 4, 5, 6, 8, 9, 10]
+    lengths = [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]
+    array_lengths = [0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
     crc_extra = 65
-    unpacker = struct.Struct("<IffffffB")
+    unpacker = struct.Struct("<IffffffBfff")
     instance_field = None
     instance_offset = -1
 
-    def __init__(self, time_boot_ms: int, source_system: int, x_m: float, y_m: float, z_m: float, vx_m_s: float, vy_m_s: float, vz_m_s: float):
+    def __init__(self, time_boot_ms: int, source_system: int, x_m: float, y_m: float, z_m: float, vx_m_s: float, vy_m_s: float, vz_m_s: float, ax_m_s2: float = 0, ay_m_s2: float = 0, az_m_s2: float = 0):
         MAVLink_message.__init__(self, MAVLink_uavf_state_enu_message.id, MAVLink_uavf_state_enu_message.msgname)
         self._fieldnames = MAVLink_uavf_state_enu_message.fieldnames
         self._instance_field = MAVLink_uavf_state_enu_message.instance_field
@@ -1216,9 +1216,12 @@ class MAVLink_uavf_state_enu_message(MAVLink_message):
         self.vx_m_s = vx_m_s
         self.vy_m_s = vy_m_s
         self.vz_m_s = vz_m_s
+        self.ax_m_s2 = ax_m_s2
+        self.ay_m_s2 = ay_m_s2
+        self.az_m_s2 = az_m_s2
 
     def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
-        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_boot_ms, self.x_m, self.y_m, self.z_m, self.vx_m_s, self.vy_m_s, self.vz_m_s, self.source_system), force_mavlink1=force_mavlink1)
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_boot_ms, self.x_m, self.y_m, self.z_m, self.vx_m_s, self.vy_m_s, self.vz_m_s, self.source_system, self.ax_m_s2, self.ay_m_s2, self.az_m_s2), force_mavlink1=force_mavlink1)
 
 
 # Define name on the class for backwards compatibility (it is now msgname).
@@ -2470,7 +2473,7 @@ class MAVLink(object):
         """
         self.send(self.uavf_obstacle_report_encode(time_boot_ms, report_id, vertex_count, x_m, y_m), force_mavlink1=force_mavlink1)
 
-    def uavf_state_enu_encode(self, time_boot_ms: int, source_system: int, x_m: float, y_m: float, z_m: float, vx_m_s: float, vy_m_s: float, vz_m_s: float) -> MAVLink_uavf_state_enu_message:
+    def uavf_state_enu_encode(self, time_boot_ms: int, source_system: int, x_m: float, y_m: float, z_m: float, vx_m_s: float, vy_m_s: float, vz_m_s: float, ax_m_s2: float = 0, ay_m_s2: float = 0, az_m_s2: float = 0) -> MAVLink_uavf_state_enu_message:
         """
         A UAV's state in local ENU: UAV to ground for its own state, ground to
         UAV to relay a neighbour's (source_system says whose; the
@@ -2484,11 +2487,14 @@ class MAVLink(object):
         vx_m_s                    : Velocity x, east. [m/s] (type:float)
         vy_m_s                    : Velocity y, north. [m/s] (type:float)
         vz_m_s                    : Velocity z, up. [m/s] (type:float)
+        ax_m_s2                   : Acceleration x, east, commanded from this time on (0: none or unknown); receivers predict the state with it. [m/s/s] (type:float)
+        ay_m_s2                   : Acceleration y, north, commanded from this time on. [m/s/s] (type:float)
+        az_m_s2                   : Acceleration z, up, commanded from this time on. [m/s/s] (type:float)
 
         """
-        return MAVLink_uavf_state_enu_message(time_boot_ms, source_system, x_m, y_m, z_m, vx_m_s, vy_m_s, vz_m_s)
+        return MAVLink_uavf_state_enu_message(time_boot_ms, source_system, x_m, y_m, z_m, vx_m_s, vy_m_s, vz_m_s, ax_m_s2, ay_m_s2, az_m_s2)
 
-    def uavf_state_enu_send(self, time_boot_ms: int, source_system: int, x_m: float, y_m: float, z_m: float, vx_m_s: float, vy_m_s: float, vz_m_s: float, force_mavlink1: bool = False) -> None:
+    def uavf_state_enu_send(self, time_boot_ms: int, source_system: int, x_m: float, y_m: float, z_m: float, vx_m_s: float, vy_m_s: float, vz_m_s: float, ax_m_s2: float = 0, ay_m_s2: float = 0, az_m_s2: float = 0, force_mavlink1: bool = False) -> None:
         """
         A UAV's state in local ENU: UAV to ground for its own state, ground to
         UAV to relay a neighbour's (source_system says whose; the
@@ -2502,9 +2508,12 @@ class MAVLink(object):
         vx_m_s                    : Velocity x, east. [m/s] (type:float)
         vy_m_s                    : Velocity y, north. [m/s] (type:float)
         vz_m_s                    : Velocity z, up. [m/s] (type:float)
+        ax_m_s2                   : Acceleration x, east, commanded from this time on (0: none or unknown); receivers predict the state with it. [m/s/s] (type:float)
+        ay_m_s2                   : Acceleration y, north, commanded from this time on. [m/s/s] (type:float)
+        az_m_s2                   : Acceleration z, up, commanded from this time on. [m/s/s] (type:float)
 
         """
-        self.send(self.uavf_state_enu_encode(time_boot_ms, source_system, x_m, y_m, z_m, vx_m_s, vy_m_s, vz_m_s), force_mavlink1=force_mavlink1)
+        self.send(self.uavf_state_enu_encode(time_boot_ms, source_system, x_m, y_m, z_m, vx_m_s, vy_m_s, vz_m_s, ax_m_s2, ay_m_s2, az_m_s2), force_mavlink1=force_mavlink1)
 
     def uavf_link_status_encode(self, map_version: int, gains_version: int, bad_crc: int, bad_signature: int, maps_rejected: int, flight_mode: int) -> MAVLink_uavf_link_status_message:
         """
