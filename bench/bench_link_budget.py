@@ -44,12 +44,12 @@ controller: {dt_s: 0.1, mpc: {horizon_steps: 20}}
 
 
 def analytic_b_s() -> dict[str, float]:
-    """Docs section 6 budget from encoded signed frame sizes (54 B state, 34 B heartbeat, ...)."""
+    """Docs section 6 budget from encoded signed frame sizes (62 B 2-D state with acceleration, 34 B heartbeat, ...)."""
     from onboard.link.codec import MavCodec
     from onboard.link.keys import SigningKey
 
     c = MavCodec(1, 191, SigningKey(bytes(32)))
-    state = len(c.encode(c.mav.uavf_state_enu_encode(1, 1, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0)))
+    state = len(c.encode(c.mav.uavf_state_enu_encode(1, 1, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 0.01, 0.02, 0.0)))
     hb = len(c.encode(c.mav.heartbeat_encode(18, 8, 0, 0, 4)))
     ts = len(c.encode(c.mav.timesync_encode(0, 123456789)))
     st = len(c.encode(c.mav.uavf_link_status_encode(1, 1, 0, 0, 0, 1)))

@@ -20,7 +20,8 @@ def _codec() -> MavCodec:
 
 
 def _state(src: int, t_ms: int) -> object:
-    return mavlink.MAVLink_uavf_state_enu_message(t_ms, src, 1.0, 2.0, 3.0, 0.1, 0.2, 0.3)
+    # with the commanded acceleration (2-D: az = 0 is truncated, 62 B signed)
+    return mavlink.MAVLink_uavf_state_enu_message(t_ms, src, 1.0, 2.0, 3.0, 0.1, 0.2, 0.3, 0.01, 0.02, 0.0)
 
 
 def _big_map() -> GroundMap:
