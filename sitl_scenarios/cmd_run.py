@@ -52,7 +52,11 @@ def register(sub: argparse._SubParsersAction, name: str, help_text: str) -> argp
 
 def run(args: argparse.Namespace) -> int:
     """Run the scenario; print the verdicts; return the exit status."""
+    from sitl_scenarios.extras import require
     from sitl_scenarios.runner import RunOptions, ScenarioRun
+
+    if not args.no_plots:
+        require("matplotlib", "sim", "uavf run's PNG plots", "--no-plots")
 
     opts = RunOptions(
         scenario=args.scenario, out=args.out, duration_s=args.duration_s, personality=args.personality,

@@ -43,17 +43,20 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser], name: str
 
 def run(args: argparse.Namespace) -> int:
     from onboard.mission.schema import load_scenario
+    from sitl_scenarios.extras import available, require
     from sitl_scenarios.fasttime.simulator import simulate
     from sitl_scenarios.metrics import compute_metrics, evaluate_criteria
     from sitl_scenarios.report import check_out_dir, write_report
 
+    if not args.no_plots:
+        require("matplotlib", "sim", "uavf sim's PNG plots", "--no-plots")
     scenario = load_scenario(args.scenario)
     if args.vehicle_model == "fixedwing" and scenario.dimension != 2:
         from onboard.errors import ConfigError
 
         raise ConfigError(str(args.scenario), "dimension", "--vehicle-model fixedwing flies 2-D scenarios only")
     check_out_dir(args.out)
-    show = not args.quiet and sys.stderr.isatty()
+    show = not args.quiet and sys.stderr.isatty() and available("tqdm")
     bar = None
     if show:
         from tqdm import tqdm

@@ -35,6 +35,7 @@ from onboard.autopilot.frames import FrameMap, GeoOrigin
 from onboard.autopilot.profiles import MASK_PVA, Profile
 from onboard.autopilot.reference import ReferenceIntegrator
 from onboard.autopilot.watchdog import Watchdog
+from onboard.errors import LinkError
 from onboard.ports import Clock, MonotonicClock, VehicleState
 
 __all__ = ["MavsdkLink"]
@@ -66,7 +67,10 @@ class MavsdkLink:
         connect_timeout_s: float,
         clock: Clock | None = None,
     ) -> None:
-        from mavsdk import ComponentType, Configuration, Mavsdk
+        try:
+            from mavsdk import ComponentType, Configuration, Mavsdk
+        except ImportError:
+            raise LinkError(f"UAV {name}: profile {profile.name!r} needs MAVSDK: pip install 'uav-formation[mavsdk]'") from None
 
         self.address = address
         self.profile = profile
