@@ -42,7 +42,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser], name: str
 
 
 def run(args: argparse.Namespace) -> int:
-    from onboard.mission.schema import load_scenario
+    import yaml
+
     from sitl_scenarios.extras import available, require
     from sitl_scenarios.fasttime.simulator import simulate
     from sitl_scenarios.metrics import compute_metrics, evaluate_criteria
@@ -50,7 +51,12 @@ def run(args: argparse.Namespace) -> int:
 
     if not args.no_plots:
         require("matplotlib", "sim", "uavf sim's PNG plots", "--no-plots")
-    scenario = load_scenario(args.scenario)
+    from sitl_scenarios.runner import load_run_scenario
+
+    # the same files as uavf run: its runner: section is validated, then ignored here (said once)
+    scenario, _, doc = load_run_scenario(args.scenario)
+    if len(doc) < len(yaml.safe_load(args.scenario.read_text(encoding="utf-8"))):  # it had a runner: section
+        print(f"uavf sim: note: {args.scenario}: the runner: section is for uavf run; uavf sim ignores it", file=sys.stderr)
     if args.vehicle_model == "fixedwing" and scenario.dimension != 2:
         from onboard.errors import ConfigError
 

@@ -140,3 +140,18 @@ def test_help_explains_units(capsys) -> None:
     with pytest.raises(SystemExit):
         main(["sim", "--help"])
     assert "--out" in capsys.readouterr().out
+
+
+def test_sim_flies_a_runner_scenario_and_says_once_what_it_ignores(tmp_path, capsys) -> None:
+    """``uavf sim`` and ``uavf run`` take the same files: a runner: section is validated, then ignored by the simulator."""
+    root = Path(__file__).resolve().parents[1]
+    status = main(["sim", str(root / "sitl_scenarios" / "copter_square.yaml"), "--out", str(tmp_path / "o"), "--no-plots"])
+    err = capsys.readouterr().err
+    assert status == 0
+    assert err.count("the runner: section is for uavf run; uavf sim ignores it") == 1
+    doc = yaml.safe_load((root / "sitl_scenarios" / "copter_square.yaml").read_text())
+    doc["runner"]["no_such_runner_key"] = 1
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump(doc))
+    assert main(["sim", str(bad), "--out", str(tmp_path / "o2"), "--no-plots"]) == 2  # still validated
+    assert "no_such_runner_key" in capsys.readouterr().err
