@@ -6,6 +6,10 @@ keeps the velocity the vehicle had when the stream started.  The caller's clock
 is the mission time (starting at 0), unrelated to when the link was opened —
 as in ``uavf onboard``.
 
+The vehicle runs at ``--speedup 4`` and the adapter on ``ScaledClock(4)``: the
+waits, the command period and the sample times are clock-seconds (the vehicle's
+own rate), so each sequence takes a quarter of its vehicle time.
+
 This is the regression test of the "vehicles drift west at ~2 m/s instead of
 flying east at 8 m/s" report (tests/test_process_adapter.py): the adapter's
 ``start_offboard`` streamed a zero-velocity target at the mode switch (braking
@@ -15,13 +19,13 @@ braked and flew back to its spawn point in Hold before the mission started.
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
 from onboard.autopilot import connect
 from onboard.autopilot.adapter import AutopilotLink
+from onboard.autopilot.clock import clock_sleep
+from onboard.ports import ScaledClock
 from sitl_scenarios.builtin_vehicle import DEFAULT_ORIGIN
 from sitl_scenarios.builtin_vehicle.testing import running_vehicle
 
@@ -29,16 +33,22 @@ pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
 
 START_ENU_M = (0.0, 12.0, 20.0)
 START_VEL_ENU_M_S = (8.0, 0.0, 0.0)
+#: vehicle time (and the adapter's clock) runs this many times faster than real time
+SPEEDUP = 4.0
 
 
-def _mission_clock_fly(link: AutopilotLink, accel: list[float], seconds: float, t_mission0_s: float) -> list[tuple[float, np.ndarray]]:
-    """Command ``accel`` every 0.1 s on a mission clock starting at ``t_mission0_s``; return (t, measured velocity)."""
+def _mission_clock_fly(link: AutopilotLink, accel: list[float], seconds: float,
+                      t_mission0_s: float) -> list[tuple[float, np.ndarray]]:
+    """Command ``accel`` every 0.1 s on a mission clock starting at ``t_mission0_s``; return (t, measured velocity).
+
+    ``seconds``, the period and ``t`` are seconds of the link's clock."""
     out = []
-    t0 = time.monotonic()
-    while (t := time.monotonic() - t0) < seconds:
+    clock = link.clock
+    t0 = clock.now_s()
+    while (t := clock.now_s() - t0) < seconds:
         link.send_acceleration(accel, t_mission0_s + t)
         out.append((t, link.state().velocity_enu_m_s.copy()))
-        time.sleep(0.1)
+        clock_sleep(clock, 0.1)
     return out
 
 
@@ -46,11 +56,13 @@ def _mission_clock_fly(link: AutopilotLink, accel: list[float], seconds: float, 
 def test_airborne_copter_keeps_its_velocity_until_and_through_the_switch(personality: str) -> None:
     """Spawned airborne at 8 m/s east: still 8 m/s east after a wait, through start_offboard, on zero commands."""
     with running_vehicle(personality, start_enu_m=START_ENU_M, start_vel_enu_m_s=START_VEL_ENU_M_S, prearm_delay_s=0.0,
-                         extra_args=["--max-speed", "16", "--max-accel", "5"]) as (_, address):
-        link = connect(address, f"{personality}-copter", origin=DEFAULT_ORIGIN, name="uav1", target_system=1)
+                         extra_args=["--max-speed", "16", "--max-accel", "5"], speedup=SPEEDUP) as (_, address):
+        link = connect(address, f"{personality}-copter", origin=DEFAULT_ORIGIN, name="uav1", target_system=1,
+                       clock=ScaledClock(SPEEDUP))
+        assert isinstance(link, AutopilotLink)
         try:
             link.wait_ready(20.0)
-            time.sleep(2.0)  # the ground station's set-up before the mission start
+            clock_sleep(link.clock, 2.0)  # the ground station's set-up before the mission start
             v = link.state().velocity_enu_m_s
             np.testing.assert_allclose(v[:2], START_VEL_ENU_M_S[:2], atol=0.3)
             link.start_offboard()
@@ -65,8 +77,11 @@ def test_airborne_copter_keeps_its_velocity_until_and_through_the_switch(persona
 @pytest.mark.parametrize("personality", ["px4", "ardupilot"])
 def test_constant_acceleration_is_followed_on_the_mission_clock(personality: str) -> None:
     """From a hover, a = (1, -0.5) m/s^2 for 3 s: measured velocity ~ a t (mission clock far from the link's clock)."""
-    with running_vehicle(personality, start_enu_m=(5.0, -3.0, 15.0), prearm_delay_s=0.0) as (_, address):
-        link = connect(address, f"{personality}-copter", origin=DEFAULT_ORIGIN, name="uav1", target_system=1)
+    with running_vehicle(personality, start_enu_m=(5.0, -3.0, 15.0), prearm_delay_s=0.0,
+                         speedup=SPEEDUP) as (_, address):
+        link = connect(address, f"{personality}-copter", origin=DEFAULT_ORIGIN, name="uav1", target_system=1,
+                       clock=ScaledClock(SPEEDUP))
+        assert isinstance(link, AutopilotLink)
         try:
             link.wait_ready(20.0)
             link.start_offboard()
