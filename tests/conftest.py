@@ -24,3 +24,31 @@ PAPER_SQUARE: dict[str, Any] = {
 def square_doc() -> dict[str, Any]:
     """A fresh copy of a valid 4-UAV square scenario document."""
     return copy.deepcopy(PAPER_SQUARE)
+
+
+@pytest.fixture(scope="session")
+def sped_up_process_run() -> type:
+    """:class:`sitl_scenarios.process_run.ProcessRun` with every process on a clock ``speedup`` times faster.
+
+    The link relay (``uavf link --speedup``), the ground station (``uavf gcs --speedup``) and every
+    onboard process (``uavf onboard --speedup``) get the same K; built-in vehicles started beside it
+    must be given the same ``speedup`` (``running_vehicle(..., speedup=K)``).
+    """
+    import functools
+
+    import sitl_scenarios.process_run as process_run
+
+    class SpedUpProcessRun(process_run.ProcessRun):
+        def __init__(self, *args: Any, speedup: float = 1.0, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            self.speedup = float(speedup)
+            self.gcs_args = [*self.gcs_args, "--speedup", repr(self.speedup)]
+            self.onboard_args = [*self.onboard_args, "--speedup", repr(self.speedup)]
+
+        def start(self) -> None:
+            spawn = process_run.spawn_link_process
+            with pytest.MonkeyPatch.context() as mp:
+                mp.setattr(process_run, "spawn_link_process", functools.partial(spawn, speedup=self.speedup))
+                super().start()
+
+    return SpedUpProcessRun

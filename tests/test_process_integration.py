@@ -10,6 +10,16 @@ recorded: the ground station's tlogs (the UAVs' states as received, map acks),
 its metrics file, the onboard metrics files (own states at 10 Hz, mode per
 cycle) and the relay's byte counters.
 
+Every process runs on a clock ``SPEEDUP`` times faster than the wall clock
+(``uavf link/gcs/onboard --speedup``): the checks are on mission time (the
+states' own timestamps), on link time (tlog stamps are wall-clock, so their
+intervals are scaled by ``SPEEDUP``) and on counters.  The same flight's
+behaviour is checked exactly, deterministically, in fast time by
+``tests/test_fasttime_stack.py`` (every relayed state counted, map v2 applied
+once per UAV with the ground's CRC, clearance, separation, impaired links).
+At 4x a clean 2-core run skips 14-20 of ~535 onboard cycles (a late cycle is
+dropped, never run twice) and no neighbour state is ever stale.
+
 ``uavf sim`` flies the same mission file (fast time, one process):
 formed at 7.5 s, danger at 10.7 s, regrouped (error < 1 m for good) at 50.3 s,
 closest approach 10.1 m to A and 10.2 m to D, 11.1 m between UAVs.  (The onboard
@@ -37,6 +47,8 @@ pytestmark = pytest.mark.integration
 SHORT = Path(__file__).resolve().parents[1] / "sitl_scenarios" / "paper_obstacles_short.yaml"
 FLIGHT_S = 51.0
 CAPACITY_B_S = 11_520.0
+#: Every process's clock runs this many times faster than the wall clock.
+SPEEDUP = 4.0
 IDS = [1, 2, 3, 4]
 #: formed: shape error below this before the first danger phase (as ``uavf sim``), m
 FORMED_M = 1.0
@@ -46,17 +58,17 @@ REGROUP_M = 2.0
 
 
 @pytest.fixture(scope="module")
-def flown(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+def flown(tmp_path_factory: pytest.TempPathFactory, sped_up_process_run: type) -> dict[str, Any]:
     wd = tmp_path_factory.mktemp("process_obstacles")
     mission = wd / "mission.yaml"
     data = yaml.safe_load(SHORT.read_text())
     data.update(name="process_obstacles", duration_s=FLIGHT_S)
     data.pop("criteria")
     mission.write_text(yaml.safe_dump(data, sort_keys=False))
-    run = ProcessRun(wd, mission, IDS, duration_s=FLIGHT_S)
+    run: ProcessRun = sped_up_process_run(wd, mission, IDS, duration_s=FLIGHT_S, speedup=SPEEDUP)
     try:
         run.start()
-        status = run.wait(FLIGHT_S + 45.0)
+        status = run.wait(FLIGHT_S / SPEEDUP + 45.0)
     finally:
         relay = run.stop()
     t, st = fleet_track({sid: wd / f"gcs_link{sid}.tlog" for sid in IDS}, IDS)
@@ -119,6 +131,22 @@ def test_formation_formed_broke_and_regrouped(flown: dict[str, Any]) -> None:
     assert speed.min() > lim.speed_min_m_s * 0.99 and speed.max() < lim.speed_max_m_s * 1.01
 
 
+def test_tlogs_hold_every_state_the_ground_counted_and_relayed(flown: dict[str, Any]) -> None:
+    wd = Path(flown["wd"])
+    for sid in IDS:
+        own = [m for _, m in read_tlog(wd / f"gcs_link{sid}.tlog")
+               if m.get_type() == "UAVF_STATE_ENU" and m.get_srcSystem() == sid]
+        assert len(own) == flown["gcs"]["links"][str(sid)]["states_rx"]  # the ground's tlog holds what it counted
+        at_uav = read_tlog(wd / f"uav{sid}.tlog")  # what the UAV accepted from the ground
+        for src in IDS:
+            if src == sid:
+                continue
+            t = [m.time_boot_ms / 1000.0 for _, m in at_uav
+                 if m.get_type() == "UAVF_STATE_ENU" and m.get_srcSystem() == 255 and m.source_system == src]
+            # src's states reached sid over the whole flight, in mission time (counted exactly in fast time)
+            assert t and min(t) <= 1.0 and max(t) >= FLIGHT_S - 1.0, (src, sid)
+
+
 def test_no_obstacle_was_entered(flown: dict[str, Any]) -> None:
     mission = flown["mission"]
     polys = mission.obstacle_polygons()
@@ -153,8 +181,9 @@ def test_link_never_exceeded_capacity(flown: dict[str, Any]) -> None:
     wd = Path(flown["wd"])
     for sid in IDS:
         frames = read_tlog(wd / f"gcs_link{sid}.tlog")
-        up = [(ts, len(m.get_msgbuf())) for ts, m in frames if m.get_srcSystem() == 255]
-        down = [(ts, len(m.get_msgbuf())) for ts, m in frames if m.get_srcSystem() == sid]
+        # tlog stamps are wall-clock: link time runs SPEEDUP times faster
+        up = [(ts * SPEEDUP, len(m.get_msgbuf())) for ts, m in frames if m.get_srcSystem() == 255]
+        down = [(ts * SPEEDUP, len(m.get_msgbuf())) for ts, m in frames if m.get_srcSystem() == sid]
         for name, rows in (("up", up), ("down", down)):
             a = np.array(rows)
             peak = window_peak_b_s(a[:, 0], a[:, 1])
