@@ -5,6 +5,10 @@ started airborne, 2 onboard processes, the ground station and the link relay)
 fly 12 s of a line-abreast formation.  The adapter (not the direct model)
 carries the commands: checked from the onboard metrics (own states as read
 back from the autopilot's telemetry) and the ground's tlogs.
+
+The vehicles, the link relay, the ground station and the onboard processes
+all run on a clock ``SPEEDUP`` times faster than the wall clock (the same K
+to every process); the checks are on mission time and counters.
 """
 
 from __future__ import annotations
@@ -40,27 +44,29 @@ FLIGHT_S = 12.0
 IDS = [1, 2]
 MISSION_Y = {1: 12.0, 2: -6.0}
 ALTITUDE_M = 20.0
+#: Every process's clock (vehicles included) runs this many times faster than the wall clock.
+SPEEDUP = 4.0
 
 
 @pytest.fixture(scope="module")
-def flown(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+def flown(tmp_path_factory: pytest.TempPathFactory, sped_up_process_run: type) -> dict[str, Any]:
     wd = tmp_path_factory.mktemp("process_adapter")
     mission = wd / "mission.yaml"
     mission.write_text(MISSION)
     sc = load_scenario(mission)
     init = sc.initial_states()
-    run = ProcessRun(wd, mission, IDS, duration_s=FLIGHT_S)
+    run: ProcessRun = sped_up_process_run(wd, mission, IDS, duration_s=FLIGHT_S, speedup=SPEEDUP)
     with ExitStack() as vehicles:
         run.autopilots = [
             vehicles.enter_context(running_vehicle(
                 "px4", "multicopter", instance=i, start_enu_m=[*init[i, :2], ALTITUDE_M],
                 start_vel_enu_m_s=[*init[i, 2:], 0.0], sysid=sid, prearm_delay_s=0.0,
-                extra_args=["--max-speed", "16", "--max-accel", "5"], log_path=wd / f"vehicle{sid}.log"))[1]
+                extra_args=["--max-speed", "16", "--max-accel", "5"], log_path=wd / f"vehicle{sid}.log", speedup=SPEEDUP))[1]
             for i, sid in enumerate(IDS)
         ]
         try:
             run.start()
-            status = run.wait(FLIGHT_S + 40.0)
+            status = run.wait(FLIGHT_S / SPEEDUP + 40.0)
         finally:
             relay = run.stop()
     return {"wd": wd, "mission": sc, "status": status, "relay": relay, "uav": run.onboard_metrics(),
