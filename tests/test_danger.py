@@ -143,3 +143,123 @@ def test_enclosed_uavs_loiter_and_never_enter_a_buffer(tmp_path) -> None:
     inner = ConvexPolygon.from_rectangle([-500, -500], [500, 500])
     assert all(point_in_interior(p, inner) for p in r.position_m[:, :, :2].reshape(-1, 2))
     assert m["mpc"]["fallbacks"] == 0
+
+
+# ------------------------------------------------- guidance reference: float loop against the numpy form
+FloatArray = np.ndarray
+
+
+def _rotate_towards(u: FloatArray, w: FloatArray, max_angle_rad: float) -> np.ndarray:
+    """Unit vector ``u`` turned towards unit vector ``w`` by at most ``max_angle_rad`` (any dimension)."""
+    c = float(np.clip(u @ w, -1.0, 1.0))
+    angle = float(np.arccos(c))
+    if angle <= max_angle_rad:
+        return w.copy()
+    perp = w - c * u
+    n = float(np.linalg.norm(perp))
+    if n < 1e-12:  # w opposite to u: turn in any perpendicular direction (left in the horizontal plane)
+        perp = np.zeros_like(u)
+        perp[0], perp[1] = -u[1], u[0]
+        n = float(np.linalg.norm(perp)) or 1.0
+    perp = perp / n
+    turned= np.cos(max_angle_rad) * u + np.sin(max_angle_rad) * perp
+    return turned
+
+
+
+
+class _NumpyGuidance:
+    """The guidance reference's first, numpy form (the oracle of the float loop that replaced it)."""
+
+    def __init__(self, g):  # type: ignore[no-untyped-def]
+        self.__dict__.update({k: v for k, v in g.__dict__.items() if not k.startswith("_")})
+
+    def _advance(self, leg: int, p: FloatArray) -> int:
+        w = self.waypoints_m
+        while leg < len(w) - 2:
+            end = w[leg + 1]
+            d = end - w[leg]
+            if np.dot(p - end, d) >= 0.0 or np.linalg.norm(p - end) <= self.reach_m:
+                leg += 1
+            else:
+                break
+        return leg
+
+    def _aim(self, leg: int, p: FloatArray) -> FloatArray:
+        a, b = self.waypoints_m[leg], self.waypoints_m[leg + 1]
+        d = b - a
+        length = float(np.linalg.norm(d))
+        u = d / length
+        s = float(np.dot(p - a, u)) + self.lookahead_m
+        last = leg == len(self.waypoints_m) - 2
+        if not last:
+            s = min(s, length)
+        elif s > length and u.shape[0] == 3:
+            # past the goal: straight on, level (never keep climbing or descending)
+            level = np.array([u[0], u[1], 0.0])
+            n = float(np.linalg.norm(level))
+            if n > 1e-9:
+                beyond= b + (s - length) * level / n
+                return beyond
+        on_leg= a + s * u
+        return on_leg
+
+    def step(self, position_m: FloatArray, velocity_m_s: FloatArray) -> FloatArray:
+        """``(H_z, 2 dim)`` references ``[p, v]`` predicted from the UAV's state (2-D or 3-D)."""
+        p = np.asarray(position_m, dtype=float).copy()
+        v = np.asarray(velocity_m_s, dtype=float)
+        dim = p.shape[0]
+        self.leg = self._advance(self.leg, p)
+        leg = self.leg
+        speed = float(np.linalg.norm(v))
+        if speed > 1e-6:
+            heading = v / speed
+        else:
+            d0 = self.waypoints_m[leg + 1] - self.waypoints_m[leg]
+            heading = d0 / np.linalg.norm(d0)
+        out = np.empty((self.horizon_steps, 2 * dim))
+        dt = self.dt_s
+        for i in range(self.horizon_steps):
+            # speed relaxes to the commanded speed within the acceleration budget
+            dv = np.clip(self.speed_m_s - speed, -0.5 * self.turn_accel_m_s2 * dt, 0.5 * self.turn_accel_m_s2 * dt)
+            speed += dv
+            aim = self._aim(leg, p) - p
+            norm = float(np.linalg.norm(aim))
+            if norm > 1e-9:
+                heading = _rotate_towards(heading, aim / norm, self.turn_accel_m_s2 / max(speed, 1e-3) * dt)
+            vel = speed * heading
+            if dim == 3 and not -self.descent_max_m_s <= vel[2] <= self.climb_max_m_s:
+                # the virtual UAV keeps the climb/descent limits too (so the MPC is not asked for more)
+                vz = float(np.clip(vel[2], -self.descent_max_m_s, self.climb_max_m_s))
+                h = float(np.linalg.norm(vel[:2]))
+                hs = np.sqrt(max(speed * speed - vz * vz, 0.0))
+                vel = np.array([vel[0] * hs / max(h, 1e-9), vel[1] * hs / max(h, 1e-9), vz])
+                heading = vel / max(float(np.linalg.norm(vel)), 1e-9)
+            p = p + vel * dt
+            leg = self._advance(leg, p)
+            out[i, :dim] = p
+            out[i, dim:] = vel
+        return out
+
+
+def test_guidance_float_loop_equals_the_numpy_form() -> None:
+    from onboard.danger.avoidance import GuidanceReference
+
+    rng = np.random.default_rng(1)
+    worst = 0.0
+    for trial in range(150):
+        dim = 2 if trial % 3 else 3
+        w = np.cumsum(rng.normal(0, 200, (int(rng.integers(2, 6)), dim)), axis=0)
+        kw = dict(speed_m_s=25.0, dt_s=0.1, horizon_steps=20, turn_accel_m_s2=float(rng.uniform(1, 5)),
+                  lookahead_m=float(rng.uniform(20, 150)), reach_m=5.0)
+        if dim == 3:
+            kw.update(climb_max_m_s=3.0, descent_max_m_s=2.0)
+        g = GuidanceReference(w, **kw)
+        ref = _NumpyGuidance(GuidanceReference(w, **kw))
+        p, v = w[0] + rng.normal(0, 30, dim), rng.normal(0, 15, dim) if trial % 17 else np.zeros(dim)
+        for _ in range(20):
+            a, b = g.step(p, v), ref.step(p, v)
+            assert g.leg == ref.leg
+            worst = max(worst, float(np.abs(a - b).max()))
+            p, v = a[1, :dim], a[1, dim:]
+    assert worst < 1e-6  # rounding only (summation order)

@@ -7,6 +7,7 @@ live in :mod:`onboard.planning.planners`, the geometry in :mod:`onboard.geometry
 from __future__ import annotations
 
 import enum
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import cast
@@ -296,21 +297,28 @@ class PathReference:
 
 
 
-def _rotate_towards(u: FloatArray, w: FloatArray, max_angle_rad: float) -> FloatArray:
+def _dot(a: list[float], b: list[float]) -> float:
+    return sum(x * y for x, y in zip(a, b, strict=True))
+
+
+def _sub(a: list[float], b: list[float]) -> list[float]:
+    return [x - y for x, y in zip(a, b, strict=True)]
+
+
+def _rotate_towards_f(u: list[float], w: list[float], max_angle_rad: float) -> list[float]:
     """Unit vector ``u`` turned towards unit vector ``w`` by at most ``max_angle_rad`` (any dimension)."""
-    c = float(np.clip(u @ w, -1.0, 1.0))
-    angle = float(np.arccos(c))
-    if angle <= max_angle_rad:
-        return w.copy()
-    perp = w - c * u
-    n = float(np.linalg.norm(perp))
+    c = min(max(_dot(u, w), -1.0), 1.0)
+    if math.acos(c) <= max_angle_rad:
+        return list(w)
+    perp = [x - c * y for x, y in zip(w, u, strict=True)]
+    n = math.sqrt(_dot(perp, perp))
     if n < 1e-12:  # w opposite to u: turn in any perpendicular direction (left in the horizontal plane)
-        perp = np.zeros_like(u)
+        perp = [0.0] * len(u)
         perp[0], perp[1] = -u[1], u[0]
-        n = float(np.linalg.norm(perp)) or 1.0
-    perp = perp / n
-    turned: FloatArray = np.cos(max_angle_rad) * u + np.sin(max_angle_rad) * perp
-    return turned
+        n = math.sqrt(_dot(perp, perp)) or 1.0
+    perp = [x / n for x in perp]
+    cs, sn = math.cos(max_angle_rad), math.sin(max_angle_rad)
+    return [cs * x + sn * y for x, y in zip(u, perp, strict=True)]
 
 
 class GuidanceReference:
@@ -350,73 +358,75 @@ class GuidanceReference:
         self.climb_max_m_s = climb_max_m_s
         self.descent_max_m_s = descent_max_m_s
         self.leg = 0  # current leg: waypoints[leg] -> waypoints[leg + 1]
+        # the per-step loop on Python floats (the same arithmetic as the numpy form, without its per-call cost)
+        self._w: list[list[float]] = w.tolist()
 
-    def _advance(self, leg: int, p: FloatArray) -> int:
-        w = self.waypoints_m
+    def step(self, position_m: FloatArray, velocity_m_s: FloatArray) -> FloatArray:
+        """``(H_z, 2 dim)`` references ``[p, v]`` predicted from the UAV's state (2-D or 3-D)."""
+        p = [float(x) for x in np.asarray(position_m, dtype=float)]
+        v = [float(x) for x in np.asarray(velocity_m_s, dtype=float)]
+        dim = len(p)
+        self.leg = self._advance_f(self.leg, p)
+        leg = self.leg
+        speed = math.sqrt(_dot(v, v))
+        if speed > 1e-6:
+            heading = [x / speed for x in v]
+        else:
+            d0 = _sub(self._w[leg + 1], self._w[leg])
+            n0 = math.sqrt(_dot(d0, d0))
+            heading = [x / n0 for x in d0]
+        out = np.empty((self.horizon_steps, 2 * dim))
+        dt = self.dt_s
+        half = 0.5 * self.turn_accel_m_s2 * dt
+        for i in range(self.horizon_steps):
+            # speed relaxes to the commanded speed within the acceleration budget
+            speed += min(max(self.speed_m_s - speed, -half), half)
+            aim = _sub(self._aim_f(leg, p), p)
+            norm = math.sqrt(_dot(aim, aim))
+            if norm > 1e-9:
+                heading = _rotate_towards_f(heading, [x / norm for x in aim], self.turn_accel_m_s2 / max(speed, 1e-3) * dt)
+            vel = [speed * x for x in heading]
+            if dim == 3 and not -self.descent_max_m_s <= vel[2] <= self.climb_max_m_s:
+                # the virtual UAV keeps the climb/descent limits too (so the MPC is not asked for more)
+                vz = min(max(vel[2], -self.descent_max_m_s), self.climb_max_m_s)
+                h = math.sqrt(vel[0] * vel[0] + vel[1] * vel[1])
+                hs = math.sqrt(max(speed * speed - vz * vz, 0.0))
+                vel = [vel[0] * hs / max(h, 1e-9), vel[1] * hs / max(h, 1e-9), vz]
+                nv = max(math.sqrt(_dot(vel, vel)), 1e-9)
+                heading = [x / nv for x in vel]
+            p = [a + b * dt for a, b in zip(p, vel, strict=True)]
+            leg = self._advance_f(leg, p)
+            out[i, :dim] = p
+            out[i, dim:] = vel
+        return out
+
+    def _advance_f(self, leg: int, p: list[float]) -> int:
+        """The leg flown from ``p``: past a leg's end perpendicular (or within ``reach_m``), the next."""
+        w = self._w
         while leg < len(w) - 2:
-            end = w[leg + 1]
-            d = end - w[leg]
-            if np.dot(p - end, d) >= 0.0 or np.linalg.norm(p - end) <= self.reach_m:
+            end, start = w[leg + 1], w[leg]
+            pe = _sub(p, end)
+            if _dot(pe, _sub(end, start)) >= 0.0 or math.sqrt(_dot(pe, pe)) <= self.reach_m:
                 leg += 1
             else:
                 break
         return leg
 
-    def _aim(self, leg: int, p: FloatArray) -> FloatArray:
-        a, b = self.waypoints_m[leg], self.waypoints_m[leg + 1]
-        d = b - a
-        length = float(np.linalg.norm(d))
-        u = d / length
-        s = float(np.dot(p - a, u)) + self.lookahead_m
-        last = leg == len(self.waypoints_m) - 2
+    def _aim_f(self, leg: int, p: list[float]) -> list[float]:
+        """The pure-pursuit point: ``lookahead_m`` ahead of ``p``'s projection on the leg, clipped at its end."""
+        a, b = self._w[leg], self._w[leg + 1]
+        d = _sub(b, a)
+        length = math.sqrt(_dot(d, d))
+        u = [x / length for x in d]
+        s = _dot(_sub(p, a), u) + self.lookahead_m
+        last = leg == len(self._w) - 2
         if not last:
             s = min(s, length)
-        elif s > length and u.shape[0] == 3:
-            # past the goal: straight on, level (never keep climbing or descending)
-            level = np.array([u[0], u[1], 0.0])
-            n = float(np.linalg.norm(level))
-            if n > 1e-9:
-                beyond: FloatArray = b + (s - length) * level / n
-                return beyond
-        on_leg: FloatArray = a + s * u
-        return on_leg
-
-    def step(self, position_m: FloatArray, velocity_m_s: FloatArray) -> FloatArray:
-        """``(H_z, 2 dim)`` references ``[p, v]`` predicted from the UAV's state (2-D or 3-D)."""
-        p = np.asarray(position_m, dtype=float).copy()
-        v = np.asarray(velocity_m_s, dtype=float)
-        dim = p.shape[0]
-        self.leg = self._advance(self.leg, p)
-        leg = self.leg
-        speed = float(np.linalg.norm(v))
-        if speed > 1e-6:
-            heading = v / speed
-        else:
-            d0 = self.waypoints_m[leg + 1] - self.waypoints_m[leg]
-            heading = d0 / np.linalg.norm(d0)
-        out = np.empty((self.horizon_steps, 2 * dim))
-        dt = self.dt_s
-        for i in range(self.horizon_steps):
-            # speed relaxes to the commanded speed within the acceleration budget
-            dv = np.clip(self.speed_m_s - speed, -0.5 * self.turn_accel_m_s2 * dt, 0.5 * self.turn_accel_m_s2 * dt)
-            speed += dv
-            aim = self._aim(leg, p) - p
-            norm = float(np.linalg.norm(aim))
-            if norm > 1e-9:
-                heading = _rotate_towards(heading, aim / norm, self.turn_accel_m_s2 / max(speed, 1e-3) * dt)
-            vel = speed * heading
-            if dim == 3 and not -self.descent_max_m_s <= vel[2] <= self.climb_max_m_s:
-                # the virtual UAV keeps the climb/descent limits too (so the MPC is not asked for more)
-                vz = float(np.clip(vel[2], -self.descent_max_m_s, self.climb_max_m_s))
-                h = float(np.linalg.norm(vel[:2]))
-                hs = np.sqrt(max(speed * speed - vz * vz, 0.0))
-                vel = np.array([vel[0] * hs / max(h, 1e-9), vel[1] * hs / max(h, 1e-9), vz])
-                heading = vel / max(float(np.linalg.norm(vel)), 1e-9)
-            p = p + vel * dt
-            leg = self._advance(leg, p)
-            out[i, :dim] = p
-            out[i, dim:] = vel
-        return out
+        elif s > length and len(u) == 3:
+            n = math.sqrt(u[0] * u[0] + u[1] * u[1])
+            if n > 1e-9:  # past the goal: straight on, level (never keep climbing or descending)
+                return [b[0] + (s - length) * u[0] / n, b[1] + (s - length) * u[1] / n, b[2]]
+        return [x + s * y for x, y in zip(a, u, strict=True)]
 
 
 
