@@ -32,6 +32,6 @@ prestream: false                   # fixed-wing on an external autopilot: fly st
 # --- the program ---------------------------------------------------------------------------
 log_dir: /var/log/uavf             # uav<ID>.tlog, uav<ID>_metrics.json
 duration_s: 0.0                    # 0: fly until stopped
-simulate_sensor: false             # the default is true (simulation: pop-up obstacles of the mission file); a real UAV has its own sensor
+simulate_sensor: false             # the default; true detects the mission file's pop-up obstacles (simulation: uavf run sets it)
 mpc_profile: "486"                 # mission (the default: the mission file's controller.mpc) | 486: horizon 8, 8-sided polygons, <= 15 QP iterations (the PC-104 486 budget)
 speedup: 1.0                       # clock K times faster than real time (0 < K <= 100; simulation with built-in vehicles and links only)

@@ -92,7 +92,7 @@ class ProcessRun:
         if self.autopilots and len(self.autopilots) != len(self.ids):
             raise ValueError(f"{len(self.autopilots)} autopilot addresses for {len(self.ids)} UAVs")
         for k, (sid, lk) in enumerate(zip(self.ids, self.links.links, strict=False)):
-            cmd = uavf + ["onboard", "--serial-device", lk["air"], "--system-id", str(sid),
+            cmd = uavf + ["onboard", "--simulate-sensor", "--serial-device", lk["air"], "--system-id", str(sid),
                           "--mission-file", str(self.mission_file), "--key-file", str(key), "--log-dir", str(wd),
                           "--duration", str(self.duration_s + 2.0)]
             if self.autopilots:

@@ -222,7 +222,7 @@ def _last_error(log: Path | None) -> str:
 
 
 class _Processes(ProcessRun):
-    """:class:`ProcessRun` with the runner's onboard program (adapter bring-up) instead of ``uavf onboard``."""
+    """:class:`ProcessRun` that starts ``uavf onboard --config onboard<ID>.yaml`` with the adapter bring-up settings."""
 
     def __init__(self, workdir: Path, mission_file: Path, ids: list[int], duration_s: float, startup_timeout_s: float,
                  autopilots: list[str], profile: str, bringups: list[dict[str, Any]], log_dir: Path,
@@ -257,7 +257,7 @@ class _Processes(ProcessRun):
             cfg.write_text(yaml.safe_dump({
                 "serial_device": lk["air"], "system_id": sid, "mission_file": str(self.mission_file), "key_file": str(key),
                 "log_dir": str(wd), "duration_s": self.duration_s + 2.0, "autopilot": addr, "autopilot_profile": self.profile,
-                "speedup": self.speedup, **b,
+                "speedup": self.speedup, "simulate_sensor": True, **b,
             }, sort_keys=False))
             cmd = uavf + ["onboard", "--config", str(cfg)]
             self.onboard.append(self._spawn(cmd, self.log_dir / f"onboard{sid}.log"))

@@ -100,7 +100,7 @@ def test_the_onboard_program_commands_what_uavf_sim_commands(flight: Any, uav: i
     link = ReplayLink(rec["rx"], clock)
     vehicle = ReplayVehicle(rec["states"])
     cfg = load_onboard_config(None, {"serial_device": "/dev/null", "system_id": uav, "mission_file": str(mission),
-                                     "key_file": str(key), "log_dir": str(tmp_path)})
+                                     "key_file": str(key), "log_dir": str(tmp_path), "simulate_sensor": True})
     proc = OnboardProcess(cfg, vehicle=vehicle, link=link, clock=clock)
     try:
         for t in rec["ticks"]:
@@ -127,7 +127,8 @@ def test_a_drifted_wiring_is_caught(flight: Any, tmp_path: Path) -> None:
     clock = ManualClock(0.0)
     vehicle = ReplayVehicle(rec["states"])
     cfg = load_onboard_config(None, {"serial_device": "/dev/null", "system_id": 1, "mission_file": str(mission),
-                                     "key_file": str(key), "log_dir": str(tmp_path), "mpc_profile": "486"})
+                                     "key_file": str(key), "log_dir": str(tmp_path), "mpc_profile": "486",
+                                     "simulate_sensor": True})
     proc = OnboardProcess(cfg, vehicle=vehicle, link=ReplayLink(rec["rx"], clock), clock=clock)
     try:
         for t in rec["ticks"]:

@@ -54,7 +54,7 @@ def register(subparsers: Any, name: str, help_text: str) -> argparse.ArgumentPar
     p.add_argument("--speedup", type=float, metavar="K",
                    help="run K times faster than real time (built-in vehicles and links started with the same --speedup)")
     p.add_argument("--simulate-sensor", dest="simulate_sensor", action=argparse.BooleanOptionalAction, default=None,
-                   help="detect the mission file's pop-up obstacles within danger.sensor_range_m (simulation; default on)")
+                   help="detect the mission file's pop-up obstacles within danger.sensor_range_m (simulation only; default off)")
     p.set_defaults(func=run)
     return p
 

@@ -52,7 +52,8 @@ class OnboardConfig:
         Stop this long after the mission start, s (0: run until SIGINT/SIGTERM).
     simulate_sensor:
         Detect the mission file's pop-up obstacles when within ``danger.sensor_range_m``
-        (simulation; a real UAV would feed its sensor here).
+        (simulation only, default off: ``uavf run`` turns it on; a real UAV feeds its own sensor
+        to :meth:`onboard.core.autonomy.AutonomyCore.on_detection`).
     mpc_profile:
         ``mission`` (the mission file's ``controller.mpc``) or a name of
         :data:`onboard.core.autonomy.MPC_PROFILES` (``486``: the reduced QP for the paper's PC-104 486).
@@ -86,7 +87,7 @@ class OnboardConfig:
     origin_alt_m: float = 488.0
     log_dir: str = "."
     duration_s: float = 0.0
-    simulate_sensor: bool = True
+    simulate_sensor: bool = False
     mpc_profile: str = "mission"
     takeoff_alt_m: float = 0.0
     arm_timeout_s: float = 60.0
@@ -130,7 +131,7 @@ def load_onboard_config(path: str | None, overrides: dict[str, Any]) -> OnboardC
         data = _read_yaml(Path(path))
         base = Path(path).resolve().parent
         for key in ("mission_file", "key_file", "log_dir", "vehicle_tlog"):
-            if isinstance(data.get(key), str) and not Path(data[key]).is_absolute():
+            if isinstance(data.get(key), str) and data[key] and not Path(data[key]).is_absolute():
                 data[key] = str(base / data[key])
         if isinstance(data.get("serial_device"), str) is False and "serial_device" in data:
             raise ConfigError(source, "serial_device", "expected a device path")
