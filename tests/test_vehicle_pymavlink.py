@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
@@ -260,8 +261,11 @@ def _crossing_s(track: list[tuple[float, float]], height_m: float) -> float:
 
 
 def test_speedup_runs_vehicle_time_faster_with_the_same_vehicle_time_trajectory() -> None:
-    slow, _ = _takeoff_track(1.0)
-    fast, clock = _takeoff_track(5.0)
+    # the two vehicles fly at the same time (the real-time one sets the duration), each in its own thread
+    with ThreadPoolExecutor(2) as pool:
+        slow_run, fast_run = pool.submit(_takeoff_track, 1.0), pool.submit(_takeoff_track, 5.0)
+        slow, _ = slow_run.result()
+        fast, clock = fast_run.result()
     # time_boot_ms advances ~5x faster than the real clock (over ~1.6 s of real time; arrival jitter only)
     (w0, v0), (w1, v1) = clock[0], clock[-1]
     ratio = (v1 - v0) / (w1 - w0)
