@@ -45,3 +45,17 @@ def test_bad_addresses_say_what_is_wrong(text: str, fragment: str) -> None:
     with pytest.raises(AddressError, match=fragment) as info:
         parse_address(text)
     assert isinstance(info.value, LinkError)
+
+
+def test_the_explicit_serial_form_is_the_ground_links_form() -> None:
+    """One grammar: ``serial:DEVICE:BAUD`` names the same port for an autopilot and a ground link."""
+    from onboard.link.links import parse_ground_link
+
+    a = parse_address("serial:/dev/ttyUSB0:57600")
+    assert (a.scheme, a.host, a.port) == ("serial", "/dev/ttyUSB0", 57600)
+    assert parse_address("serial:///dev/ttyS1:115200").host == "/dev/ttyS1"
+    g = parse_ground_link("serial:/dev/ttyUSB0:57600")
+    assert (g.scheme, g.host, g.port) == ("serial", "/dev/ttyUSB0", 57600)
+    for text in ("udpin:0.0.0.0:14550", "udpout:10.0.0.2:14550", "tcp:127.0.0.1:5760"):
+        a, g = parse_address(text), parse_ground_link(text)
+        assert (a.scheme, a.host, a.port) == (g.scheme, g.host, g.port)

@@ -35,7 +35,8 @@ _NET_SCHEMES: dict[str, Scheme] = {
 _HOST_RE = re.compile(r"^[A-Za-z0-9_.\-]*$|^\[[0-9A-Fa-f:]+\]$")
 _SERIAL_RE = re.compile(r"^(?P<dev>(/dev/[^:]+|COM\d+)):(?P<baud>\d+)$")
 
-GRAMMAR = "udp:HOST:PORT, udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT or /dev/DEVICE:BAUD"
+GRAMMAR = ("udp:HOST:PORT, udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT, "
+           "/dev/DEVICE:BAUD or serial:/dev/DEVICE:BAUD")
 
 
 class AddressError(LinkError):
@@ -88,6 +89,8 @@ def parse_address(text: str) -> Address:
     raw = text.strip()
     if not raw:
         raise AddressError(f"empty link address; expected {GRAMMAR}")
+    if raw.lower().startswith("serial:"):  # the explicit serial form (the ground links' grammar too)
+        raw = raw[len("serial:"):].removeprefix("//")
     m = _SERIAL_RE.match(raw)
     if m:
         baud = int(m.group("baud"))
