@@ -78,22 +78,29 @@ def _wait_started(out: Path, proc: subprocess.Popen[str], timeout_s: float = 60.
     raise AssertionError("runner did not start its processes")
 
 
+#: The paper square's processes (built-in vehicles included) run on a clock this many times faster than the wall clock.
+SPEEDUP = 4
+#: The copter squares stay in real time: at --speedup 4 both personalities failed their criteria
+#: (956 samples outside the speed/acceleration limits, not formed; cause not yet found).
+COPTER_SPEEDUP = 1
+
+
 @pytest.fixture(scope="module")
 def flights(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, object]]:
-    """The paper square (built-in fixed-wing, 60 s) and the copter square (PX4 and ArduPilot, 25 s), side by side."""
+    """The paper square (built-in fixed-wing, the full 120 s) and the copter square (PX4 and ArduPilot, 25 s).
+
+    The paper square flies with ``--speedup 4`` (the copters in real time, beside it), so it flies its whole
+    120 s with the scenario's own criteria (RMS error after forming <= 0.5 m; in real time this test had to
+    shorten it to 60 s and loosen the limit to 0.8 m).  Measured alone: formed 32.8 s, RMS 0.21 m, 34 s wall.
+    """
     tmp = tmp_path_factory.mktemp("flights")
-    # Three real-time flights share the 2 cores here, and 60 s leaves a short window after forming, so
-    # the RMS limit is loosened for this test (0.5 -> 0.8 m; measured 0.46-0.52 m); the full 120 s
-    # README run keeps the scenario's 0.5 m (measured 0.2 m from a fresh clone).
-    doc = yaml.safe_load((ROOT / "sitl_scenarios" / "paper_square.yaml").read_text())
-    doc["criteria"]["rms_formation_error_max_m"] = 0.8
-    paper = tmp / "paper_square.yaml"
-    paper.write_text(yaml.safe_dump(doc))
-    procs = {"paper": (tmp / "paper_square", _start([str(paper), "--out",
-                                                      str(tmp / "paper_square"), "--duration-s", "60", "--no-plots"]))}
+    paper = ROOT / "sitl_scenarios" / "paper_square.yaml"
+    procs = {"paper": (tmp / "paper_square", _start([str(paper), "--out", str(tmp / "paper_square"), "--no-plots",
+                                                      "--speedup", str(SPEEDUP)]))}
     for pers in ("px4", "ardupilot"):
         out = tmp / pers
-        procs[pers] = (out, _start([str(_copter(tmp, pers)), "--out", str(out), "--duration-s", "25", "--no-plots"]))
+        procs[pers] = (out, _start([str(_copter(tmp, pers)), "--out", str(out), "--duration-s", "25", "--no-plots",
+                                    "--speedup", str(COPTER_SPEEDUP)]))
     res = {}
     for name, (out, p) in procs.items():
         stdout, stderr = p.communicate(timeout=180)
@@ -118,6 +125,10 @@ def test_paper_square_passes_in_real_time_on_builtin_fixed_wing(paper_square: di
     assert m["passed"] and {c["name"] for c in m["criteria"]} >= {"form_by_s", "rms_formation_error_max_m", "limits"}
     assert m["run"]["profile"] == "px4-plane" and m["run"]["airframe"] == "fixedwing"
     assert m["formation"]["formed_time_s"] <= 60.0
+    rms = next(c for c in m["criteria"] if c["name"] == "rms_formation_error_max_m")
+    assert rms["passed"] and "limit 0.5 m" in rms["detail"]  # the scenario's own limit, not a loosened copy
+    timing = json.loads((out / "timing.json").read_text())
+    assert timing["real_time_factor"] == SPEEDUP and timing["flight_s"] == 120.0
     # the report of uavf sim, from the vehicles' telemetry
     header = (out / "trajectory.csv").read_text().splitlines()[0]
     assert header == "t_s,uav,east_m,north_m,vel_east_m_s,vel_north_m_s,acc_east_m_s2,acc_north_m_s2"

@@ -20,6 +20,20 @@ lane-0 plan kept a UAV in single file on a path planned before the pop-up,
 and the speed deconfliction skipped every UAV it held no path for
 (``tests/test_own_path_modes.py``).  With both fixed the real-time tracks
 match ``uavf sim`` within about 1 m (docs/runner.md).
+
+The pop-up report, the map update, the neighbour relay, clearance and
+separation of the same scenario are also checked exactly, in fast time and
+for the fixed-wing dynamics, by ``tests/test_fasttime_stack.py``.
+
+Speedup: this flight stays in real time.  With ``--speedup 4``, 3 and 2 (on a
+2-core machine shared with other work) an onboard process exited each time,
+at 40-42 s of mission time: ``onboard loop stalled > 0.50 s: stop streaming``
+right after the danger -> safe switch at 39.3 s, followed by ``MPC fallback:
+QP not solved: solved inaccurate``.  The adapter's stall watchdog counts
+0.5 s of the process clock, i.e. 0.5/K s of wall time, and the first
+safe-mode solves after the regroup are slow enough to exceed 0.25 s of wall
+time.  The criteria are not loosened; the speedup is 1 until that solve is
+faster (or the watchdog counts CPU, not wall, stalls).
 """
 
 from __future__ import annotations
@@ -37,13 +51,16 @@ ROOT = Path(__file__).resolve().parents[1]
 UAVF = [sys.executable, "-m", "onboard.program.cli"]
 
 SCENARIO = ROOT / "sitl_scenarios" / "paper_obstacles_short.yaml"
+#: Every process's clock runs this many times faster than the wall clock.
+SPEEDUP = 1
 
 
 @pytest.fixture(scope="module")
 def flown(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
     tmp = tmp_path_factory.mktemp("runner_obstacles")
     out = tmp / "out"
-    p = subprocess.run(UAVF + ["run", str(SCENARIO), "--out", str(out), "--no-plots"], cwd=ROOT,
+    p = subprocess.run(UAVF + ["run", str(SCENARIO), "--out", str(out), "--no-plots", "--speedup", str(SPEEDUP)],
+                       cwd=ROOT,
                        capture_output=True, text=True, timeout=200)
     return {"out": out, "status": p.returncode, "stdout": p.stdout, "stderr": p.stderr,
             "metrics": json.loads((out / "metrics.json").read_text()) if (out / "metrics.json").exists() else {}}
@@ -57,6 +74,10 @@ def test_short_obstacle_scenario_passes_its_criteria(flown: dict[str, object]) -
         "form_by_s", "regroup_by_s", "obstacle_clearance_min_m", "separation_min_m", "limits",
     }
     assert m["run"]["profile"] == "px4-plane"
+    timing = json.loads((Path(str(flown["out"])) / "timing.json").read_text())
+    assert timing["real_time_factor"] == SPEEDUP
+    for uav, c in timing["onboard_cycles"].items():
+        assert c["cycles"] + c["skipped"] >= 68.0 / 0.1, uav  # the loop ran the whole flight (mission time)
 
 
 def test_formed_broke_for_the_obstacles_and_regrouped(flown: dict[str, object]) -> None:
