@@ -60,7 +60,7 @@ def main() -> int:
         for k, link in enumerate(links):
             orig_write = link.connection.mavfile.write
 
-            def write(buf: bytes, _w=orig_write, _k=k) -> None:  # type: ignore[no-untyped-def]
+            def write(buf: bytes, _w: Any = orig_write, _k: int = k) -> None:
                 _w(buf)
                 wire_t[_k] = time.monotonic()
 

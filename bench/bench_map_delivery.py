@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from onboard.danger.avoidance import DangerSettings
-from onboard.danger.modes import add_obstacle, build_map
+from onboard.danger.modes import ObstacleMap, add_obstacle, build_map
 from onboard.geometry.planar import ConvexPolygon
 from onboard.link.codec import MavCodec
 from onboard.link.content import (
@@ -40,7 +40,7 @@ from onboard.link.content import (
     obstacle_map_from_ground_map,
 )
 from onboard.link.keys import SigningKey
-from onboard.link.mapcodec import ObstacleDelta
+from onboard.link.mapcodec import GroundMap, ObstacleDelta
 from onboard.link.mapsync import MapApplied, MapReceiver, MapSender
 from onboard.link.scheduler import LinkScheduler
 from onboard.link.transport import open_serial
@@ -69,7 +69,7 @@ def scene(n: int, seed: int) -> list[ConvexPolygon]:
     return out
 
 
-def deliver(relay: SerialLinkRelay, ground_path: str, air_path: str, old_world: object, new_world: object,
+def deliver(relay: SerialLinkRelay, ground_path: str, air_path: str, old_world: ObstacleMap | None, new_world: ObstacleMap,
             settings: DangerSettings, timeout_s: float = 30.0, popup: ConvexPolygon | None = None) -> tuple[float, int]:
     """Deliver ``new_world`` (the UAV holding ``old_world``); returns (seconds, blob bytes).
 
@@ -82,26 +82,26 @@ def deliver(relay: SerialLinkRelay, ground_path: str, air_path: str, old_world: 
         gc, ac = MavCodec(255, 190, key, link_id=1), MavCodec(1, 191, key, link_id=2)
         gs, as_ = LinkScheduler(gc.encode), LinkScheduler(ac.encode)
         sender = MapSender(1)
-        validated: dict[int, object] = {}
+        validated: dict[int, ObstacleMap] = {}
         cur = None
         if old_world is not None:
-            cur = ground_map_from_obstacle_map(old_world, 1, HELD)  # type: ignore[arg-type]
+            cur = ground_map_from_obstacle_map(old_world, 1, HELD)
             sender.acked_version = 1
             sender._maps[1] = cur  # the UAV already flies on v1 (delta base)
             validated[1] = obstacle_map_from_ground_map(cur, settings, BUFFER_M, LANES)
 
-        def derive(base: object, d: ObstacleDelta) -> object:
-            w = derive_obstacle_map(validated[1], tuple(ConvexPolygon(q) for q in d.add_polygons),  # type: ignore[arg-type]
+        def derive(base: GroundMap, d: ObstacleDelta) -> GroundMap:
+            w = derive_obstacle_map(validated[1], tuple(ConvexPolygon(q) for q in d.add_polygons),
                                     settings, BUFFER_M, HELD, d.new_version)
             validated[d.new_version] = w
             return ground_map_from_obstacle_map(w, d.new_version, HELD)
 
         recv = MapReceiver(validator=lambda m: validated.__setitem__(
                                m.version, obstacle_map_from_ground_map(m, settings, BUFFER_M, LANES)),
-                           current=cur, deriver=derive)  # type: ignore[arg-type]
+                           current=cur, deriver=derive)
         gs.add_source(sender.next_message)
         as_.add_source(recv.next_message)
-        content = ground_map_from_obstacle_map(new_world, 2, HELD)  # type: ignore[arg-type]
+        content = ground_map_from_obstacle_map(new_world, 2, HELD)
         t0 = time.monotonic()
         sender.send_map(content, t0, derived=ObstacleDelta(1, 2, (popup.vertices_m,)) if popup is not None else None)
         blob = 0

@@ -129,11 +129,11 @@ def _instrumented_flight(overrides: dict[str, Any]) -> tuple[Any, list[dict[str,
         trackers.append(self)
 
     # instrumentation for this one flight: the patched methods are restored below
-    osqp.OSQP.setup, MpcTracker.setup = osqp_setup, setup  # type: ignore[method-assign]
+    osqp.OSQP.setup, MpcTracker.setup = osqp_setup, setup  # type: ignore[method-assign]  # instrumenting the solver on purpose
     try:
         result = simulate(sc)
     finally:
-        osqp.OSQP.setup, MpcTracker.setup = orig_osqp_setup, orig_setup  # type: ignore[method-assign]
+        osqp.OSQP.setup, MpcTracker.setup = orig_osqp_setup, orig_setup  # type: ignore[method-assign]  # restoring it
     return sc, [t._bench_rec for t in trackers], (trackers, result)
 
 

@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 from onboard.errors import ConfigError
+from onboard.mission.schema import Scenario
 
 __all__ = ["register", "run", "parse_point"]
 
@@ -95,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
     return 0 if result.ok else 1
 
 
-def _run3d(args: argparse.Namespace, s) -> int:  # type: ignore[no-untyped-def]
+def _run3d(args: argparse.Namespace, s: Scenario) -> int:
     """3-D scenarios: the plane-of-motion planner (``danger.planner3d_variant``) on the buffered cuboids."""
     import numpy as np
 

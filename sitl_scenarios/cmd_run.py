@@ -9,7 +9,7 @@ from pathlib import Path
 __all__ = ["register", "run"]
 
 
-def register(sub: argparse._SubParsersAction, name: str, help_text: str) -> argparse.ArgumentParser:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser], name: str, help_text: str) -> argparse.ArgumentParser:
     """Add the ``run`` sub-command to ``sub`` and return its parser."""
     p: argparse.ArgumentParser = sub.add_parser(
         name,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any  # matplotlib's figures and axes (matplotlib ships partial stubs)
 
 import numpy as np
 
@@ -13,7 +14,7 @@ from sitl_scenarios.metrics import FORMED_THRESHOLD_M
 __all__ = ["write_plots", "save_png"]
 
 
-def save_png(fig, path: Path) -> Path:  # type: ignore[no-untyped-def]
+def save_png(fig: Any, path: Path) -> Path:
     """Lay out, write as PNG (110 dpi) and close a matplotlib figure; return its path."""
     import matplotlib.pyplot as plt
 
@@ -106,7 +107,7 @@ def write_plots(scenario: Scenario, result: SimResult, out_dir: Path) -> list[Pa
     return paths
 
 
-def _draw_trajectories(ax, scenario: Scenario, result: SimResult) -> None:  # type: ignore[no-untyped-def]
+def _draw_trajectories(ax: Any, scenario: Scenario, result: SimResult) -> None:
     pos, t = result.position_m, result.t_s
     ids = [v.id for v in scenario.vehicles]
     _draw_obstacles(ax, scenario, result)
@@ -127,7 +128,7 @@ def _draw_trajectories(ax, scenario: Scenario, result: SimResult) -> None:  # ty
     ax.grid(True, alpha=0.3)
 
 
-def _draw_obstacles(ax, scenario: Scenario, result: SimResult) -> None:  # type: ignore[no-untyped-def]
+def _draw_obstacles(ax: Any, scenario: Scenario, result: SimResult) -> None:
     """Obstacles (grey; pop-ups hatched red), their buffer zones (dashed)."""
     from onboard.geometry.planar import buffer_polygon
 
@@ -146,7 +147,7 @@ def _draw_obstacles(ax, scenario: Scenario, result: SimResult) -> None:  # type:
         ax.annotate(label, c, ha="center", va="center", fontsize=7)
 
 
-def _draw_plans(ax, result: SimResult) -> None:  # type: ignore[no-untyped-def]
+def _draw_plans(ax: Any, result: SimResult) -> None:
     """The planned paths (visibility-graph edges used): the first plan of each UAV per map version."""
     done: set[tuple[int, int]] = set()
     for e in result.plan_events:
