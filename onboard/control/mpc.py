@@ -21,6 +21,7 @@ applies the solver output: it returns a safe fallback command and the reason.
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -47,6 +48,29 @@ class _OsqpSolver(Protocol):
     def warm_start(self, **start: Any) -> Any: ...
 
     def solve(self, raise_error: bool = ...) -> Any: ...
+
+
+#: OSQP's infinity: ``OSQP.update()`` clips the bounds to +-this before passing them on.
+_OSQP_INFTY = 1e30
+
+
+def _direct_solver(solver: Any) -> Any:
+    """The extension object behind an ``osqp.OSQP`` (osqp >= 1.0), or None.
+
+    :meth:`MpcTracker.step` passes its vectors to it directly, as ``OSQP.update()``,
+    ``warm_start()`` and ``solve()`` do, without their per-call Python work (the
+    cache of data for derivatives, which this module never asks for, and the
+    result namespace).  Any other osqp goes through the public methods.
+    """
+    import osqp
+
+    ext = getattr(solver, "_solver", None)
+    infty = getattr(solver, "constant", lambda _name: None)("OSQP_INFTY")
+    if (ext is None or infty != _OSQP_INFTY or not getattr(osqp, "__version__", "0").startswith("1.")
+            or not all(hasattr(ext, a) for a in ("update_data_vec", "update_data_mat", "warm_start", "solve",
+                                                   "info", "solution"))):
+        return None
+    return ext
 
 
 @dataclass(frozen=True)
@@ -342,6 +366,13 @@ class MpcTracker:
         )
         self._du_prev: FloatArray | None = None
         self._v_pred: FloatArray | None = None
+        # per-step work, precomputed (step() only fills these buffers; the arithmetic is unchanged)
+        self._vel_rows, self._pos_rows = vel_rows, pos_rows
+        self._acc_upper = self._u[: self._n_acc].reshape(h, self._sides)  # a view: one row per step
+        self._l_buf = np.empty(n_rows)
+        self._u_buf = np.empty(n_rows)
+        self._ws = np.zeros(n_du + ho)  # warm start: the shifted plan, zeros after it
+        self._ext = _direct_solver(self._solver)
         #: The last solved ``dU`` (for inspection and tests), or None.
         self.last_delta_u: FloatArray | None = None
         #: The last solution's obstacle slacks, metres (0 = constraints held).
@@ -376,18 +407,22 @@ class MpcTracker:
         x = np.asarray(state, dtype=float)
         u_prev = np.asarray(u_prev_m_s2, dtype=float)
         w = np.asarray(reference, dtype=float).reshape(-1)
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(u_prev)) and np.all(np.isfinite(w))):
+        # a finite sum means every element is finite (NaN and inf propagate); only a non-finite
+        # sum (a non-finite element, or an overflow) needs the element-wise check
+        if not math.isfinite(float(x.sum()) + float(u_prev.sum()) + float(w.sum())) and not (
+                np.all(np.isfinite(x)) and np.all(np.isfinite(u_prev)) and np.all(np.isfinite(w))):
             return self._fallback(x, "non-finite state, input or reference")
         f = self._psi @ x + self._gamma @ u_prev
+        f_v = f[self._vel_rows]  # = psi_v x + gamma_v u_prev: the same rows of the same products
         q = self._q
-        q[: self._n_du] = self._g @ (f - w)
-        f_v = self._psi_v @ x + self._gamma_v @ u_prev
+        n_du = self._n_du
+        np.matmul(self._g, f - w, out=q[:n_du])
         n_u = self._normals @ u_prev
         upper = self._u
-        upper[: self._n_acc] = np.tile(lim.accel_max_m_s2 * self._kf - n_u, h)
+        np.subtract(lim.accel_max_m_s2 * self._kf, n_u, out=self._acc_upper)  # every step's rows alike
         spd = (f_v.reshape(h, d) @ self._normals.T).ravel()  # (H M,) normal components of the free response
         s0, s1 = self._n_acc, self._n_acc + self._n_spd
-        upper[s0:s1] = lim.speed_max_m_s * self._kf - spd
+        np.subtract(lim.speed_max_m_s * self._kf, spd, out=upper[s0:s1])
         lower = self._l
         # inactive obstacle rows are loose (-inf..inf); OSQP refactorises when a row turns
         # active or inactive (its step size changes), counted in bench_onboard_footprint.py.
@@ -408,27 +443,44 @@ class MpcTracker:
             if not np.array_equal(normals, self._obs_normals):
                 self._obs_normals = np.array(normals, dtype=float)
                 vals = self._obs_normals[self._obs_step, self._obs_axis] * self._obs_coef
-                self._solver.update(Ax=vals, Ax_idx=self._obs_idx)
-            f_p = (self._psi_p @ x + self._gamma_p @ u_prev).reshape(h, d)
+                if self._ext is not None:
+                    self._ext.update_data_mat(P_x=None, P_i=None, A_x=vals, A_i=self._obs_idx)
+                else:
+                    self._solver.update(Ax=vals, Ax_idx=self._obs_idx)
+            f_p = f[self._pos_rows].reshape(h, d)  # = psi_p x + gamma_p u_prev
             rows = self._obs_row0 + np.flatnonzero(active)
             lower[rows] = (offsets - np.sum(normals * f_p, axis=1))[active]
         dirs = self._linearisation_directions(x[d:])
         k_idx = closest_normals(dirs, self._normals)
         rows = self._vmin_row0 + k_idx
         lower[rows] = lim.speed_min_m_s + st.speed_margin_m_s - spd[rows - self._n_acc]
-        self._solver.update(q=q, l=lower, u=upper)
+        ext = self._ext
+        if ext is not None:  # what OSQP.update() passes on: the bounds clipped to +-OSQP_INFTY
+            ext.update_data_vec(q=q, l=np.maximum(lower, -_OSQP_INFTY, out=self._l_buf),
+                                u=np.minimum(upper, _OSQP_INFTY, out=self._u_buf))
+        else:
+            self._solver.update(q=q, l=lower, u=upper)
         if self._du_prev is not None:
-            du_prev = self._du_prev[: self._n_du]
-            self._solver.warm_start(x=np.concatenate([du_prev[d:], np.zeros(d), np.zeros(self._ho)]))
-        res = self._solver.solve(raise_error=False)
-        status = str(res.info.status)
-        iters = int(res.info.iter)
-        finite = res.x is not None and bool(np.all(np.isfinite(res.x)))
+            ws = self._ws
+            ws[: n_du - d] = self._du_prev[d:n_du]
+            if ext is not None:
+                ext.warm_start(ws, None)
+            else:
+                self._solver.warm_start(x=ws)
+        if ext is not None and "solve" not in vars(self._solver):  # (tests wrap OSQP.solve to count)
+            ext.solve()
+            info = ext.info
+            status, iters, x_sol = str(info.status), int(info.iter), ext.solution.x
+        else:
+            res = self._solver.solve(raise_error=False)
+            info = res.info
+            status, iters, x_sol = str(info.status), int(info.iter), res.x
+        finite = x_sol is not None and (math.isfinite(float(x_sol.sum())) or bool(np.all(np.isfinite(x_sol))))
         inexact = (status in ("maximum iterations reached", "solved inaccurate") and finite and st.inexact_residual > 0.0
-                   and float(res.info.prim_res) <= st.inexact_residual)
+                   and float(info.prim_res) <= st.inexact_residual)
         if inexact:
             # the bounded-time iterate: usable only if its first command keeps the speed band
-            du0 = np.asarray(res.x)[:d]
+            du0 = np.asarray(x_sol)[:d]
             u0 = u_prev + du0
             mag0 = float(np.linalg.norm(u0))
             if mag0 > lim.accel_max_m_s2:
@@ -439,22 +491,22 @@ class MpcTracker:
             if d == 3:  # the vertical rows have no polygon reserve: check the first step's climb rate
                 inexact &= -lim.descent_max_m_s <= float(v1[2]) <= lim.climb_max_m_s
             if self._ho:  # soft obstacle rows: a slack is how far the plan enters a buffer, m
-                inexact &= float(np.max(np.asarray(res.x)[self._n_du:], initial=0.0)) <= st.inexact_residual
+                inexact &= float(np.max(np.asarray(x_sol)[self._n_du:], initial=0.0)) <= st.inexact_residual
         if (status != "solved" and not inexact) or not finite:
             self._du_prev = None
             self._v_pred = None
             return self._fallback(x, f"QP not solved: {status}", iters)
         if inexact:
             self.inexact += 1
-        sol = np.asarray(res.x)
+        sol = np.asarray(x_sol)
         self._du_prev = sol
-        du = sol[: self._n_du]
-        self.last_slack_m = sol[self._n_du:]
+        du = sol[:n_du]
+        self.last_slack_m = sol[n_du:]
         self.last_delta_u = du
         z_pred = (self._theta_v @ du + f_v).reshape(h, d)
         self._v_pred = z_pred
         u_cmd = u_prev + du[:d]
-        mag = float(np.linalg.norm(u_cmd))
+        mag = math.sqrt(float(u_cmd.dot(u_cmd)))  # = np.linalg.norm (its 1-D form)
         if mag > lim.accel_max_m_s2:  # only OSQP's tolerance (eps) can put it here: saturate
             u_cmd = u_cmd * (lim.accel_max_m_s2 / mag)
         return MpcResult(accel_m_s2=u_cmd, solved=True, status=status, iterations=iters, inexact=inexact)
@@ -471,7 +523,10 @@ class MpcTracker:
         h = self.settings.horizon_steps
         if self._v_pred is None:
             return np.repeat(v_now[None, :], h, axis=0)
-        return np.vstack([self._v_pred[1:], self._v_pred[-1:]])
+        dirs = np.empty_like(self._v_pred)
+        dirs[:-1] = self._v_pred[1:]
+        dirs[-1] = self._v_pred[-1]
+        return dirs
 
     def predict(self, state: FloatArray, u_prev_m_s2: FloatArray, delta_u: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Predicted ``(Z, U)`` over the horizon for increments ``delta_u`` (eq. 17).
