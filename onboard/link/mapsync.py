@@ -339,6 +339,10 @@ class MapSender:
         )
 
     # ------------------------------------------------------------- messages
+    def pull_idle(self) -> bool:
+        """:meth:`next_message` would return None and change nothing, at any time (no transfer under way)."""
+        return self._t is None or not self.busy
+
     def next_message(self, now_s: float) -> Any | None:
         """The next announce/fragment to send now, or None (nothing due)."""
         t = self._t
@@ -506,6 +510,10 @@ class MapReceiver:
         except Exception as exc:  # pragma: no cover - last line of defence on board
             _log.exception("map receiver: unexpected error on %s: %s", getattr(msg, "msgname", msg), exc)
         return []
+
+    def pull_idle(self) -> bool:
+        """:meth:`next_message` would return None and change nothing, at any time (no transfer, no ack due)."""
+        return self._in is None and self._pending_ack is None
 
     def next_message(self, now_s: float) -> Any | None:
         """The UAVF_MAP_ACK to send now (latest state wins), or None."""

@@ -23,6 +23,19 @@ Service order, each time there are tokens:
 
 Frames are encoded (and signed) only when chosen, by the ``encode`` callable
 (:meth:`onboard.link.codec.MavCodec.encode`).
+
+Idle fast path: a source may come with an ``idle()`` check (:meth:`add_source`;
+by default its owner's ``pull_idle`` method, e.g.
+:meth:`onboard.link.mapsync.MapSender.pull_idle`), true only when ``pull(now)``
+would return None and change nothing, whatever ``now``.  With no commands, no
+telemetry and every source idle, :meth:`poll` only updates the token bucket and
+returns ``[]``, without asking the sources (what the slow path would have done,
+at less cost: a link end polls every 10 ms and is idle most of the time).
+
+Skipping polls (:attr:`quiescent`): the bucket's update ``min(cap, tokens + dt
+rate)`` gives ``cap`` again whatever ``dt`` once the bucket is full, so while
+the scheduler is idle and both buckets are full, leaving polls out changes
+nothing that a later poll computes (the fast-time simulator uses this).
 """
 
 from __future__ import annotations
@@ -100,7 +113,7 @@ class LinkScheduler:
         self.settings = settings or SchedulerSettings()
         self._encode = encode
         self._commands: deque[Any] = deque()
-        self._sources: list[Callable[[float], Any | None]] = []
+        self._sources: list[tuple[Callable[[float], Any | None], Callable[[], bool] | None]] = []
         self._telemetry: OrderedDict[Hashable, Any] = OrderedDict()
         self._tokens = 0.0
         self._reserve = 0.0
@@ -117,9 +130,45 @@ class LinkScheduler:
         self._commands.append(msg)
         return True
 
-    def add_source(self, pull: Callable[[float], Any | None]) -> None:
-        """Register a map/gains source: ``pull(now_s)`` returns its next message or None."""
-        self._sources.append(pull)
+    def add_source(self, pull: Callable[[float], Any | None], idle: Callable[[], bool] | None = None) -> None:
+        """Register a map/gains source: ``pull(now_s)`` returns its next message or None.
+
+        ``idle()``, if given, is true only when ``pull`` would return None and change nothing
+        at any time (it enables the idle fast path); default: ``pull``'s owner's ``pull_idle``
+        method, if it has one.
+        """
+        if idle is None:
+            idle = getattr(getattr(pull, "__self__", None), "pull_idle", None)
+        self._sources.append((pull, idle))
+
+    def set_idle(self, pull: Callable[[float], Any | None], idle: Callable[[], bool]) -> None:
+        """Give the registered source ``pull`` the idle check ``idle`` (see :meth:`add_source`)."""
+        for k, (p, _) in enumerate(self._sources):
+            if p == pull:
+                self._sources[k] = (p, idle)
+                return
+        raise KeyError(f"{pull!r} is not a source of this scheduler")
+
+    @property
+    def idle(self) -> bool:
+        """Nothing to send: no command, no telemetry, and every source has an idle check that holds."""
+        if self._commands or self._telemetry:
+            return False
+        for _, idle in self._sources:
+            if idle is None or not idle():
+                return False
+        return True
+
+    @property
+    def quiescent(self) -> bool:
+        """Idle with both token buckets full: polls may be left out until something changes.
+
+        (A full bucket stays exactly full whatever the time between polls, see the module docstring.)
+        """
+        s = self.settings
+        cap = s.rate_b_s * s.burst_s
+        return (self._last_s is not None and self._tokens == cap and self._reserve == cap * s.telemetry_reserve
+                and self.idle)
 
     def offer(self, msg: Any, source: int | None = None) -> None:
         """Offer telemetry, latest-wins per (source, message type).
@@ -153,6 +202,8 @@ class LinkScheduler:
         self._last_s = now_s
         self._tokens = min(cap, self._tokens + dt * s.rate_b_s)
         self._reserve = min(cap * s.telemetry_reserve, self._reserve + dt * s.rate_b_s * s.telemetry_reserve)
+        if self.idle:
+            return []  # what the loop below returns (every source would answer None), without asking
         out: list[bytes] = []
         while self._tokens > 0:
             frame = self._next(now_s)
@@ -183,7 +234,7 @@ class LinkScheduler:
             frame = self._emit(self._pop_telemetry(), MessageClass.TELEMETRY)
             self._reserve -= len(frame)
             return frame
-        for k, pull in enumerate(self._sources):
+        for k, (pull, _) in enumerate(self._sources):
             msg = pull(now_s)
             if msg is not None:
                 # round-robin between sources (map, gains): the one served goes last
