@@ -111,6 +111,19 @@ class ModelLink:
             if nxt is not None and nxt <= now:
                 self._ends()[1 - side].inbox += wire.due(now)
 
+    def pending(self, end: int) -> bool:
+        """Whether reading end ``end`` (0 ground, 1 air) now would return bytes (inbox or due in flight)."""
+        if self._ends()[end].inbox:
+            return True
+        if self.ideal:
+            return False
+        side = 1 - end  # the direction written by the other end
+        if self._fast:
+            fl = self._flight[side]
+            return bool(fl) and fl[0][0] <= self._clock()
+        nxt = self.wires[side].next_due_s()
+        return nxt is not None and nxt <= self._clock()
+
     def next_due_s(self) -> float | None:
         """Earliest delivery time of a byte in flight (None when the wires are empty)."""
         if self._fast:

@@ -23,6 +23,19 @@ since then.
 once and unpaced, and before each control cycle every UAV's state of that
 instant is relayed to all (so every UAV sees the exact fleet state, as if
 there were no link).
+
+Service ticks left out: every ``service_s`` each node services its link and the
+ground its links, as the drivers do; where such a call provably does nothing it
+is not made.  A node's (or the ground's) service of one link is left out when
+no byte is due at its end of the link (:meth:`ModelLink.pending`: none in the
+inbox, none in flight due by now) and its scheduler is quiescent
+(:attr:`onboard.link.scheduler.LinkScheduler.quiescent`: no command, no
+telemetry, every pull source idle, both token buckets full -- a full bucket
+stays exactly full however long between polls).  Then reading finds nothing and
+polling releases nothing and changes nothing a later poll computes, so the
+cores see the same bytes at the same times.  The traced ticks
+(``trace[uid]["ticks"]``) still list every tick: the parity test's replay
+services at all of them and must write the same frames.
 """
 
 from __future__ import annotations
@@ -264,20 +277,32 @@ def simulate(
 
     ticks = [trace[uid].setdefault("ticks", []) for uid in ids] if trace is not None else None
 
+    # the ground's gains sources answer None for good once their UAV reports the gains (idle fast path)
+    for uid in ids:
+        u = ground.uav(uid)
+        u.link.sched.set_idle(u.gains.next_message, _gains_idle(u.gains))
+    node_sched = [nd.core.link.sched for nd in nodes]
+    ground_sched = [ground.link(uid).sched for uid in ids]
+
     def service() -> None:
+        now = clock.t_s
         for i, nd in enumerate(nodes):
             if ticks is not None:
-                ticks[i].append(clock.t_s)
-            nd.service(clock.t_s)
+                ticks[i].append(now)  # every tick: the replay services even where this loop leaves it out
             lk = links[i]
-            ground.receive(ids[i], lk.ground.read(1 << 20), clock.t_s)
-        ground.tick(clock.t_s)
+            if lk.pending(1) or not node_sched[i].quiescent:  # else nd.service(now) is a no-op
+                nd.service(now)
+            if lk.pending(0):
+                ground.receive(ids[i], lk.ground.read(1 << 20), now)
+        ground.tick(now)
         for i, lk in enumerate(links):
-            for frame in ground.transmit(ids[i], clock.t_s):
-                lk.ground.write(frame)
+            if not ground_sched[i].quiescent:
+                for frame in ground.transmit(ids[i], now):
+                    lk.ground.write(frame)
         if ideal_link:  # what the ground relayed arrives now, too
-            for nd in nodes:
-                nd.service(clock.t_s)
+            for i, nd in enumerate(nodes):
+                if links[i].pending(1) or not node_sched[i].quiescent:
+                    nd.service(now)
 
     def relay_states() -> None:  # ideal link: every UAV's state of this instant reaches all before they decide
         for nd in nodes:
@@ -369,6 +394,11 @@ def simulate(
         startup_s=startup_s, ground=ground.metrics(0.0),
         commands={uid: nd.commands for uid, nd in zip(ids, nodes, strict=False)} if record_commands else {},
     )
+
+
+def _gains_idle(gains: Any) -> Callable[[], bool]:
+    """Idle check of a :class:`groundstation.authority.GainsSender`: once its UAV has the gains it sends nothing."""
+    return lambda: bool(gains.done)
 
 
 def _start_delay(dt_s: float) -> float:
