@@ -52,3 +52,12 @@ def sped_up_process_run() -> type:
                 super().start()
 
     return SpedUpProcessRun
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """With pytest-xdist (``-n 2``, ``--dist loadgroup``): the tests that start real OS processes
+    (``integration``) run one after another on one worker, so two multi-process flights never share the
+    two cores; every other file is one group (its module fixtures are built once)."""
+    for item in items:
+        group = "processes" if item.get_closest_marker("integration") else item.module.__name__
+        item.add_marker(pytest.mark.xdist_group(group))
