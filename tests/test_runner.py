@@ -80,29 +80,32 @@ def _wait_started(out: Path, proc: subprocess.Popen[str], timeout_s: float = 60.
 
 #: The paper square's processes (built-in vehicles included) run on a clock this many times faster than the wall clock.
 SPEEDUP = 4
-#: The copter squares stay in real time: at --speedup 4 both personalities failed their criteria
-#: (956 samples outside the speed/acceleration limits, not formed; cause not yet found).
-COPTER_SPEEDUP = 1
+#: The copter squares' speedup.  At 4, flown at the same time as the paper square (30 processes on 2 cores),
+#: both personalities failed their criteria; alone, one at a time, they pass at 4 (measured: separation
+#: 2.7 / 2.6 m, RMS 0.219 / 0.212 m).  2 keeps a margin for the other test worker's load.
+COPTER_SPEEDUP = 2
 
 
 @pytest.fixture(scope="module")
 def flights(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, object]]:
     """The paper square (built-in fixed-wing, the full 120 s) and the copter square (PX4 and ArduPilot, 25 s).
 
-    The paper square flies with ``--speedup 4`` (the copters in real time, beside it), so it flies its whole
+    The paper square flies with ``--speedup 4`` (then the copters, at 2, one flight at a time), so it flies its whole
     120 s with the scenario's own criteria (RMS error after forming <= 0.5 m; in real time this test had to
     shorten it to 60 s and loosen the limit to 0.8 m).  Measured alone: formed 32.8 s, RMS 0.21 m, 34 s wall.
     """
     tmp = tmp_path_factory.mktemp("flights")
     paper = ROOT / "sitl_scenarios" / "paper_square.yaml"
-    procs = {"paper": (tmp / "paper_square", _start([str(paper), "--out", str(tmp / "paper_square"), "--no-plots",
-                                                      "--speedup", str(SPEEDUP)]))}
+    runs = {"paper": (tmp / "paper_square", [str(paper), "--out", str(tmp / "paper_square"), "--no-plots",
+                                             "--speedup", str(SPEEDUP)])}
     for pers in ("px4", "ardupilot"):
-        out = tmp / pers
-        procs[pers] = (out, _start([str(_copter(tmp, pers)), "--out", str(out), "--duration-s", "25", "--no-plots",
-                                    "--speedup", str(COPTER_SPEEDUP)]))
+        runs[pers] = (tmp / pers, [str(_copter(tmp, pers)), "--out", str(tmp / pers), "--duration-s", "25", "--no-plots",
+                                   "--speedup", str(COPTER_SPEEDUP)])
+    # one flight at a time: three multi-process flights at once starved each other's onboard loops on the
+    # 2-core machine (a clean-clone CI run measured 0.3 m between two ArduCopters; alone they keep 2.6 m)
     res = {}
-    for name, (out, p) in procs.items():
+    for name, (out, args) in runs.items():
+        p = _start(args)
         stdout, stderr = p.communicate(timeout=180)
         res[name] = {"out": out, "status": p.returncode, "stdout": stdout, "stderr": stderr}
     return res
