@@ -202,29 +202,44 @@ def _reader_dialect() -> Any:
 def fleet_track(tlog_paths: dict[int, Path], ids: list[int], dim: int = 2) -> tuple[np.ndarray, np.ndarray]:
     """The UAVs' own states as received on their links, on a common 0.1 s grid of mission time.
 
-    The UAVs' control cycles are not in phase, so each state is moved to its
-    grid instant with its own velocity (at most 50 ms).
+    The UAVs' control cycles are not in phase, and a state's stamp is its position's own time,
+    so each grid instant takes every UAV's latest state at or before it (at most
+    :data:`TRACK_MAX_AGE_S` old) moved to the instant with its own velocity.  (Rounding each
+    stamp to the nearest slot instead put two states of a UAV whose phase sat near 50 ms into one
+    slot and left the next empty: a clean-clone CI run kept 63 of 100 samples.)
 
     Returns
     -------
     t_s, states:
-        ``(K,)`` mission times and ``(K, N, 2dim)`` states of the samples where every UAV reported.
+        ``(K,)`` mission times and ``(K, N, 2dim)`` states of the grid instants every UAV covers.
     """
-    per: list[dict[int, np.ndarray]] = []
+    per: list[tuple[np.ndarray, np.ndarray]] = []
     for sid in ids:
-        d: dict[int, np.ndarray] = {}
+        rows = []
         for _, m in read_tlog(tlog_paths[sid]):
             if m.get_type() == "UAVF_STATE_ENU" and m.get_srcSystem() == sid and m.source_system == sid and m.time_boot_ms > 0:
-                k = int(round(m.time_boot_ms / 100.0))
-                x = np.array([m.x_m, m.y_m, m.z_m, m.vx_m_s, m.vy_m_s, m.vz_m_s])
-                x[:3] += x[3:] * (k * 0.1 - m.time_boot_ms / 1000.0)  # to the grid instant (cycles are not in phase)
-                d[k] = x
-        per.append(d)
-    common = sorted(set.intersection(*(set(d) for d in per))) if per else []
-    t = np.array(common, dtype=float) * 0.1
-    st = np.array([[np.concatenate([d[k][:dim], d[k][3 : 3 + dim]]) for d in per] for k in common])
-    st = st.reshape(len(common), len(ids), 2 * dim)
-    return t, st
+                rows.append((m.time_boot_ms / 1000.0, m.x_m, m.y_m, m.z_m, m.vx_m_s, m.vy_m_s, m.vz_m_s))
+        a = np.array(sorted(rows), dtype=float).reshape(-1, 7)
+        per.append((a[:, 0], a[:, 1:]))
+    if not per or any(len(ts) == 0 for ts, _ in per):
+        return np.zeros(0), np.zeros((0, len(ids), 2 * dim))
+    lo = max(float(ts[0]) for ts, _ in per)
+    hi = min(float(ts[-1]) for ts, _ in per)
+    grid = np.arange(np.ceil(lo / 0.1 - 1e-9), np.floor(hi / 0.1 + 1e-9) + 1) * 0.1
+    keep = np.ones(len(grid), dtype=bool)
+    st = np.zeros((len(grid), len(ids), 2 * dim))
+    for j, (ts, xs) in enumerate(per):
+        i = np.searchsorted(ts, grid + 1e-9, side="right") - 1  # latest state at or before each instant
+        age = grid - ts[i]
+        keep &= (i >= 0) & (age <= TRACK_MAX_AGE_S)
+        x = xs[i]
+        st[:, j, :dim] = x[:, :dim] + x[:, 3 : 3 + dim] * age[:, None]
+        st[:, j, dim:] = x[:, 3 : 3 + dim]
+    return grid[keep], st[keep]
+
+
+#: A state older than this at a grid instant leaves the instant out of :func:`fleet_track`, s.
+TRACK_MAX_AGE_S = 0.15
 
 
 def window_peak_b_s(times_s: np.ndarray, sizes_b: np.ndarray, window_s: float = 1.0) -> float:
