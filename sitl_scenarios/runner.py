@@ -388,7 +388,8 @@ class ScenarioRun:
         out = Path(self.opt.out)
         check_out_dir(out)
         out.parent.mkdir(parents=True, exist_ok=True)
-        work = Path(tempfile.mkdtemp(prefix=f".{out.name}.run-", dir=out.parent))
+        # absolute: the children read paths from their config files (relative to the file) and run elsewhere
+        work = Path(tempfile.mkdtemp(prefix=f".{out.name}.run-", dir=out.parent)).resolve()
         log_dir, tlog_dir, proc_dir = work / "logs", work / "tlogs", work / "processes"
         for p in (log_dir, tlog_dir, proc_dir):
             p.mkdir()

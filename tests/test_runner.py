@@ -224,3 +224,18 @@ def test_bad_input_exits_2_and_starts_nothing(tmp_path: Path) -> None:
                        timeout=30)
     assert r.returncode == 2 and "runner.wings" in r.stderr and "unknown key" in r.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_relative_out_from_another_directory(tmp_path: Path) -> None:
+    """``--out`` relative to a working directory that is not the repository: the README's main command.
+
+    The runner hands its children config files; relative paths in them are read relative to the file,
+    so a relative report directory once made every onboard process exit at start ("no such file").
+    """
+    scenario = ROOT / "sitl_scenarios" / "paper_square.yaml"
+    p = subprocess.run(UAVF + ["run", str(scenario), "--out", "out/rel", "--duration-s", "4", "--speedup", "4", "--no-plots"],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=180)
+    m = json.loads((tmp_path / "out" / "rel" / "metrics.json").read_text())
+    assert "error" not in m, m.get("error")
+    assert p.returncode in (0, 1) and m["criteria"], p.stderr[-2000:]  # it flew and was judged (4 s: not formed yet)
+    assert (tmp_path / "out" / "rel" / "processes" / "onboard1.yaml").exists()
