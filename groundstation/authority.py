@@ -144,6 +144,10 @@ class GainsSender:
         """The UAV flies on the newest gains."""
         return self.version > 0 and self.acked_version >= self.version
 
+    def pull_idle(self) -> bool:
+        """:meth:`next_message` would return None and change nothing, whatever the time (the scheduler's idle fast path)."""
+        return self.done or not self._msgs
+
     def next_message(self, now_s: float) -> Any | None:
         """Next UAVF_GAINS message due, or None."""
         if self.done or not self._msgs:

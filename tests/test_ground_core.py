@@ -298,3 +298,15 @@ def test_gcs_config_links(tmp_path: Path) -> None:
     bad.write_text("links: [{address: 'ftp:x:1', system_id: 1}]\nmission_file: m.yaml\nkey_file: k\n")
     with pytest.raises(ConfigError, match=r"links\[0\]\.address"):
         load_gcs_config(str(bad), {})
+
+
+def test_gains_sender_is_idle_only_when_it_has_nothing_left_to_send() -> None:
+    """The scheduler's idle fast path skips a source only when ``pull_idle`` says it would send nothing."""
+    from groundstation.authority import GainsSender, mission_gains
+
+    g = GainsSender(1)
+    assert g.pull_idle() and g.next_message(0.0) is None  # no gains yet
+    g.set_gains(1, mission_gains(load_scenario(MISSION)))
+    assert not g.pull_idle() and g.next_message(0.0) is not None
+    g.on_status(1)
+    assert g.pull_idle() and g.next_message(10.0) is None

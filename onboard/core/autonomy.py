@@ -59,7 +59,7 @@ from onboard.planning.planner3d import Planner3dSettings
 from onboard.ports import VehicleState
 from onboard.settings import SettingError
 
-__all__ = ["AutonomyCore", "Command", "MPC_PROFILES", "MISSION_START", "NEIGHBOUR_STALE_S", "TRAJECTORY_COLUMNS",
+__all__ = ["AutonomyCore", "Command", "MPC_PROFILES", "MISSION_START", "NEIGHBOUR_STALE_S", "trajectory_columns",
            "make_mode_manager", "fleet_courses", "priorities", "slow_speed"]
 
 _log = logging.getLogger(__name__)
@@ -88,8 +88,6 @@ def trajectory_columns(dim: int) -> list[str]:
             + ["danger", "mpc_solved", "mpc_iterations"])
 
 
-TRAJECTORY_COLUMNS = trajectory_columns
-
 
 @dataclass(frozen=True)
 class Command:
@@ -117,7 +115,6 @@ class Command:
 class _Neighbour:
     t_s: float  # mission time of the state at its source
     state: FloatArray  # [p, v] (trimmed to the mission dimension)
-    rx_s: float  # core time it arrived
     accel: FloatArray  # acceleration it commanded from t_s on (zeros: none or unknown)
 
 
@@ -250,7 +247,6 @@ class AutonomyCore:
         self.trajectory: list[list[float]] = []
         self.events: list[dict[str, Any]] = []
         self.counters = CoreCounters()
-        self.last_accel: FloatArray = np.zeros(self.dim)
         if not mission.in_formation:
             self._set_controller(None)  # no formation, no gains to wait for: each UAV holds its own course
 
@@ -313,7 +309,6 @@ class AutonomyCore:
         accel, solved, iters, danger = self._control(fleet, t)
         self._offer_if_new(own, t, accel)  # after the control: the neighbours predict with the new command
         self._set_mode_name("danger" if danger else "safe", t)
-        self.last_accel = accel
         if self.record_trajectory:
             self.trajectory.append([t, *own.tolist(), *accel.tolist(), float(danger), float(solved), float(iters)])
         return Command(accel_enu_m_s2=accel, start=start, hold=hold, mission_time_s=t)
@@ -610,7 +605,7 @@ class AutonomyCore:
                               msg.ax_m_s2, msg.ay_m_s2, msg.az_m_s2], dtype=float)
                 if np.all(np.isfinite(v)):
                     state = np.concatenate([v[: self.dim], v[3 : 3 + self.dim]])
-                    self.neighbours[src] = _Neighbour(msg.time_boot_ms / 1000.0, state, t_s, v[6 : 6 + self.dim])
+                    self.neighbours[src] = _Neighbour(msg.time_boot_ms / 1000.0, state, v[6 : 6 + self.dim])
         elif mid == mavlink.MAVLINK_MSG_ID_COMMAND_LONG:
             if msg.target_system in (0, self.system_id):
                 result = self.on_command(msg, t_s)

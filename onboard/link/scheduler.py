@@ -141,14 +141,6 @@ class LinkScheduler:
             idle = getattr(getattr(pull, "__self__", None), "pull_idle", None)
         self._sources.append((pull, idle))
 
-    def set_idle(self, pull: Callable[[float], Any | None], idle: Callable[[], bool]) -> None:
-        """Give the registered source ``pull`` the idle check ``idle`` (see :meth:`add_source`)."""
-        for k, (p, _) in enumerate(self._sources):
-            if p == pull:
-                self._sources[k] = (p, idle)
-                return
-        raise KeyError(f"{pull!r} is not a source of this scheduler")
-
     @property
     def idle(self) -> bool:
         """Nothing to send: no command, no telemetry, and every source has an idle check that holds."""

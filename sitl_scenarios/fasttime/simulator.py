@@ -277,10 +277,6 @@ def simulate(
 
     ticks = [trace[uid].setdefault("ticks", []) for uid in ids] if trace is not None else None
 
-    # the ground's gains sources answer None for good once their UAV reports the gains (idle fast path)
-    for uid in ids:
-        u = ground.uav(uid)
-        u.link.sched.set_idle(u.gains.next_message, _gains_idle(u.gains))
     node_sched = [nd.core.link.sched for nd in nodes]
     ground_sched = [ground.link(uid).sched for uid in ids]
 
@@ -386,19 +382,14 @@ def simulate(
         formation_error_m=err, mpc_solved=solved,
         fallback_reasons=_merge_counts(nd.core.counters.fallback_reasons for nd in nodes),
         wall_time_s=wall, mpc_solve_s=solve_s, danger=danger,
-        plan_events=_own_plan_events(nodes, t_zero[0]), popups_seen=seen, final_map=ground.authority.world,
-        threats=_own_entries(nodes, "threat_log", t_zero[0]), single_file=_own_entries(nodes, "single_file_log", t_zero[0]),
+        plan_events=_own_plan_events(nodes), popups_seen=seen, final_map=ground.authority.world,
+        threats=_own_entries(nodes, "threat_log"), single_file=_own_entries(nodes, "single_file_log"),
         link={} if ideal_link else {str(uid): {"bytes_ground_to_air": lk.bytes_sent[0], "bytes_air_to_ground": lk.bytes_sent[1],
                                                **lk.counters(), "codec_air": nodes[i].core.codec.counters.as_dict()}
                                     for i, (uid, lk) in enumerate(zip(ids, links, strict=False))},
         startup_s=startup_s, ground=ground.metrics(0.0),
         commands={uid: nd.commands for uid, nd in zip(ids, nodes, strict=False)} if record_commands else {},
     )
-
-
-def _gains_idle(gains: Any) -> Callable[[], bool]:
-    """Idle check of a :class:`groundstation.authority.GainsSender`: once its UAV has the gains it sends nothing."""
-    return lambda: bool(gains.done)
 
 
 def _start_delay(dt_s: float) -> float:
@@ -428,7 +419,7 @@ def _merge_counts(counts: Any) -> dict[str, int]:
     return out
 
 
-def _own_plan_events(nodes: list[OnboardNode], t_zero_s: float) -> list[PlanEvent]:
+def _own_plan_events(nodes: list[OnboardNode]) -> list[PlanEvent]:
     """Each UAV's own plans, in time order (mission times)."""
 
     ev = [e for nd in nodes for e in nd.core.plan_events if e.uav_index == nd.core.index]
@@ -436,7 +427,7 @@ def _own_plan_events(nodes: list[OnboardNode], t_zero_s: float) -> list[PlanEven
     return ev
 
 
-def _own_entries(nodes: list[OnboardNode], attr: str, t_zero_s: float) -> list[Any]:
+def _own_entries(nodes: list[OnboardNode], attr: str) -> list[Any]:
     """The mode logic's log entries about each UAV itself, from that UAV's core, time ordered."""
     out: set[Any] = set()
     for nd in nodes:
