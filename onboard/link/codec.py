@@ -19,6 +19,18 @@ accepted messages, counting and logging everything rejected:
 * **replay** -- per (link id, sysid, compid) stream the 48-bit signing
   timestamp (10 us units since 2015-01-01) must strictly increase; a new stream
   must not be more than 60 s behind our clock.
+* **cross-link replay** -- the receiver pins the link ids it accepts
+  (``accept_link_ids``, default: only its own ``link_id``).  Both ends of UAV
+  *i*'s link sign with link id *i* (the UAV with its own id, the ground with
+  the id of the UAV the link goes to), so a genuine frame recorded on link A
+  and replayed on link B is refused (counted in ``replayed``): the link id is
+  inside the signed bytes and cannot be changed without the key.  A signed
+  frame carrying our own system and component id (our own frame reflected
+  back) is refused the same way.
+* **resynchronisation** -- a frame whose CRC *or signature* fails restarts the
+  search one byte after its start byte, not after its claimed length: a frame
+  cut inside its 13-byte signature block would otherwise take the first bytes
+  of the next, intact frame with it.
 
 Outgoing timestamps follow ``clock()`` (Unix seconds) and step by one per frame,
 so both ends need clocks within 60 s of each other (GPS time on the UAV, NTP on
@@ -115,6 +127,9 @@ class MavCodec:
         Shared signing key; ``None`` disables signing entirely (tests, bench only).
     link_id:
         Signing link id of our outgoing frames (0..255).
+    accept_link_ids:
+        Link ids of signed frames we accept (default: only ``link_id``; the
+        ground link's convention is one id per link, the UAV's system id).
     allow_unsigned:
         Message ids accepted without a signature (minus :data:`NEVER_UNSIGNED`).
     clock:
@@ -132,6 +147,7 @@ class MavCodec:
         allow_unsigned: Iterable[int] = DEFAULT_ALLOW_UNSIGNED,
         clock: Callable[[], float] = time.time,
         tlog: TlogWriter | None = None,
+        accept_link_ids: Iterable[int] | None = None,
     ) -> None:
         self._tx = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self._rx = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
@@ -140,6 +156,8 @@ class MavCodec:
         self._tlog = tlog
         self.allow_unsigned = frozenset(allow_unsigned) - NEVER_UNSIGNED
         self._max_seen_ts = 0
+        self.accept_link_ids = frozenset([link_id & 0xFF] if accept_link_ids is None else accept_link_ids)
+        self._own = (system_id, component_id)
         if key is not None:
             self._tx.signing.secret_key = key.secret
             self._tx.signing.link_id = link_id & 0xFF
@@ -205,6 +223,8 @@ class MavCodec:
             consumed, msg = self._accept(frame)
             if msg is not None:
                 out.append(msg)
+            # consumed is False after a CRC or signature failure: the frame may be cut short
+            # (its claimed length then covers the next frame's first bytes), so resynchronise.
             i = j + flen if consumed else j + 1
         del buf[:i]
         return out
@@ -228,8 +248,9 @@ class MavCodec:
             else:
                 verdict = self._verify(frame, sysid, compid)
                 if verdict != "ok":
-                    self._reject(verdict, f"{msg.get_type()} from {sysid}/{compid}")
-                    return True, None
+                    self._reject(verdict, f"{msg.get_type()} from {sysid}/{compid} link {frame[-13]}")
+                    # a bad signature may be a frame cut inside its signature block: resynchronise
+                    return verdict != "bad_signature", None
         elif self._key is not None:
             if msgid in self.allow_unsigned:
                 self.counters.unsigned_accepted += 1
@@ -247,6 +268,8 @@ class MavCodec:
         if not hmac.compare_digest(sig, frame[-6:]):
             return "bad_signature"
         link_id = frame[-13]
+        if link_id not in self.accept_link_ids or (sysid, compid) == self._own:
+            return "replayed"  # genuine, but signed for another link (or our own frame reflected)
         ts = int.from_bytes(frame[-12:-6], "little")
         stream = (link_id, sysid, compid)
         last = self._streams.get(stream)

@@ -1,0 +1,107 @@
+"""Fault injection on the ground link (issue 12): cut frames, cross-link replay, serial loss, logs.
+
+Real bytes throughout: frames built and signed by :class:`MavCodec`, checked by
+pymavlink's own signing code where it matters.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from onboard.link.codec import MavCodec
+from onboard.link.keys import SigningKey
+
+pytestmark = pytest.mark.faults
+
+KEY = SigningKey(bytes(range(1, 33)))
+T0_UNIX_S = 1.75e9
+
+
+class _Clock:
+    def __init__(self, t: float = T0_UNIX_S) -> None:
+        self.t = t
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def _state(codec: MavCodec, source: int, x_m: float) -> bytes:
+    msg = codec.mav.uavf_state_enu_encode(1000, source, x_m, 0.0, 0.0, 0.0, 0.0, 0.0)
+    return codec.encode(msg)
+
+
+# ------------------------------------------------------------------ defect 9: framing
+@pytest.mark.parametrize("cut", [1, 6, 7, 12, 13])
+def test_a_frame_cut_in_its_signature_does_not_swallow_the_next_frame(cut: int) -> None:
+    clock = _Clock()
+    g = MavCodec(255, 190, KEY, link_id=1, clock=clock)
+    a = MavCodec(1, 191, KEY, link_id=1, clock=clock)
+    frames = [_state(g, 2, float(x)) for x in range(1, 7)]
+    stream = frames[0][:-cut] + b"".join(frames[1:])  # the first frame lost its last `cut` signature bytes
+    got = a.feed(stream)
+    # every intact frame is decoded (a 0xFD inside the cut frame -- UAVF_STATE_ENU's id is 0xA7FD -- may
+    # look like a frame start claiming up to 279 bytes: its candidate waits for them, then fails its CRC)
+    assert [m.x_m for m in got] == [2.0, 3.0, 4.0, 5.0, 6.0]
+    assert a.counters.bad_signature == 1 and a.counters.frames_ok == 5
+
+
+def test_a_cut_frame_split_over_reads_does_not_swallow_the_next_frame() -> None:
+    clock = _Clock()
+    g = MavCodec(255, 190, KEY, link_id=1, clock=clock)
+    a = MavCodec(1, 191, KEY, link_id=1, clock=clock)
+    frames = [_state(g, 2, float(x)) for x in range(1, 7)]
+    stream = frames[0][:-5] + b"".join(frames[1:])
+    got = []
+    for i in range(len(stream)):  # one byte per read, as a slow UART delivers them
+        got += a.feed(stream[i:i + 1])
+    assert [m.x_m for m in got] == [2.0, 3.0, 4.0, 5.0, 6.0]
+
+
+# ------------------------------------------------------------------ defect 5: cross-link replay
+def test_a_frame_signed_for_one_link_is_refused_on_another() -> None:
+    clock = _Clock()
+    ground1 = MavCodec(255, 190, KEY, link_id=1, clock=clock)  # the ground's end of UAV 1's link
+    uav2 = MavCodec(2, 191, KEY, link_id=2, clock=clock)  # UAV 2 on its own link
+    recorded = _state(ground1, 3, 42.0)  # genuine, recorded on link 1
+    clock.t += 8.0
+    assert uav2.feed(recorded) == []
+    assert uav2.counters.replayed == 1 and uav2.counters.frames_ok == 0
+    # the genuine stream of link 2 is still accepted afterwards
+    ground2 = MavCodec(255, 190, KEY, link_id=2, clock=clock)
+    assert [m.x_m for m in uav2.feed(_state(ground2, 3, 1.0))] == [1.0]
+
+
+def test_a_uav_frame_replayed_on_another_uavs_ground_link_is_refused() -> None:
+    clock = _Clock()
+    uav1 = MavCodec(1, 191, KEY, link_id=1, clock=clock)
+    ground_link2 = MavCodec(255, 190, KEY, link_id=2, clock=clock)
+    assert ground_link2.feed(_state(uav1, 1, 5.0)) == []
+    assert ground_link2.counters.replayed == 1
+
+
+def test_replay_within_a_link_stays_refused() -> None:
+    clock = _Clock()
+    g = MavCodec(255, 190, KEY, link_id=1, clock=clock)
+    a = MavCodec(1, 191, KEY, link_id=1, clock=clock)
+    frame = _state(g, 2, 1.0)
+    assert len(a.feed(frame)) == 1
+    clock.t += 1.0
+    assert a.feed(frame) == [] and a.counters.replayed == 1
+
+
+def test_a_frame_reflected_back_to_its_sender_is_refused() -> None:
+    clock = _Clock()
+    a = MavCodec(1, 191, KEY, link_id=1, clock=clock)
+    assert a.feed(_state(a, 1, 1.0)) == [] and a.counters.replayed == 1
+
+
+def test_pymavlink_verifies_the_pinned_link_frames() -> None:
+    from pymavlink.dialects.v20 import common
+
+    clock = _Clock()
+    g = MavCodec(255, 190, KEY, link_id=3, clock=clock)
+    frame = g.encode(g.mav.heartbeat_encode(6, 8, 0, 0, 4))
+    rx = common.MAVLink(None)
+    rx.signing.secret_key = KEY.secret
+    msg = rx.decode(bytearray(frame))
+    assert msg.get_type() == "HEARTBEAT" and rx.signing.goodsig_count == 1 and frame[-13] == 3
