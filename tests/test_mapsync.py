@@ -24,6 +24,8 @@ from onboard.link.mapsync import (
 from sitl_scenarios.serial_link import LinkSettings, WireModel
 
 KEY = SigningKey(bytes(range(32)))
+#: Receiver settings for the synthetic maps below: their random edges cross their obstacles (no edge check).
+SYNTH = ReceiverSettings(edge_buffer_m=None)
 
 
 def square(cx: float, cy: float, r: float) -> np.ndarray:
@@ -65,7 +67,7 @@ class Sim:
         self.g = MavCodec(255, 190, KEY, clock=clock)
         self.a = MavCodec(1, 191, KEY, clock=clock)
         self.sender = MapSender(1, settings=SenderSettings(compress=self.compress))
-        self.recv = MapReceiver()
+        self.recv = MapReceiver(settings=SYNTH)
         self.rng = np.random.default_rng(self.seed + 99)
 
     def _tx(self, wire: WireModel, frame: bytes) -> None:
@@ -153,7 +155,7 @@ def _announce_blob(recv: MapReceiver, version: int, kind: int, blob: bytes, map_
 
 def test_bad_zlib_stream_and_inflation_bomb_are_rejected_map_kept() -> None:
     m = make_map(7, 1)
-    recv = MapReceiver(settings=ReceiverSettings(max_blob_bytes=50_000))
+    recv = MapReceiver(settings=ReceiverSettings(max_blob_bytes=50_000, edge_buffer_m=None))
     ev = _announce_blob(recv, 1, mavlink.UAVF_MAP_KIND_FULL_ZLIB, zlib.compress(encode_map(m)), map_crc32(m))
     assert isinstance(ev[-1], MapApplied) and recv.current == m
     ev = _announce_blob(recv, 2, mavlink.UAVF_MAP_KIND_FULL_ZLIB, b"not a zlib stream" * 20)
@@ -242,7 +244,7 @@ def test_graph_with_missing_vertex_and_validator_rejections_keep_old_map() -> No
         if np.abs(m.vertices).max() > 550:
             raise MapFormatError("vertex outside the mission area")
 
-    r2 = MapReceiver(current=old, validator=no_far_vertices)
+    r2 = MapReceiver(settings=SYNTH, current=old, validator=no_far_vertices)
     new = make_map(3, 3, seed=2)
     blob = encode_map(new)
     ev = _feed(r2, [_announce(3, blob, map_crc32(new))] + _frags(3, blob))
@@ -252,7 +254,7 @@ def test_graph_with_missing_vertex_and_validator_rejections_keep_old_map() -> No
 
 def test_stale_unknown_out_of_range_and_bad_length_are_counted() -> None:
     cur = make_map(3, 5)
-    r = MapReceiver(current=cur)
+    r = MapReceiver(settings=SYNTH, current=cur)
     blob = encode_map(make_map(3, 4))
     ev = _feed(r, [_announce(4, blob, 0)])  # older than current
     assert isinstance(ev[0], MapRejected) and r.counters.stale_version == 1
@@ -289,3 +291,116 @@ def test_sender_refuses_older_version() -> None:
     s.send_map(make_map(2, 3), 0.0)
     with pytest.raises(MapFormatError):
         s.send_map(make_map(2, 2), 0.0)
+
+
+# ----------------------------------------------------------- issue 12: versions, conflicts, edges
+def _ack_status(r: MapReceiver) -> int:
+    ack = r.next_message(0.0)
+    assert ack is not None
+    return int(ack.status)
+
+
+def test_same_version_with_another_crc_is_a_conflict_never_applied() -> None:
+    """Defect 1: a restarted ground re-issues v2 with other content; the UAV must not answer APPLIED."""
+    ours, theirs = make_map(3, 2, seed=1), make_map(4, 2, seed=2)
+    r = MapReceiver(settings=SYNTH, current=ours)
+    blob = encode_map(theirs)
+    ev = _feed(r, [_announce(2, blob, map_crc32(theirs))])
+    assert _ack_status(r) == mavlink.UAVF_MAP_ACK_STALE_VERSION
+    assert isinstance(ev[-1], MapRejected) and "conflict" in ev[-1].reason
+    _feed(r, _frags(2, blob))  # its fragments change nothing either
+    assert r.current is ours and r.counters.version_conflicts == 1 and r.counters.applied == 0
+
+
+def test_same_version_same_crc_is_acknowledged_without_applying_again() -> None:
+    ours = make_map(3, 2, seed=1)
+    r = MapReceiver(settings=SYNTH, current=ours)
+    ev = _feed(r, [_announce(2, encode_map(ours), map_crc32(ours))])
+    assert ev == [] and _ack_status(r) == mavlink.UAVF_MAP_ACK_APPLIED
+    assert r.current is ours and r.counters.applied == 0
+
+
+def test_sender_never_counts_a_stale_answer_as_delivered() -> None:
+    """Defect 1: a restarted ground (a fresh MapSender) re-using v1 for another map."""
+    sim = Sim()
+    old = make_map(5, 1, seed=7)
+    sim.deliver(old)
+    sim.sender = MapSender(1, settings=SenderSettings(compress=False))  # the ground restarted, without a journal
+    new = make_map(6, 1, seed=8)
+    sim.sender.send_map(new, sim.t_s)
+    for _ in range(500):
+        sim.step()
+    assert sim.sender.state == "stale" and sim.sender.state != "done"
+    assert sim.sender.uav_version == 1 and sim.sender.counters.completed == 0 and sim.sender.counters.stale >= 1
+    assert sim.recv.current == old
+    # issued above the UAV's version, it is delivered in full (v1 of this ground is no trusted delta base)
+    sim.deliver(new.with_version(2))
+    assert sim.recv.current == new.with_version(2)
+    assert sim.sender.counters.full_transfers == 2 and sim.sender.counters.delta_transfers == 0
+
+
+def test_sender_stale_when_the_uav_holds_a_newer_version() -> None:
+    r = MapReceiver(settings=SYNTH, current=make_map(3, 9))
+    s = MapSender(1)
+    s.send_map(make_map(3, 4, seed=3), 0.0)
+    r.on_message(s.next_message(0.0), 0.0)
+    s.on_ack(r.next_message(0.0), 0.0)
+    assert s.state == "stale" and s.uav_version == 9
+
+
+def _paper_map(version: int = 1) -> GroundMap:
+    from groundstation.authority import MapAuthority
+    from onboard.mission.schema import load_scenario
+
+    root = __import__("pathlib").Path(__file__).resolve().parents[1]
+    return MapAuthority(load_scenario(root / "sitl_scenarios" / "paper_obstacles.yaml")).content.with_version(version)
+
+
+def _through_obstacle(m: GroundMap, version: int) -> GroundMap:
+    """``m`` plus one edge joining two corners on opposite sides of obstacle 0 (straight through it)."""
+    from onboard.geometry.planar import ConvexPolygon, segment_intersects_interior
+
+    obst = ConvexPolygon(m.polygons[0])
+    pairs = [(i, j) for i in range(len(m.vertices)) for j in range(i + 1, len(m.vertices))
+             if segment_intersects_interior(m.vertices[i], m.vertices[j], obst)]
+    assert pairs
+    return GroundMap.build(version, m.polygons, m.vertices, np.concatenate([m.edges, [pairs[0]]]))
+
+
+def test_map_with_an_edge_through_an_obstacle_is_refused_with_a_reason() -> None:
+    """Weakness 12c: signed and CRC-consistent, but a lane edge crosses an obstacle."""
+    good = _paper_map(1)
+    r = MapReceiver(current=None)  # the default settings, as on board
+    ev = _feed(r, [_announce(1, encode_map(good), map_crc32(good))] + _frags(1, encode_map(good)))
+    assert isinstance(ev[-1], MapApplied) and r.current == good
+    bad = _through_obstacle(good, 2)
+    blob = encode_map(bad)
+    ev = _feed(r, [_announce(2, blob, map_crc32(bad))] + _frags(2, blob))
+    assert isinstance(ev[-1], MapRejected) and "cross an obstacle" in ev[-1].reason
+    assert _ack_status(r) == mavlink.UAVF_MAP_ACK_INVALID_CONTENT
+    assert r.current == good and r.counters.edges_blocked == 1
+    # and as a delta on the good map
+    from onboard.link.mapcodec import diff_maps, encode_delta
+
+    d = diff_maps(good, _through_obstacle(good, 3))
+    assert d is not None
+    db = encode_delta(d)
+    ev = _feed(r, [_announce(3, db, map_crc32(_through_obstacle(good, 3)), kind=mavlink.UAVF_MAP_KIND_DELTA, base=1)]
+               + _frags(3, db))
+    assert isinstance(ev[-1], MapRejected) and r.current == good and r.counters.edges_blocked == 2
+
+
+def test_edge_check_with_the_mission_buffer_refuses_an_edge_through_the_buffer_only() -> None:
+    from onboard.geometry.planar import ConvexPolygon, buffer_polygon, segment_intersects_interior
+    from onboard.link.mapsync import check_edges_clear
+
+    square_m = square(0.0, 0.0, 10.0)
+    verts = np.array([[-20.0, 12.0], [20.0, 12.0], [-20.0, 30.0], [20.0, 30.0]])  # 2 m above the obstacle
+    m = GroundMap.build(1, [square_m], verts, [[0, 1], [2, 3]])
+    assert not segment_intersects_interior(verts[0], verts[1], ConvexPolygon(square_m))
+    assert segment_intersects_interior(verts[0], verts[1], buffer_polygon(ConvexPolygon(square_m), 4.0))
+    check_edges_clear(m, 0.0)  # clear of the raw obstacle
+    with pytest.raises(MapFormatError, match="edge 0-1.*buffered by 4 m"):
+        check_edges_clear(m, 4.0)
+    with pytest.raises(MapFormatError):
+        ReceiverSettings(edge_buffer_m=-1.0)

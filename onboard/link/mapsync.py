@@ -33,6 +33,26 @@ board: :meth:`onboard.planning.visibility.StaticGraph.add_obstacle`, incremental
 whole-map CRC-32 of the announce then proves that the UAV derived exactly the
 ground's map; if it did not (or cannot derive), it answers ``BAD_CHECKSUM``
 and the sender falls back to an ordinary delta or the full map.
+
+**Versions and restarts (issue 12).**  A version names one map: the receiver
+applies only a version *newer* than its current one.  An announce of its
+current version is answered ``APPLIED`` only when the announced whole-map
+CRC-32 equals that of the current map; the same version with another CRC is a
+*version conflict* (a ground station that forgot what it issued), answered
+``STALE_VERSION`` like an older version, and the old map stays.  The sender
+never counts ``STALE_VERSION`` as delivered: it enters the state ``stale``
+with :attr:`MapSender.uav_version` (the UAV's version), and the ground must
+issue the map again under a version above it
+(:meth:`groundstation.authority.MapAuthority.renumber_above`).  A sender
+uses a UAV's map as a delta base only if that UAV acknowledged it ``APPLIED``
+to this sender (a version number alone may name another map after a restart).
+
+**Edge check.**  Before the validation hook, every edge of a received map
+(full or delta; a derived map is built on board and clear by construction)
+must stay out of the interior of every obstacle of the map, buffered by
+:attr:`ReceiverSettings.edge_buffer_m` (:func:`check_edges_clear`, vectorised
+:func:`onboard.geometry.planar.segments_blocked`); else the map is refused
+``INVALID_CONTENT``.
 """
 
 from __future__ import annotations
@@ -73,6 +93,7 @@ __all__ = [
     "MapRejected",
     "MapSender",
     "MapReceiver",
+    "check_edges_clear",
 ]
 
 _log = logging.getLogger(__name__)
@@ -135,11 +156,21 @@ class ReceiverSettings:
         Send an unprompted ack this long after the last fragment of an incomplete transfer, s.
     abandon_timeout_s:
         Drop an incomplete transfer after this long without fragments, s.
+    edge_buffer_m:
+        Refuse a received map with an edge through an obstacle buffered by this width, m
+        (0: the raw obstacles; None: no edge check, for synthetic test graphs).  On board, the
+        mission's ``danger.buffer_m`` is the strict choice: the planning polygons contain that buffer.
     """
 
     max_blob_bytes: int = 1 << 20
     stall_timeout_s: float = 0.15
     abandon_timeout_s: float = 30.0
+    edge_buffer_m: float | None = 0.0
+
+    def __post_init__(self) -> None:
+        b = self.edge_buffer_m
+        if b is not None and (isinstance(b, bool) or not isinstance(b, (int, float)) or not math.isfinite(b) or b < 0):
+            raise MapFormatError(f"edge_buffer_m must be None or a finite number >= 0, got {b!r}")
 
 
 @dataclass
@@ -156,6 +187,8 @@ class SenderCounters:
     restarts: int = 0
     completed: int = 0
     failed: int = 0
+    #: STALE_VERSION answers: the UAV holds a newer version, or this version with another CRC (never "done")
+    stale: int = 0
     #: transfers of only the new obstacles (the UAV derives the map)
     derived_transfers: int = 0
     #: of those, how many the UAV could not derive (then sent as a delta / in full)
@@ -184,6 +217,10 @@ class ReceiverCounters:
     abandoned: int = 0
     applied: int = 0
     acks_sent: int = 0
+    #: announces of the current version with another whole-map CRC (a ground that reused a version)
+    version_conflicts: int = 0
+    #: maps refused because an edge crosses an obstacle (counted in invalid_content too)
+    edges_blocked: int = 0
     #: obstacle deltas this UAV could not derive into the announced map (the ground then resends; not a rejection)
     derive_failed: int = 0
     #: maps applied by deriving them from an obstacle delta
@@ -258,9 +295,13 @@ class MapSender:
         self.target_component = target_component
         self.settings = settings or SenderSettings()
         self.counters = SenderCounters()
-        self.state = "idle"  #: idle | sending | waiting | done | failed
+        self.state = "idle"  #: idle | sending | waiting | done | stale | failed
         #: the UAV's current map version as last acknowledged (0 = none known)
         self.acked_version = 0
+        #: in state ``stale``: the version the UAV holds (issue the map above it)
+        self.uav_version = 0
+        #: versions this UAV acknowledged APPLIED to this sender: the only trusted delta bases
+        self._confirmed: set[int] = set()
         self._maps: dict[int, GroundMap] = {}
         self._latest: GroundMap | None = None
         self._t: _Transfer | None = None
@@ -295,6 +336,7 @@ class MapSender:
         for v in sorted(self._maps)[: -self.settings.keep_versions]:
             if v != self.acked_version:
                 del self._maps[v]
+        allow_delta = allow_delta and self.acked_version in self._confirmed
         if (derived is not None and allow_delta and self.acked_version
                 and derived.base_version == self.acked_version and derived.new_version == new_map.version):
             self._start(new_map, DELTA, derived.base_version, encode_obstacle_delta(derived), now_s)
@@ -304,7 +346,8 @@ class MapSender:
         self._start_regular(new_map, now_s, allow_delta)
 
     def _start_regular(self, new_map: GroundMap, now_s: float, allow_delta: bool = True) -> None:
-        base = self._maps.get(self.acked_version) if allow_delta and self.acked_version else None
+        trusted = allow_delta and self.acked_version in self._confirmed
+        base = self._maps.get(self.acked_version) if trusted and self.acked_version else None
         delta = diff_maps(base, new_map) if base is not None else None
         if delta is not None:
             blob = encode_delta(delta)
@@ -395,6 +438,7 @@ class MapSender:
         status = int(ack.status)
         if status == APPLIED:
             self.state = "done"
+            self._confirmed = {t.version}
             self.counters.completed += 1
             _log.info("map v%d applied by UAV %d", t.version, self.target_system)
         elif status == IN_PROGRESS:
@@ -429,8 +473,15 @@ class MapSender:
             t.announce_pending = True
             self.state = "sending"
         elif status == STALE_VERSION:
-            self.state = "done"
-            _log.warning("UAV %d already has a map newer than v%d", self.target_system, t.version)
+            # never "done": the UAV holds a newer version, or this version with another CRC (a reused
+            # version); the ground must issue the map above the UAV's version
+            self.state = "stale"
+            self.uav_version = self.acked_version
+            self.counters.stale += 1
+            self._confirmed.discard(self.acked_version)
+            _log.warning("UAV %d refused map v%d as stale: it holds v%d (newer, or the same version with "
+                         "another CRC); the map must be issued above v%d", self.target_system, t.version,
+                         self.acked_version, self.acked_version)
         else:
             self._fail(f"UAV rejected map v{t.version}: {_STATUS_NAMES.get(status, status)}")
 
@@ -491,12 +542,23 @@ class MapReceiver:
         self.counters = ReceiverCounters()
         self._in: _Incoming | None = None
         self._pending_ack: Any | None = None
-        self._rejected: dict[int, int] = {}  # version -> status, for re-announces
+        self._rejected: dict[tuple[int, int], int] = {}  # (version, map CRC) -> status, for re-announces
+        self._current_crc: int | None = None
+        self._crc_of: GroundMap | None = None
 
     @property
     def current_version(self) -> int:
         """Version of the current map (0 if none)."""
         return self.current.version if self.current is not None else 0
+
+    def current_crc32(self) -> int | None:
+        """Whole-map CRC-32 of the current map (None without one); cached per map object."""
+        m = self.current
+        if m is None:
+            return None
+        if self._current_crc is None or self._crc_of is not m:
+            self._current_crc, self._crc_of = map_crc32(m), m
+        return self._current_crc
 
     # ------------------------------------------------------------- messages
     def on_message(self, msg: Any, now_s: float) -> list[MapApplied | MapRejected]:
@@ -552,25 +614,32 @@ class MapReceiver:
         t.last_ack_s = now_s
         self._ack(t.version, IN_PROGRESS, t.received, off, bytes(bits))
 
-    def _reject(self, version: int, status: int, counter: str, reason: str) -> list[MapApplied | MapRejected]:
+    def _reject(
+        self, version: int, status: int, counter: str, reason: str, map_crc: int | None = None
+    ) -> list[MapApplied | MapRejected]:
         setattr(self.counters, counter, getattr(self.counters, counter) + 1)
         _log.warning("map v%d rejected (%s): %s; keeping map v%d", version, _STATUS_NAMES[status], reason,
                      self.current_version)
         self._ack(version, status)
-        if status in (INVALID_CONTENT, TOO_LARGE):
-            self._rejected[version] = status
+        if status in (INVALID_CONTENT, TOO_LARGE) and map_crc is not None:
+            self._rejected[(version, map_crc)] = status
         return [MapRejected(version, status, reason)]
 
     def _on_announce(self, a: Any, now_s: float) -> list[MapApplied | MapRejected]:
         self.counters.announces += 1
-        v = int(a.version)
+        v, crc = int(a.version), int(a.map_crc32) & 0xFFFFFFFF
         if v <= self.current_version:
             if v == self.current_version:
-                self._ack(v, APPLIED)
-                return []
+                ours = self.current_crc32()
+                if crc == ours:
+                    self._ack(v, APPLIED)  # the map we hold: idempotent, not applied again
+                    return []
+                self.counters.version_conflicts += 1
+                return self._reject(v, STALE_VERSION, "stale_version",
+                                    f"version conflict: v{v} announced with CRC 0x{crc:08x}, ours is 0x{ours or 0:08x}")
             return self._reject(v, STALE_VERSION, "stale_version", f"older than current v{self.current_version}")
-        if v in self._rejected:
-            self._ack(v, self._rejected[v])
+        if (v, crc) in self._rejected:
+            self._ack(v, self._rejected[(v, crc)])
             return []
         t = self._in
         if t is not None and t.version == v and t.size == a.blob_size and t.blob_crc == a.blob_crc32:
@@ -580,10 +649,10 @@ class MapReceiver:
             return self._reject(v, STALE_VERSION, "stale_version", f"older than transfer v{t.version} under way")
         size, count = int(a.blob_size), int(a.fragment_count)
         if size > self.settings.max_blob_bytes:
-            return self._reject(v, TOO_LARGE, "too_large", f"{size} bytes > {self.settings.max_blob_bytes}")
+            return self._reject(v, TOO_LARGE, "too_large", f"{size} bytes > {self.settings.max_blob_bytes}", crc)
         if size == 0 or count != math.ceil(size / FRAGMENT_BYTES) or int(a.kind) not in (FULL, DELTA, ZLIB | FULL, ZLIB | DELTA):
             return self._reject(v, INVALID_CONTENT, "invalid_content",
-                                f"inconsistent announce (size {size}, {count} fragments, kind {a.kind})")
+                                f"inconsistent announce (size {size}, {count} fragments, kind {a.kind})", crc)
         kind, packed = int(a.kind) & ~ZLIB, bool(int(a.kind) & ZLIB)
         if kind == DELTA and int(a.base_version) != self.current_version:
             return self._reject(v, UNKNOWN_BASE, "unknown_base",
@@ -638,11 +707,12 @@ class MapReceiver:
                 inflater = zlib.decompressobj()
                 blob = inflater.decompress(blob, limit + 1)
             except zlib.error as exc:
-                return self._reject(t.version, INVALID_CONTENT, "invalid_content", f"zlib: {exc}")
+                return self._reject(t.version, INVALID_CONTENT, "invalid_content", f"zlib: {exc}", t.map_crc)
             if len(blob) > limit or inflater.unconsumed_tail:
-                return self._reject(t.version, TOO_LARGE, "too_large", f"inflates to more than {limit} bytes")
+                return self._reject(t.version, TOO_LARGE, "too_large", f"inflates to more than {limit} bytes", t.map_crc)
             if not inflater.eof or inflater.unused_data:
-                return self._reject(t.version, INVALID_CONTENT, "invalid_content", "zlib stream truncated or followed by data")
+                return self._reject(t.version, INVALID_CONTENT, "invalid_content", "zlib stream truncated or followed by data",
+                                    t.map_crc)
         try:
             if t.kind == FULL:
                 new = decode_map(blob)
@@ -653,7 +723,7 @@ class MapReceiver:
                     return self._derive(t, blob, now_s)
                 new = apply_delta(self.current, decode_delta(blob))
         except MapFormatError as exc:
-            return self._reject(t.version, INVALID_CONTENT, "invalid_content", str(exc))
+            return self._reject(t.version, INVALID_CONTENT, "invalid_content", str(exc), t.map_crc)
         if new.version != t.version:
             return self._reject(t.version, INVALID_CONTENT, "invalid_content",
                                 f"content says version {new.version}")
@@ -682,15 +752,61 @@ class MapReceiver:
             return self._reject(t.version, INVALID_CONTENT, "invalid_content", f"content says version {new.version}")
         if map_crc32(new) != t.map_crc:
             return self._reject(t.version, BAD_CHECKSUM, crc_counter, "whole-map CRC-32 mismatch")
+        if validate and self.settings.edge_buffer_m is not None:
+            try:
+                check_edges_clear(new, self.settings.edge_buffer_m)
+            except MapFormatError as exc:
+                self.counters.edges_blocked += 1
+                return self._reject(t.version, INVALID_CONTENT, "invalid_content", str(exc), t.map_crc)
         if validate and self.validator is not None:
             try:
                 self.validator(new)
             except (UavfError, ValueError) as exc:
-                return self._reject(t.version, INVALID_CONTENT, "invalid_content", f"validation: {exc}")
+                return self._reject(t.version, INVALID_CONTENT, "invalid_content", f"validation: {exc}", t.map_crc)
         self.current = new  # the atomic switch: one reference assignment
+        self._current_crc, self._crc_of = t.map_crc, new
         self.counters.applied += 1
         self._ack(t.version, APPLIED)
         _log.info("map v%d applied (%s, %d bytes, %d obstacles, %d vertices, %d edges)", new.version,
                   "delta" if t.kind == DELTA else "full", t.size, new.obstacle_count, len(new.vertices),
                   len(new.edges))
         return [MapApplied(new, t.kind, t.size, now_s)]
+
+
+# ================================================================= edge check
+def check_edges_clear(m: GroundMap, buffer_m: float = 0.0) -> None:
+    """Refuse ``m`` if a graph edge passes through the interior of one of its obstacles.
+
+    Every obstacle of ``m`` is buffered by ``buffer_m`` (:func:`onboard.geometry.planar.buffer_polygon`;
+    ``0``: the raw polygon) and every edge is tested with the vectorised
+    :func:`onboard.geometry.planar.segments_blocked` (bounding-box culled; touching a boundary or running
+    along an edge is clear).  Its cost on the ``paper_obstacles`` map is in ``docs/groundlink.md``.
+
+    Raises
+    ------
+    MapFormatError
+        An edge crosses an obstacle (the message names the first such edge and obstacle), or an obstacle
+        is not a valid convex polygon.
+    """
+    from onboard.errors import GeometryError
+    from onboard.geometry.planar import ConvexPolygon, buffer_polygon, segments_blocked
+
+    if not len(m.edges) or not m.polygons:
+        return
+    try:
+        polys = [ConvexPolygon(p) for p in m.polygons]
+        if buffer_m > 0:
+            polys = [buffer_polygon(p, buffer_m) for p in polys]
+    except GeometryError as exc:
+        raise MapFormatError(f"map v{m.version}: invalid obstacle: {exc}") from None
+    a, b = m.vertices[m.edges[:, 0]], m.vertices[m.edges[:, 1]]
+    blocked = segments_blocked(a, b, polys)
+    if blocked.any():
+        k = int(blocked.argmax())
+        hit = next(i for i, p in enumerate(polys) if segments_blocked(a[k], b[k], [p])[0])
+        i, j = (int(x) for x in m.edges[k])
+        raise MapFormatError(
+            f"map v{m.version}: {int(blocked.sum())} edge(s) cross an obstacle, e.g. edge {i}-{j} "
+            f"({a[k][0]:.1f}, {a[k][1]:.1f}) -> ({b[k][0]:.1f}, {b[k][1]:.1f}) m through obstacle {hit}"
+            + (f" buffered by {buffer_m:g} m" if buffer_m > 0 else "")
+        )
