@@ -14,6 +14,10 @@ mission_file: /etc/uavf/mission.yaml   # same mission file as the UAVs
 key_file: /etc/uavf/link.key
 log_dir: /var/log/uavf             # gcs_link<ID>.tlog, gcs_metrics.json
 command_port: 14600                # operator commands over UDP 127.0.0.1 (0: none)
+command_token_file: /etc/uavf/operator.token   # >= 16 characters, mode 0600 (openssl rand -hex 16);
+                                   # each datagram: "<token> <command>" (docs/processes.md)
+command_allow_unauthenticated: false   # true: plain `echo status | nc -u 127.0.0.1 14600` (anyone on this machine)
+insecure_key: false                # true: accept an all-zero key, key/token files readable by others (lab only)
 auto_start: true                   # start when every UAV flies on the current map and gains
 start_delay_s: 0.5
 duration_s: 0.0                    # 0: run until stopped

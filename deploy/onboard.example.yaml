@@ -13,7 +13,8 @@ baud: 115200                       # serial addresses that name no baud rate
 system_id: 1                       # = this UAV's vehicle id in the mission file
 ground_system_id: 255
 mission_file: /etc/uavf/mission.yaml   # scenario YAML stored on board (fleet, formation, limits, danger settings)
-key_file: /etc/uavf/link.key       # 32 raw bytes, mode 0600, same file as the ground station's
+key_file: /etc/uavf/link.key       # 32 raw bytes, mode 0600 (refused otherwise), same file as the ground station's
+insecure_key: false                # true: accept an all-zero key or a key file readable by others (lab only)
 
 # --- vehicle and its bring-up (onboard/program/bringup.py) -----------------------------------
 autopilot: udp:127.0.0.1:14540     # adapter address (docs/mavlink.md), or `direct` for the in-process vehicle model

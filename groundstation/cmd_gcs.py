@@ -9,14 +9,19 @@ Example (simulation: ``uavf link --links 4 --info-file links.json`` printed the 
     uavf gcs --config deploy/gcs.example.yaml \\
         --link /dev/pts/5:1 --link /dev/pts/7:2 --link /dev/pts/9:3 --link /dev/pts/11:4
 
-Operator commands (with ``--command-port 14600``)::
+Operator commands (with ``--command-port 14600 --command-token-file operator.token``;
+every datagram starts with the token)::
 
-    echo status | nc -u -w1 127.0.0.1 14600
+    echo "$(cat operator.token) status" | nc -u -w1 127.0.0.1 14600
+
+(plain ``echo status | nc -u -w1 127.0.0.1 14600`` only with ``--command-allow-unauthenticated``).
 
 Options override the same keys of the ``--config`` YAML file
 (``deploy/gcs.example.yaml``, ``docs/deploy.md``).  Exit status: 0 after a
 normal stop, 1 if the mission did not start within ``--startup-timeout``,
-2 for a bad configuration, key file or serial port.
+2 for a bad configuration, key file or serial port at start (the full table:
+``docs/processes.md``, "Exit status"; a serial port lost at run time is
+reopened with back-off, never an exit).
 """
 
 from __future__ import annotations
@@ -42,6 +47,12 @@ def register(subparsers: Any, name: str, help_text: str) -> argparse.ArgumentPar
     p.add_argument("--key-file", metavar="FILE", help="32-byte ground-link signing key")
     p.add_argument("--log-dir", metavar="DIR", help="directory for gcs_link<ID>.tlog and gcs_metrics.json")
     p.add_argument("--command-port", type=int, metavar="PORT", help="UDP port on 127.0.0.1 for operator commands (0: none)")
+    p.add_argument("--command-token-file", metavar="FILE",
+                   help="operator shared secret (>= 16 characters, mode 0600); each command datagram is '<token> <command>'")
+    p.add_argument("--command-allow-unauthenticated", action="store_const", const=True, default=None,
+                   help="accept operator commands without the token (anyone on this machine can command the fleet)")
+    p.add_argument("--insecure-key", action="store_const", const=True, default=None,
+                   help="accept an all-zero signing key and key/token files readable by group or others (lab only)")
     p.add_argument("--no-auto-start", dest="auto_start", action="store_const", const=False,
                    help="wait for the operator's 'start' instead of starting when every UAV is ready")
     p.add_argument("--start-delay", dest="start_delay_s", type=float, metavar="S",
@@ -60,7 +71,8 @@ def run(args: argparse.Namespace) -> int:
     """Build the ground station from the options and run it."""
     from groundstation.gcs import GroundStation, load_gcs_config
 
-    keys = ("links", "baud", "system_id", "mission_file", "key_file", "log_dir", "command_port", "auto_start",
-            "start_delay_s", "duration_s", "startup_timeout_s", "speedup")
+    keys = ("links", "baud", "system_id", "mission_file", "key_file", "log_dir", "command_port", "command_token_file",
+            "command_allow_unauthenticated", "insecure_key", "auto_start", "start_delay_s", "duration_s",
+            "startup_timeout_s", "speedup")
     cfg = load_gcs_config(args.config, {k: getattr(args, k) for k in keys})
     return GroundStation(cfg).run()

@@ -70,7 +70,16 @@ class GcsConfig:
     log_dir:
         Directory for ``gcs_link<ID>.tlog`` and ``gcs_metrics.json``.
     command_port:
-        UDP port on 127.0.0.1 for operator commands (0: none).
+        UDP port on 127.0.0.1 for operator commands (0: none).  Needs
+        ``command_token_file`` or, explicitly, ``command_allow_unauthenticated``.
+    command_token_file:
+        File holding the operator's shared secret (at least 16 characters, mode 0600); every
+        command datagram must start with it: ``<token> <command>`` (``docs/processes.md``).
+    command_allow_unauthenticated:
+        Accept commands without the token (``echo status | nc -u 127.0.0.1 PORT``): anyone with
+        a shell on this machine can then command the fleet.  The port is bound to 127.0.0.1 only.
+    insecure_key:
+        Accept an all-zero signing key and key / token files that group or others can access (lab only).
     auto_start:
         Start the mission as soon as every UAV flies on the current map and gains.
     start_delay_s:
@@ -90,6 +99,9 @@ class GcsConfig:
     system_id: int = 255
     log_dir: str = "."
     command_port: int = 0
+    command_token_file: str = ""
+    command_allow_unauthenticated: bool = False
+    insecure_key: bool = False
     auto_start: bool = True
     start_delay_s: float = 0.5
     duration_s: float = 0.0
@@ -104,6 +116,9 @@ class GcsConfig:
             raise SettingError("links", f"duplicate system ids {ids}")
         if not 0 <= self.command_port <= 65535:
             raise SettingError("command_port", f"must be 0..65535, got {self.command_port}")
+        if self.command_port and not self.command_token_file and not self.command_allow_unauthenticated:
+            raise SettingError("command_token_file", "the operator command port needs a token file (command_token_file) "
+                                                     "or, explicitly, command_allow_unauthenticated: true")
         if not 0 < self.speedup <= 100:
             raise SettingError("speedup", f"must be in (0, 100], got {self.speedup}")
         self.core_settings()  # validates system_id, start_delay_s, duration_s, startup_timeout_s
@@ -134,7 +149,7 @@ def load_gcs_config(path: str | None, overrides: dict[str, Any]) -> GcsConfig:
             raise ConfigError(source, "", f"not valid YAML: {exc}") from None
         if not isinstance(data, dict):
             raise ConfigError(source, "", "expected a mapping of settings")
-        for key in ("mission_file", "key_file", "log_dir"):
+        for key in ("mission_file", "key_file", "log_dir", "command_token_file"):
             if isinstance(data.get(key), str) and not Path(data[key]).is_absolute():
                 data[key] = str(p.resolve().parent / data[key])
     links = overrides.pop("links", None)

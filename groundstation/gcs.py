@@ -4,7 +4,8 @@ What the ground station decides lives in :class:`groundstation.core.GroundCore`
 (map authority, gains, neighbour relay, start, operator commands, metrics;
 no I/O, no clock).  This driver gives it the world: the configuration, one
 ground link per UAV (:mod:`onboard.link.links`: serial port, UDP or TCP), a
-``.tlog`` per link, the operator's UDP socket on 127.0.0.1 (``command_port``),
+``.tlog`` per link, the operator's UDP socket on 127.0.0.1 (``command_port``; every
+datagram starts with the ``command_token_file``'s token unless ``command_allow_unauthenticated``),
 SIGTERM/SIGINT, a :class:`onboard.ports.Clock` (real time, or ``speedup``
 times faster) and one ``select`` loop over all ports (at most 10 ms per turn).
 At exit ``gcs_metrics.json`` is written beside the tlogs.  Settings: :mod:`groundstation.config`
@@ -13,6 +14,7 @@ At exit ``gcs_metrics.json`` is written beside the tlogs.  Settings: :mod:`groun
 
 from __future__ import annotations
 
+import hmac
 import json
 import logging
 import select
@@ -25,7 +27,7 @@ from typing import Any
 from groundstation.config import GcsConfig, LinkConfig, load_gcs_config
 from groundstation.core import GroundCore
 from onboard.errors import ConfigError, UavfError
-from onboard.link.keys import load_key
+from onboard.link.keys import load_key, load_token
 from onboard.link.links import SelectableLink, open_ground_link
 from onboard.link.tlog import TlogWriter
 from onboard.ports import Clock, MonotonicClock, ScaledClock
@@ -56,7 +58,9 @@ class GroundStation:
         for lk in config.links:
             if lk.system_id not in ids:
                 raise ConfigError(config.mission_file, "vehicles", f"link system id {lk.system_id} is not a vehicle id {ids}")
-        key = load_key(config.key_file)
+        key = load_key(config.key_file, insecure=config.insecure_key)
+        self._token = load_token(config.command_token_file, config.insecure_key) if config.command_token_file else None
+        self.operator_rejected = 0  #: command datagrams refused for a missing or wrong token
         self.log_dir = Path(config.log_dir)
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self.ports: dict[int, SelectableLink] = {}
@@ -133,8 +137,28 @@ class GroundStation:
                 data, addr = self._cmd_sock.recvfrom(4096)
             except BlockingIOError:
                 return
-            answer = self.core.on_operator(data.decode(errors="replace").strip(), now_s)
+            line = self._authenticate(data.decode(errors="replace").strip())
+            if line is None:
+                self.operator_rejected += 1
+                if self.operator_rejected <= 5 or self.operator_rejected % 100 == 0:
+                    _log.warning("operator command from %s:%d refused: missing or wrong token (#%d)", addr[0], addr[1],
+                                 self.operator_rejected)
+                answer: dict[str, Any] = {"ok": False, "error": "unauthenticated: start the datagram with the token"}
+            else:
+                answer = self.core.on_operator(line, now_s)
             self._cmd_sock.sendto((json.dumps(answer) + "\n").encode(), addr)
+
+    def _authenticate(self, text: str) -> str | None:
+        """The command of a datagram ``<token> <command>``; None if the token is missing or wrong.
+
+        Without a token file (``command_allow_unauthenticated``) the whole datagram is the command.
+        """
+        if self._token is None:
+            return text
+        given, _, line = text.partition(" ")
+        if not hmac.compare_digest(given.encode(), self._token.encode()):
+            return None
+        return line.strip()
 
     def _close(self) -> None:
         for port in self.ports.values():

@@ -144,3 +144,68 @@ def test_forged_frame_cannot_poison_the_replay_window(key: SigningKey) -> None:
     forger = MavCodec(255, 190, SigningKey(os.urandom(32)), clock=Clock(clock.t + 1e6))
     assert a.feed(_cmd(forger)) == []
     assert len(a.feed(_cmd(g))) == 1
+
+
+# ------------------------------------------------------------------ issue 12, weakness 12b
+def test_all_zero_key_is_refused_unless_insecure(tmp_path: Path) -> None:
+    p = tmp_path / "zero.key"
+    p.write_bytes(bytes(KEY_LEN))
+    p.chmod(0o600)
+    with pytest.raises(KeyFileError, match="all zero") as err:
+        load_key(p)
+    assert err.value.exit_status == 2 and "zero.key" in str(err.value)
+    assert load_key(p, insecure=True).secret == bytes(KEY_LEN)
+
+
+@pytest.mark.parametrize("mode", [0o644, 0o604, 0o640, 0o660])
+def test_key_file_readable_by_others_is_refused_unless_insecure(tmp_path: Path, mode: int) -> None:
+    p = tmp_path / "open.key"
+    p.write_bytes(os.urandom(KEY_LEN))
+    p.chmod(mode)
+    with pytest.raises(KeyFileError, match="chmod 600"):
+        load_key(p)
+    assert len(load_key(p, insecure=True).secret) == KEY_LEN
+
+
+def _main_err(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
+    from onboard.program.cli import main
+
+    status = main(argv)
+    return status, capsys.readouterr().err
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_programs_refuse_an_open_key_file_with_a_one_line_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    p = tmp_path / "open.key"
+    p.write_bytes(os.urandom(KEY_LEN))
+    p.chmod(0o644)
+    mission = str(ROOT / "sitl_scenarios" / "paper_square.yaml")
+    status, err = _main_err(["onboard", "--serial-device", "/dev/null", "--system-id", "1", "--mission-file", mission,
+                             "--key-file", str(p), "--log-dir", str(tmp_path)], capsys)
+    assert status == 2 and "open.key" in err and "--insecure-key" in err and "Traceback" not in err
+    status, err = _main_err(["gcs", "--link", "/dev/null:1", "--mission-file", mission, "--key-file", str(p),
+                             "--log-dir", str(tmp_path)], capsys)
+    assert status == 2 and "open.key" in err and "--insecure-key" in err and "Traceback" not in err
+    # with --insecure-key the key passes and the next check (the serial port /dev/null) fails instead
+    status, err = _main_err(["onboard", "--serial-device", str(tmp_path / "nope"), "--system-id", "1",
+                             "--mission-file", mission, "--key-file", str(p), "--log-dir", str(tmp_path),
+                             "--insecure-key"], capsys)
+    assert status == 2 and "nope" in err and "open.key" not in err
+
+
+def test_operator_token_file_rules(tmp_path: Path) -> None:
+    from onboard.link.keys import load_token
+
+    p = tmp_path / "op.token"
+    p.write_text("short\n")
+    p.chmod(0o600)
+    with pytest.raises(KeyFileError, match="at least 16"):
+        load_token(p)
+    p.write_text("0123456789abcdef0123\n")
+    assert load_token(p) == "0123456789abcdef0123"
+    p.chmod(0o644)
+    with pytest.raises(KeyFileError, match="chmod 600"):
+        load_token(p)
+    assert load_token(p, insecure=True) == "0123456789abcdef0123"

@@ -17,12 +17,14 @@ from pathlib import Path
 
 from onboard.errors import ConfigError
 
-__all__ = ["KEY_LEN", "KeyFileError", "SigningKey", "load_key", "write_new_key"]
+__all__ = ["KEY_LEN", "MIN_TOKEN_LEN", "KeyFileError", "SigningKey", "load_key", "load_token", "write_new_key"]
 
 _log = logging.getLogger(__name__)
 
 #: Length of a MAVLink 2 signing key, bytes.
 KEY_LEN = 32
+#: Shortest accepted operator token, characters.
+MIN_TOKEN_LEN = 16
 
 
 class KeyFileError(ConfigError):
@@ -77,13 +79,24 @@ class SigningKey:
         raise TypeError("SigningKey cannot be pickled")
 
 
-def load_key(path: str | Path) -> SigningKey:
+def load_key(path: str | Path, insecure: bool = False) -> SigningKey:
     """Read a key file holding exactly 32 raw bytes.
+
+    Parameters
+    ----------
+    path:
+        The key file.
+    insecure:
+        Accept (with a warning) an all-zero key and a key file that group or
+        others can read or write (the programs' ``--insecure-key``; bench and
+        lab use only).
 
     Raises
     ------
     KeyFileError
-        Missing or unreadable file, or a length other than 32 bytes; the
+        Missing or unreadable file, a length other than 32 bytes, and unless
+        ``insecure``: an all-zero key (no secret at all: anyone can sign) or a
+        file with any group/other permission bit (``chmod 600`` it); the
         message names the file (never the content).
     """
     p = Path(path)
@@ -94,15 +107,49 @@ def load_key(path: str | Path) -> SigningKey:
     if len(data) != KEY_LEN:
         hint = " (looks like text; the file must hold the 32 raw bytes)" if len(data) in (64, 65) else ""
         raise KeyFileError(str(p), f"signing key file must be exactly {KEY_LEN} bytes, got {len(data)}{hint}")
-    try:
-        mode = p.stat().st_mode
-        if mode & (stat.S_IRWXG | stat.S_IRWXO):
-            _log.warning("signing key file %s is readable by group/others (chmod 600 it)", p)
-    except OSError:  # pragma: no cover
-        pass
+    if not any(data):
+        if not insecure:
+            raise KeyFileError(str(p), "signing key is all zero bytes (no secret: anyone could sign); "
+                                       "create a random key, or pass --insecure-key for a lab test")
+        _log.warning("signing key file %s holds an all-zero key (accepted: --insecure-key)", p)
+    _check_private(p, "signing key file", insecure)
     key = SigningKey(data, str(p))
     _log.info("loaded signing key %s from %s", key.fingerprint, p)
     return key
+
+
+def _check_private(p: Path, what: str, insecure: bool) -> None:
+    """Refuse (unless ``insecure``: warn) a secret file with any group/other permission bit."""
+    try:
+        mode = p.stat().st_mode
+    except OSError as exc:  # pragma: no cover - read it a moment ago
+        raise KeyFileError(str(p), f"cannot stat {what}: {exc.strerror or exc}") from None
+    if mode & (stat.S_IRWXG | stat.S_IRWXO):
+        if not insecure:
+            raise KeyFileError(str(p), f"{what} is accessible by group/others (mode {stat.S_IMODE(mode):04o}); "
+                                       f"chmod 600 it, or pass --insecure-key for a lab test")
+        _log.warning("%s %s is accessible by group/others (accepted: --insecure-key)", what, p)
+
+
+def load_token(path: str | Path, insecure: bool = False) -> str:
+    """Read the operator command token: one line of at least :data:`MIN_TOKEN_LEN` printable characters.
+
+    Raises
+    ------
+    KeyFileError
+        Missing or unreadable file, a token too short or with spaces, or (unless
+        ``insecure``) a file that group or others can access.
+    """
+    p = Path(path)
+    try:
+        token = p.read_text(encoding="utf-8").strip()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise KeyFileError(str(p), f"cannot read operator token file: {getattr(exc, 'strerror', None) or exc}") from None
+    if len(token) < MIN_TOKEN_LEN or any(ch.isspace() or not ch.isprintable() for ch in token):
+        raise KeyFileError(str(p), f"operator token must be one word of at least {MIN_TOKEN_LEN} printable characters "
+                                   f"(e.g. `openssl rand -hex 16`)")
+    _check_private(p, "operator token file", insecure)
+    return token
 
 
 def write_new_key(path: str | Path) -> SigningKey:

@@ -7,7 +7,9 @@ Example (simulation: ``uavf link`` printed the air-side pty of link 1)::
 Every option overrides the same key of the ``--config`` YAML file
 (see ``deploy/onboard.example.yaml`` and ``docs/deploy.md``).  Exit status:
 0 after a normal stop (SIGINT/SIGTERM or ``--duration``), 2 for a bad
-configuration, key file or serial port.
+configuration, key file or serial port at start (the full table:
+``docs/processes.md``, "Exit status"; a serial port lost at run time is
+reopened with back-off while the vehicle holds, never an exit).
 """
 
 from __future__ import annotations
@@ -55,6 +57,8 @@ def register(subparsers: Any, name: str, help_text: str) -> argparse.ArgumentPar
                    help="run K times faster than real time (built-in vehicles and links started with the same --speedup)")
     p.add_argument("--simulate-sensor", dest="simulate_sensor", action=argparse.BooleanOptionalAction, default=None,
                    help="detect the mission file's pop-up obstacles within danger.sensor_range_m (simulation only; default off)")
+    p.add_argument("--insecure-key", action="store_const", const=True, default=None,
+                   help="accept an all-zero signing key and a key file readable by group or others (lab only)")
     p.set_defaults(func=run)
     return p
 
@@ -62,7 +66,7 @@ def register(subparsers: Any, name: str, help_text: str) -> argparse.ArgumentPar
 #: The options that override fields of the onboard config file (None: not given).
 CONFIG_KEYS = ("serial_device", "baud", "system_id", "ground_system_id", "mission_file", "key_file", "autopilot",
                "autopilot_profile", "autopilot_system_id", "log_dir", "duration_s", "mpc_profile", "takeoff_alt_m",
-               "vehicle_tlog", "prestream", "speedup", "simulate_sensor")
+               "vehicle_tlog", "prestream", "speedup", "simulate_sensor", "insecure_key")
 
 
 def run(args: argparse.Namespace) -> int:

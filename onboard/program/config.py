@@ -70,6 +70,11 @@ class OnboardConfig:
     speedup:
         Run the program's clock this many times faster than real time (with built-in vehicles and
         links started with the same ``--speedup``; 1: real time).
+    insecure_key:
+        Accept an all-zero signing key and a key file that group or others can access (lab only;
+        refused otherwise, exit status 2).
+    metrics_period_s:
+        Rewrite ``uav<ID>_metrics.json`` (atomically) this often, s of real time (0: only at exit).
     """
 
     serial_device: str
@@ -95,6 +100,8 @@ class OnboardConfig:
     vehicle_tlog: str = ""
     prestream: bool = False
     speedup: float = 1.0
+    insecure_key: bool = False
+    metrics_period_s: float = 2.0
 
     def __post_init__(self) -> None:
         if self.mpc_profile not in MPC_PROFILES:
@@ -109,7 +116,7 @@ class OnboardConfig:
             raise SettingError("origin_lat_deg", f"origin ({self.origin_lat_deg}, {self.origin_lon_deg}) deg is not a position")
         if self.duration_s < 0 or self.autopilot_timeout_s <= 0:
             raise SettingError("duration_s", "duration_s must be >= 0 and autopilot_timeout_s > 0")
-        for name in ("takeoff_alt_m", "arm_timeout_s", "takeoff_timeout_s"):
+        for name in ("takeoff_alt_m", "arm_timeout_s", "takeoff_timeout_s", "metrics_period_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise SettingError(name, f"must be a finite number >= 0, got {v}")

@@ -99,7 +99,7 @@ class OnboardProcess:
             link, epoch = self._replay, self._replay.t0_unix_s
         self.clock: Clock = clock or (ScaledClock(c.speedup) if c.speedup != 1.0 else MonotonicClock())
         self._speedup = c.speedup if self._replay is None else 1.0
-        key = load_key(c.key_file)
+        key = load_key(c.key_file, insecure=c.insecure_key)
         self.log_dir = Path(c.log_dir)
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self.port = link if link is not None else open_ground_link(c.serial_device, c.baud)

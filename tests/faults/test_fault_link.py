@@ -6,6 +6,8 @@ pymavlink's own signing code where it matters.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from onboard.link.codec import MavCodec
@@ -13,6 +15,7 @@ from onboard.link.keys import SigningKey
 
 pytestmark = pytest.mark.faults
 
+ROOT = Path(__file__).resolve().parents[2]
 KEY = SigningKey(bytes(range(1, 33)))
 T0_UNIX_S = 1.75e9
 
@@ -105,3 +108,70 @@ def test_pymavlink_verifies_the_pinned_link_frames() -> None:
     rx.signing.secret_key = KEY.secret
     msg = rx.decode(bytearray(frame))
     assert msg.get_type() == "HEARTBEAT" and rx.signing.goodsig_count == 1 and frame[-13] == 3
+
+
+# ------------------------------------------------------------------ weakness 12a: operator port
+def _free_udp_port() -> int:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _ask(port: int, text: bytes, gs: object) -> dict[str, object]:
+    import json
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.settimeout(0.05)
+        s.sendto(text, ("127.0.0.1", port))
+        for _ in range(200):  # bounded: 200 turns of the ground station's operator service
+            gs._operator(0.0)  # type: ignore[attr-defined]
+            try:
+                return dict(json.loads(s.recv(65536)))
+            except TimeoutError:
+                continue
+    raise AssertionError("no answer from the operator port")
+
+
+def test_operator_port_needs_the_token(tmp_path: Path) -> None:
+    import os
+    import tty
+
+    from groundstation.gcs import GroundStation, load_gcs_config
+    from onboard.errors import ConfigError
+    from onboard.link.keys import write_new_key
+
+    write_new_key(tmp_path / "link.key")
+    token = tmp_path / "op.token"
+    token.write_text("a3f1c0ffee0123456789abcd\n")
+    token.chmod(0o600)
+    master, slave = os.openpty()
+    tty.setraw(master)
+    base = {"links": [f"{os.ttyname(slave)}:1"], "mission_file": str(ROOT / "sitl_scenarios" / "paper_square.yaml"),
+            "key_file": str(tmp_path / "link.key"), "log_dir": str(tmp_path / "log")}
+    try:
+        port = _free_udp_port()
+        with pytest.raises(ConfigError, match="command_token_file"):  # a port without a token: refused
+            load_gcs_config(None, dict(base, command_port=port))
+        gs = GroundStation(load_gcs_config(None, dict(base, command_port=port, command_token_file=str(token))))
+        try:
+            assert _ask(port, b"status\n", gs)["ok"] is False
+            assert _ask(port, b"wrongtoken0123456789 status\n", gs)["ok"] is False
+            assert _ask(port, b"a3f1c0ffee0123456789abc status\n", gs)["ok"] is False  # a prefix of the token
+            assert gs.operator_rejected == 3 and not gs.core.finished
+            ok = _ask(port, b"a3f1c0ffee0123456789abcd status\n", gs)
+            assert "error" not in ok
+            assert _ask(port, b"stop", gs)["ok"] is False and not gs.core.finished
+        finally:
+            gs.shutdown()
+        port = _free_udp_port()
+        gs = GroundStation(load_gcs_config(None, dict(base, command_port=port, command_allow_unauthenticated=True)))
+        try:
+            assert "error" not in _ask(port, b"status\n", gs)  # `echo status | nc -u`, explicitly allowed
+        finally:
+            gs.shutdown()
+    finally:
+        os.close(slave)
+        os.close(master)
