@@ -42,8 +42,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser], name: str
 
 
 def run(args: argparse.Namespace) -> int:
-    import yaml
-
+    from onboard.mission.schema import read_scenario_document
     from sitl_scenarios.extras import available, require
     from sitl_scenarios.fasttime.simulator import simulate
     from sitl_scenarios.metrics import compute_metrics, evaluate_criteria
@@ -55,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
 
     # the same files as uavf run: its runner: section is validated, then ignored here (said once)
     scenario, _, doc = load_run_scenario(args.scenario)
-    if len(doc) < len(yaml.safe_load(args.scenario.read_text(encoding="utf-8"))):  # it had a runner: section
+    if len(doc) < len(read_scenario_document(args.scenario)):  # it had a runner: section
         print(f"uavf sim: note: {args.scenario}: the runner: section is for uavf run; uavf sim ignores it", file=sys.stderr)
     if args.vehicle_model == "fixedwing" and scenario.dimension != 2:
         from onboard.errors import ConfigError

@@ -175,17 +175,9 @@ def profile_for(personality: str, airframe: str) -> str:
 def load_run_scenario(path: Path) -> tuple[Scenario, RunnerSection, dict[str, Any]]:
     """Read a scenario file: the validated scenario, its ``runner:`` section, and the document without it."""
     from onboard.mission.loader import build
+    from onboard.mission.schema import read_scenario_document
 
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(str(path), "", "no such file") from None
-    except OSError as exc:
-        raise ConfigError(str(path), "", f"cannot read: {exc.strerror}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ConfigError(str(path), "", f"not valid YAML: {exc}") from None
+    data = read_scenario_document(path)  # ConfigError for unreadable, non-UTF-8 or invalid YAML
     if not isinstance(data, dict):
         raise ConfigError(str(path), "(top level)", "expected a mapping")
     section_data = data.pop("runner", None) or {}

@@ -20,7 +20,8 @@ from onboard.control.mpc import MpcSettings, VehicleLimits
 from onboard.danger.avoidance import DangerSettings
 from onboard.errors import ConfigError, GeometryError
 from onboard.geometry.cuboids import AltitudeLimits, Cuboid, parse_space_matrix
-from onboard.geometry.planar import ConvexPolygon, convex_hull
+from onboard.geometry.planar import MITRE_LIMIT, ConvexPolygon, convex_hull, point_in_interior
+from onboard.mission import carry
 from onboard.mission.loader import build
 from onboard.model.formation import Formation, shape_offsets
 from onboard.settings import SettingError, require_nonnegative, require_positive
@@ -35,7 +36,21 @@ __all__ = [
     "Scenario",
     "load_scenario",
     "parse_scenario",
+    "read_scenario_document",
+    "MAX_FILE_BYTES",
 ]
+
+#: Largest scenario file read, bytes.
+MAX_FILE_BYTES = 16 * 1024 * 1024
+#: Longest obstacle id (it labels plots and metrics).
+MAX_OBSTACLE_ID_CHARS = 64
+
+
+def _check_text(name: str, value: str, max_chars: int, *, one_line: bool) -> None:
+    if len(value) > max_chars:
+        raise SettingError(name, f"{len(value)} characters; at most {max_chars}")
+    if one_line and any(not c.isprintable() for c in value):
+        raise SettingError(name, "expected one line of printable text (no newlines or control characters)")
 
 ShapeName = Literal["square", "line_abreast", "in_trail", "wedge", "custom", "none"]
 
@@ -79,6 +94,9 @@ class ControllerConfig:
 
     def __post_init__(self) -> None:
         require_positive(self, "dt_s")
+        if self.dt_s < carry.MIN_DT_S:
+            raise SettingError("dt_s", f"expected at least {carry.MIN_DT_S:g} s (MAVLink time stamps are milliseconds), "
+                                       f"got {self.dt_s:g}")
 
 
 @dataclass(frozen=True)
@@ -96,6 +114,7 @@ class ObstacleConfig:
     hull: bool = False
 
     def __post_init__(self) -> None:
+        _check_text("id", self.id, MAX_OBSTACLE_ID_CHARS, one_line=True)
         if (self.rectangle_m is None) == (self.polygon_m is None):
             raise SettingError("rectangle_m", "give exactly one of rectangle_m or polygon_m")
         if self.rectangle_m is not None:
@@ -107,6 +126,9 @@ class ObstacleConfig:
         if self.polygon_m is not None:
             if len(self.polygon_m) < 3 or any(len(v) != 2 for v in self.polygon_m):
                 raise SettingError("polygon_m", "expected at least 3 vertices [x, y]")
+            if len(self.polygon_m) > carry.MAX_POLYGON_CORNERS:
+                raise SettingError("polygon_m", f"{len(self.polygon_m)} corners; the map codec carries at most "
+                                                f"{carry.MAX_POLYGON_CORNERS} per polygon")
 
 
 @dataclass(frozen=True)
@@ -213,6 +235,10 @@ class Scenario:
 
     def __post_init__(self) -> None:
         require_positive(self, "duration_s")
+        _check_text("name", self.name, carry.MAX_NAME_CHARS, one_line=True)
+        if not self.name.strip():
+            raise SettingError("name", "expected a non-empty name")
+        _check_text("description", self.description, carry.MAX_DESCRIPTION_CHARS, one_line=False)
         if self.dimension not in (2, 3):
             raise SettingError("dimension", f"expected 2 or 3, got {self.dimension}")
 
@@ -280,6 +306,9 @@ def _check_semantics(s: Scenario, source: str) -> None:
     n, dim = s.n_vehicles, s.dimension
     if n < 2:
         raise ConfigError(source, "vehicles", f"a formation needs at least 2 vehicles, got {n}")
+    if not carry.gains_fit(n, dim):
+        raise ConfigError(source, "vehicles", f"{n} vehicles: their safe-mode gains do not fit UAVF_GAINS "
+                                              f"(at most {carry.max_vehicles(dim)} UAVs in {dim}-D)")
     ids = [v.id for v in s.vehicles]
     for i, v in enumerate(s.vehicles):
         for key in ("position_m", "velocity_m_s"):
@@ -296,6 +325,7 @@ def _check_semantics(s: Scenario, source: str) -> None:
                 source, f"vehicles[{i}].velocity_m_s",
                 f"initial speed {speed:.2f} m/s outside the limits [{lim.speed_min_m_s}, {lim.speed_max_m_s}] m/s",
             )
+    _check_carried_extent(s, source)
     pos = np.array([v.position_m for v in s.vehicles], dtype=float)
     for i in range(n):
         for j in range(i):
@@ -317,13 +347,20 @@ def _check_semantics(s: Scenario, source: str) -> None:
                     raise ConfigError(source, f"formation.offsets_m[{i}]", f"coincides with offsets_m[{j}]")
     elif f.offsets_m is not None:
         raise ConfigError(source, "formation.offsets_m", "only allowed with shape: custom")
+    _check_formation_extent(s, source)
     if f.shape != "none" and not s.limits.speed_min_m_s <= f.speed_m_s <= s.limits.speed_max_m_s:
         raise ConfigError(source, "formation.speed_m_s", f"{f.speed_m_s} m/s outside the speed limits")
     oids = [ob.id for ob in s.obstacles]
     for i, ob in enumerate(s.obstacles):
         if oids.count(ob.id) > 1:
             raise ConfigError(source, f"obstacles[{i}].id", f"duplicate obstacle id {ob.id!r}")
-    s.obstacle_polygons()
+    _check_obstacles_carried(s, source)
+    polys = s.obstacle_polygons()
+    for k, poly in enumerate(polys):
+        for i, v in enumerate(s.vehicles):
+            if point_in_interior(v.position_m, poly):
+                raise ConfigError(source, f"vehicles[{i}].position_m",
+                                  f"inside obstacles[{k}] ({s.obstacles[k].id!r}): a UAV cannot start inside an obstacle")
     if dim == 3:
         if s.obstacles:
             raise ConfigError(
@@ -350,8 +387,73 @@ def _check_semantics(s: Scenario, source: str) -> None:
                     raise ConfigError(source, f"vehicles[{i}].position_m", f"inside the cuboid space_matrix_m[{k}]")
     elif s.space_matrix_m:
         raise ConfigError(source, "space_matrix_m", "only for dimension: 3 (2-D obstacles go in obstacles)")
-    if s.steps < 1:
+
+
+def _check_carried_extent(s: Scenario, source: str) -> None:
+    """Flight length, speeds and positions within what the simulator, the report and MAVLink carry
+    (:mod:`onboard.mission.carry`)."""
+    periods = s.duration_s / s.controller.dt_s
+    if periods < 0.5:
         raise ConfigError(source, "duration_s", "shorter than one control period")
+    if periods > carry.MAX_STEPS or periods * s.n_vehicles > carry.MAX_SAMPLES:
+        raise ConfigError(
+            source, "duration_s",
+            f"{s.duration_s:g} s at controller.dt_s = {s.controller.dt_s:g} s is {periods:.3g} control periods "
+            f"x {s.n_vehicles} UAVs; at most {carry.MAX_STEPS:,} control periods and {carry.MAX_SAMPLES:,} "
+            "samples (periods x UAVs) per flight",
+        )
+    lim = s.limits
+    if lim.speed_max_m_s > carry.MAX_SPEED_M_S:
+        raise ConfigError(source, "limits.speed_max_m_s",
+                          f"{lim.speed_max_m_s:g} m/s; at most {carry.MAX_SPEED_M_S} m/s "
+                          "(GLOBAL_POSITION_INT carries velocities as int16 cm/s)")
+    reach_m = lim.speed_max_m_s * s.duration_s
+    for i, v in enumerate(s.vehicles):
+        r = math.hypot(*v.position_m)
+        if r + reach_m > carry.MAX_EXTENT_M:
+            raise ConfigError(
+                source, f"vehicles[{i}].position_m",
+                f"{r:.3g} m from the origin, plus up to {reach_m:.3g} m of flight (speed_max_m_s x duration_s): "
+                f"a flight must stay within {carry.MAX_EXTENT_M:.3g} m of the origin "
+                "(GLOBAL_POSITION_INT altitude, map codec)",
+            )
+
+
+def _check_formation_extent(s: Scenario, source: str) -> None:
+    """The formation's offsets must be finite and span no more than a flight may (the gains are float32)."""
+    f = s.formation
+    if f.shape == "none":
+        return
+    key = "formation.offsets_m" if f.shape == "custom" else "formation.spacing_m"
+    with np.errstate(all="ignore"):
+        off = np.asarray(shape_offsets(f.shape, s.n_vehicles, f.spacing_m, wedge_half_angle_deg=f.wedge_half_angle_deg,
+                                       offsets_m=f.offsets_m), dtype=float)
+        span = float(np.max(np.abs(off))) if off.size else 0.0
+    if not math.isfinite(span) or span > carry.MAX_EXTENT_M:
+        raise ConfigError(source, key, f"the formation spans {span:.3g} m; at most {carry.MAX_EXTENT_M:.3g} m "
+                                       "(the extent a flight may cover)")
+
+
+def _check_obstacles_carried(s: Scenario, source: str) -> None:
+    """Obstacles the map codec can carry: corners with every lane's buffer inside ``|x| <= MAX_COORD_M``,
+    and (a conservative count) the polygons and planning-graph vertices of the whole map."""
+    d = s.danger
+    lanes = s.n_vehicles
+    margin_m = MITRE_LIMIT * (d.buffer_m + d.path_margin_m + d.corridor_half_width_m + (lanes - 1) * d.lane_spacing_m)
+    vertices = 0
+    for i, ob in enumerate(s.obstacles):
+        key = "rectangle_m" if ob.rectangle_m is not None else "polygon_m"
+        coords = ob.rectangle_m if ob.rectangle_m is not None else [c for xy in (ob.polygon_m or []) for c in xy]
+        far = max(abs(c) for c in coords)
+        if far + margin_m > carry.MAX_COORD_M:
+            raise ConfigError(source, f"obstacles[{i}].{key}",
+                              f"a corner {far:.3g} m from the origin, plus {margin_m:.3g} m of buffers and lanes: "
+                              f"the map codec carries coordinates within {carry.MAX_COORD_M:g} m")
+        vertices += lanes * (4 if ob.rectangle_m is not None else 2 * len(ob.polygon_m or []))
+    if len(s.obstacles) > carry.MAX_POLYGONS or vertices > carry.MAX_MAP_VERTICES:
+        raise ConfigError(source, "obstacles",
+                          f"{len(s.obstacles)} obstacles (up to {vertices} planning-graph vertices for {lanes} lanes); "
+                          f"the map codec carries at most {carry.MAX_POLYGONS} polygons and {carry.MAX_MAP_VERTICES} vertices")
 
 
 def parse_scenario(data: Any, source: str) -> Scenario:
@@ -364,19 +466,36 @@ def parse_scenario(data: Any, source: str) -> Scenario:
     return scenario
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario YAML file."""
+def read_scenario_document(path: str | Path) -> Any:
+    """Read and parse a scenario file's YAML, refusing what is not readable UTF-8 YAML with a ConfigError."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        size = p.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise ConfigError(str(p), "", f"{size} bytes; a scenario file is at most {MAX_FILE_BYTES} bytes")
+        raw = p.read_bytes()
     except FileNotFoundError:
         raise ConfigError(str(p), "", "no such file") from None
+    except IsADirectoryError:
+        raise ConfigError(str(p), "", "is a directory, not a scenario file") from None
     except OSError as exc:
-        raise ConfigError(str(p), "", f"cannot read: {exc.strerror}") from None
+        raise ConfigError(str(p), "", f"cannot read: {exc.strerror or exc}") from None
     try:
-        data = yaml.safe_load(text)
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(str(p), "", f"not UTF-8 text (invalid byte 0x{raw[exc.start]:02x} at offset {exc.start}); "
+                                      "save the file as UTF-8") from None
+    try:
+        return yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "?"
-        raise ConfigError(str(p), "", f"not valid YAML ({where}): {getattr(exc, 'problem', exc)}") from None
-    return parse_scenario(data, str(p))
+        problem = str(getattr(exc, "problem", None) or exc).replace("\n", " ")[:200]
+        raise ConfigError(str(p), "", f"not valid YAML ({where}): {problem}") from None
+    except RecursionError:
+        raise ConfigError(str(p), "", "not valid YAML: nested too deeply") from None
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario YAML file."""
+    return parse_scenario(read_scenario_document(path), str(Path(path)))
