@@ -46,6 +46,9 @@ def register(subparsers: Any, name: str, help_text: str) -> argparse.ArgumentPar
     p.add_argument("--mission-file", metavar="YAML", help="mission (scenario) file: fleet, formation, known obstacles")
     p.add_argument("--key-file", metavar="FILE", help="32-byte ground-link signing key")
     p.add_argument("--log-dir", metavar="DIR", help="directory for gcs_link<ID>.tlog and gcs_metrics.json")
+    p.add_argument("--journal", dest="journal_file", metavar="FILE",
+                   help="map journal: versions issued, obstacles, versions applied; a restart continues from it "
+                        "(default: LOG_DIR/gcs_journal.jsonl; a journal of another mission is refused)")
     p.add_argument("--command-port", type=int, metavar="PORT", help="UDP port on 127.0.0.1 for operator commands (0: none)")
     p.add_argument("--command-token-file", metavar="FILE",
                    help="operator shared secret (>= 16 characters, mode 0600); each command datagram is '<token> <command>'")
@@ -71,7 +74,8 @@ def run(args: argparse.Namespace) -> int:
     """Build the ground station from the options and run it."""
     from groundstation.gcs import GroundStation, load_gcs_config
 
-    keys = ("links", "baud", "system_id", "mission_file", "key_file", "log_dir", "command_port", "command_token_file",
+    keys = ("links", "baud", "system_id", "mission_file", "key_file", "log_dir", "journal_file", "command_port",
+            "command_token_file",
             "command_allow_unauthenticated", "insecure_key", "auto_start", "start_delay_s", "duration_s",
             "startup_timeout_s", "speedup")
     cfg = load_gcs_config(args.config, {k: getattr(args, k) for k in keys})

@@ -69,6 +69,11 @@ class GcsConfig:
         The ground station's MAVLink system id.
     log_dir:
         Directory for ``gcs_link<ID>.tlog`` and ``gcs_metrics.json``.
+    journal_file:
+        The map journal (``groundstation/journal.py``: every map version issued, obstacles, versions
+        the UAVs applied; append-only, fsync'd).  A restarted ground station rebuilds its map from it
+        and never reuses a version.  Default (empty): ``gcs_journal.jsonl`` in ``log_dir``.  A journal
+        of another mission is refused (exit status 2).
     command_port:
         UDP port on 127.0.0.1 for operator commands (0: none).  Needs
         ``command_token_file`` or, explicitly, ``command_allow_unauthenticated``.
@@ -98,6 +103,7 @@ class GcsConfig:
     baud: int = 115_200
     system_id: int = 255
     log_dir: str = "."
+    journal_file: str = ""
     command_port: int = 0
     command_token_file: str = ""
     command_allow_unauthenticated: bool = False
@@ -122,6 +128,10 @@ class GcsConfig:
         if not 0 < self.speedup <= 100:
             raise SettingError("speedup", f"must be in (0, 100], got {self.speedup}")
         self.core_settings()  # validates system_id, start_delay_s, duration_s, startup_timeout_s
+
+    def journal_path(self) -> Path:
+        """The map journal's path (``journal_file``, or ``gcs_journal.jsonl`` in ``log_dir``)."""
+        return Path(self.journal_file) if self.journal_file else Path(self.log_dir) / "gcs_journal.jsonl"
 
     def core_settings(self) -> GroundCoreSettings:
         """The ground core's part of the settings."""
@@ -149,8 +159,8 @@ def load_gcs_config(path: str | None, overrides: dict[str, Any]) -> GcsConfig:
             raise ConfigError(source, "", f"not valid YAML: {exc}") from None
         if not isinstance(data, dict):
             raise ConfigError(source, "", "expected a mapping of settings")
-        for key in ("mission_file", "key_file", "log_dir", "command_token_file"):
-            if isinstance(data.get(key), str) and not Path(data[key]).is_absolute():
+        for key in ("mission_file", "key_file", "log_dir", "command_token_file", "journal_file"):
+            if isinstance(data.get(key), str) and data[key] and not Path(data[key]).is_absolute():
                 data[key] = str(p.resolve().parent / data[key])
     links = overrides.pop("links", None)
     if links:

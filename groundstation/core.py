@@ -23,7 +23,8 @@ scheduler: commands > map/gains > telemetry within 11,520 B/s), a
   or on the operator's ``start``, MAV_CMD_MISSION_START with ``start_delay_s``
   (param1) so that the UAVs start together;
 * **operator commands** (:meth:`GroundCore.on_operator`): ``start``, ``hold``,
-  ``auto``, ``safe``, ``status``, ``obstacle X1 Y1 X2 Y2 X3 Y3 ...`` (ENU m),
+  ``auto``, ``safe``, ``status``, ``obstacle X1 Y1 X2 Y2 X3 Y3 ... [confirm]`` (ENU m; ``confirm``
+  or ``force`` is needed when the obstacle's buffer covers a UAV's last known position),
   ``stop``; each answered with a JSON-ready dict;
 * HEARTBEAT and TIMESYNC at 1 Hz per link, the startup timeout
   (:attr:`GroundCore.failed`) and the mission duration (:attr:`GroundCore.finished`).
@@ -38,6 +39,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from groundstation.authority import GainsSender, MapAuthority, mission_gains
+from groundstation.journal import MapJournal
 from onboard.errors import UavfError
 from onboard.link.codec import MavCodec
 from onboard.link.dialect import uavf_mavlink as mavlink
@@ -133,6 +135,9 @@ class GroundCore:
         Optional tlog per UAV id, given to that link's codec.
     scheduler:
         Byte rate and priorities of every link (default 11,520 B/s).
+    journal:
+        The map journal (:class:`groundstation.journal.MapJournal`): the map is rebuilt from it and
+        every new version journalled before it is sent (None: nothing persisted).
 
     Raises
     ------
@@ -150,6 +155,7 @@ class GroundCore:
         signing_clock: Callable[[], float] | None = None,
         tlogs: Mapping[int, TlogWriter] | None = None,
         scheduler: SchedulerSettings | None = None,
+        journal: MapJournal | None = None,
     ) -> None:
         ids = [v.id for v in mission.vehicles]
         self.uav_ids: tuple[int, ...] = tuple(int(u) for u in uav_ids)
@@ -164,7 +170,7 @@ class GroundCore:
         self.settings = settings
         #: seconds the driver measured for the map and gains precomputation (reported in :meth:`metrics`)
         self.precompute_s = 0.0
-        self.authority = MapAuthority(mission)
+        self.authority = MapAuthority(mission, journal=journal)
         #: the safe-mode gains (None for ``formation.shape: none``: every UAV holds its own course)
         self.gains = mission_gains(mission) if mission.in_formation else None
         self.gains_version = 1
@@ -285,6 +291,8 @@ class GroundCore:
         mid = msg.get_msgId()
         if mid == mavlink.MAVLINK_MSG_ID_UAVF_STATE_ENU:
             u.states_rx += 1
+            if int(msg.source_system) == uav_id:
+                self.authority.note_position(uav_id, float(msg.x_m), float(msg.y_m))
             for other in self._uavs.values():
                 if other is not u:
                     fwd = mavlink.MAVLink_uavf_state_enu_message(
@@ -295,6 +303,10 @@ class GroundCore:
             u.maps.on_ack(msg, t_s)
             if msg.status == APPLIED:
                 u.map_applied_s.setdefault(int(msg.version), t_s)
+                self.authority.record_ack(uav_id, u.index, int(msg.version))
+            elif u.maps.state == "stale":  # the UAV holds a version we did not issue last: issue above it
+                self.authority.renumber_above(u.maps.uav_version)
+                self.publish_map(t_s)
         elif mid == mavlink.MAVLINK_MSG_ID_UAVF_LINK_STATUS:
             u.last_status = {
                 "map_version": int(msg.map_version), "gains_version": int(msg.gains_version),
@@ -341,10 +353,12 @@ class GroundCore:
             return {"ok": True}
         if cmd == "obstacle":
             try:
-                xy = [float(w) for w in rest]
+                confirm = bool(rest) and rest[-1].lower() in ("confirm", "force")
+                xy = [float(w) for w in (rest[:-1] if confirm else rest)]
                 if len(xy) < 6 or len(xy) % 2:
-                    raise ValueError("needs at least 3 corners: X1 Y1 X2 Y2 X3 Y3 ...")
-                content = self.authority.add_obstacle(list(zip(xy[0::2], xy[1::2], strict=True)))
+                    raise ValueError("needs at least 3 corners: X1 Y1 X2 Y2 X3 Y3 ... [confirm]")
+                content = self.authority.add_obstacle(list(zip(xy[0::2], xy[1::2], strict=True)), confirm=confirm,
+                                                      check_cover=True)
             except (ValueError, UavfError) as exc:
                 return {"ok": False, "error": str(exc)}
             if content is None:

@@ -26,6 +26,7 @@ from typing import Any
 
 from groundstation.config import GcsConfig, LinkConfig, load_gcs_config
 from groundstation.core import GroundCore
+from groundstation.journal import MapJournal
 from onboard.errors import ConfigError, UavfError
 from onboard.link.keys import load_key, load_token
 from onboard.link.links import SelectableLink, open_ground_link
@@ -65,6 +66,7 @@ class GroundStation:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self.ports: dict[int, SelectableLink] = {}
         self.tlogs: dict[int, TlogWriter] = {}
+        self.journal: MapJournal | None = None
         self._cmd_sock: socket.socket | None = None
         try:
             for lk in config.links:
@@ -79,7 +81,9 @@ class GroundStation:
                     raise ConfigError("command_port", "", f"cannot bind {where}: {exc.strerror}") from None
                 self._cmd_sock.setblocking(False)
             t0 = time.perf_counter()
-            self.core = GroundCore(self.mission, key, list(self.ports), config.core_settings(), tlogs=self.tlogs)
+            self.journal = MapJournal.open(config.journal_path(), self.mission)
+            self.core = GroundCore(self.mission, key, list(self.ports), config.core_settings(), tlogs=self.tlogs,
+                                   journal=self.journal)
             self.core.precompute_s = time.perf_counter() - t0
         except UavfError:
             self._close()
@@ -165,6 +169,8 @@ class GroundStation:
             port.close()
         for tlog in self.tlogs.values():
             tlog.close()
+        if self.journal is not None:
+            self.journal.close()
         if self._cmd_sock is not None:
             self._cmd_sock.close()
 
