@@ -27,7 +27,25 @@ scheduler: commands > map/gains > telemetry within 11,520 B/s), a
   or ``force`` is needed when the obstacle's buffer covers a UAV's last known position),
   ``stop``; each answered with a JSON-ready dict;
 * HEARTBEAT and TIMESYNC at 1 Hz per link, the startup timeout
-  (:attr:`GroundCore.failed`) and the mission duration (:attr:`GroundCore.finished`).
+  (:attr:`GroundCore.failed`) and the mission duration (:attr:`GroundCore.finished`);
+* **every command acknowledged** (:class:`CommandState`): each COMMAND_LONG to a UAV
+  (MISSION_START, flight modes) is resent every ``command_retry_s`` until its
+  COMMAND_ACK is ACCEPTED, and reported failed (an event, ``status``) after
+  ``command_timeout_s``; a MISSION_START resent after the start carries the
+  mission time elapsed (param2) so the UAV starts in step with the others;
+* **liveness**: the age of the last accepted message per UAV; older than
+  ``uav_lost_s``: the UAV is lost (an event, ``status``, STATUSTEXT to the other
+  UAVs), and back when it is heard again;
+* **rejoin**: a UAV whose HEARTBEAT goes from ACTIVE back to STANDBY, or whose
+  UAVF_LINK_STATUS reports lower map/gains versions than before, has restarted: its gains
+  and map are sent again from scratch and, once it reports them, MISSION_START with
+  the elapsed mission time; a UAV that has not started is not relayed to the others
+  as a neighbour after the mission start.  A restarted ground core adopts a running
+  mission (its start time from a started UAV's state) instead of starting it again.
+
+Events (:attr:`GroundCore.events`): ``{"t_s", "uav", "kind", "text"}``, kinds
+``command_failed``, ``command_rejected``, ``uav_lost``, ``uav_back``, ``uav_restarted``,
+``rejoin_start``, ``mission_adopted``, ``gains_unconfirmed``.
 """
 
 from __future__ import annotations
@@ -51,7 +69,7 @@ from onboard.link.tlog import TlogWriter
 from onboard.mission.schema import Scenario
 from onboard.settings import SettingError
 
-__all__ = ["GroundCoreSettings", "GroundCore", "UavState", "OPERATOR_COMMANDS"]
+__all__ = ["GroundCoreSettings", "GroundCore", "UavState", "CommandState", "OPERATOR_COMMANDS"]
 
 _log = logging.getLogger(__name__)
 
@@ -79,6 +97,14 @@ class GroundCoreSettings:
         :meth:`GroundCore.begin`, s (0: wait forever).
     duration_s:
         Finish this long after the mission start, s (0: no end).
+    command_retry_s:
+        Resend an unacknowledged command after this long, s (> 0).
+    command_timeout_s:
+        Report a command failed when it is not acknowledged this long after its first send, s (> 0).
+    uav_lost_s:
+        A UAV from which nothing was accepted for this long is lost, s (> 0).
+    gains_timeout_s:
+        Report the gains unconfirmed (an event; they are still repeated) after this long, s (> 0).
     """
 
     system_id: int = 255
@@ -86,6 +112,10 @@ class GroundCoreSettings:
     auto_start: bool = True
     startup_timeout_s: float = 0.0
     duration_s: float = 0.0
+    command_retry_s: float = 0.5
+    command_timeout_s: float = 5.0
+    uav_lost_s: float = 3.0
+    gains_timeout_s: float = 10.0
 
     def __post_init__(self) -> None:
         if isinstance(self.system_id, bool) or not isinstance(self.system_id, int) or not 1 <= self.system_id <= 255:
@@ -94,10 +124,36 @@ class GroundCoreSettings:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise SettingError(name, f"must be a finite number >= 0, got {v!r}")
+        for name in ("command_retry_s", "command_timeout_s", "uav_lost_s", "gains_timeout_s"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise SettingError(name, f"must be a finite number > 0, got {v!r}")
         if self.start_delay_s >= 60:
             raise SettingError("start_delay_s", f"must be in [0, 60) s, got {self.start_delay_s}")
         if not isinstance(self.auto_start, bool):
             raise SettingError("auto_start", f"must be true or false, got {self.auto_start!r}")
+
+
+@dataclass
+class CommandState:
+    """One COMMAND_LONG to one UAV, until acknowledged or given up.
+
+    ``state``: ``pending`` (sent, no ACCEPTED yet), ``acked``, ``rejected`` (a final refusal:
+    DENIED, UNSUPPORTED, FAILED), ``failed`` (no ACCEPTED within the timeout).
+    """
+
+    command: int
+    params: tuple[float, ...]
+    t_first_s: float
+    t_last_s: float
+    attempts: int = 1
+    state: str = "pending"
+    result: int | None = None
+    t_done_s: float | None = None
+
+    def as_dict(self, now_s: float) -> dict[str, Any]:
+        return {"command": self.command, "state": self.state, "attempts": self.attempts, "result": self.result,
+                "age_s": now_s - self.t_first_s}
 
 
 @dataclass
@@ -114,6 +170,32 @@ class UavState:
     map_applied_s: dict[int, float] = field(default_factory=dict)
     states_rx: int = 0
     reports_rx: int = 0
+    #: ground time of the last accepted message from it, s
+    last_heard_s: float = -math.inf
+    #: nothing heard for ``uav_lost_s``
+    lost: bool = False
+    #: its HEARTBEAT said MAV_STATE_ACTIVE (mission started) since its last (re)start
+    reported_active: bool = False
+    #: commands by MAV_CMD id (the newest of each)
+    commands: dict[int, CommandState] = field(default_factory=dict)
+    #: restarts detected
+    restarts: int = 0
+    #: a MISSION_START (with the elapsed mission time) is due once it reports the map and gains
+    needs_start: bool = False
+    #: its states not relayed (not started after the mission start)
+    states_withheld: int = 0
+    gains_set_s: float = -math.inf
+    gains_warned: bool = False
+
+    @property
+    def start_acked(self) -> bool:
+        c = self.commands.get(mavlink.MAV_CMD_MISSION_START)
+        return c is not None and c.state == "acked"
+
+    @property
+    def started(self) -> bool:
+        """It acknowledged MISSION_START or reports itself started."""
+        return self.start_acked or self.reported_active
 
 
 class GroundCore:
@@ -182,10 +264,10 @@ class GroundCore:
             else:
                 codec = MavCodec(settings.system_id, _GCS_COMPONENT, key, link_id=u, tlog=tlogs.get(u), clock=signing_clock)
             link = LinkEndpoint(codec, scheduler)
-            maps, gs = MapSender(u), GainsSender(u)
-            link.add_source(maps.next_message)
-            link.add_source(gs.next_message)
-            self._uavs[u] = UavState(u, ids.index(u), link, maps, gs)
+            st = self._uavs[u] = UavState(u, ids.index(u), link, MapSender(u), GainsSender(u))
+            # through the UavState, so that a rejoin can give the UAV fresh senders
+            link.sched.add_source(_pull(st, "maps"), _idle(st, "maps"))
+            link.sched.add_source(_pull(st, "gains"), _idle(st, "gains"))
         #: mission start time (ground clock, s: the start command's time plus the delay), None before
         self.t_start_s: float | None = None
         #: the duration has elapsed or the operator said ``stop``
@@ -196,6 +278,10 @@ class GroundCore:
         self.reports: list[dict[str, Any]] = []
         self._t_begin_s: float | None = None
         self._last_hb_s = -math.inf
+        #: what happened to the UAVs (see the module docstring)
+        self.events: list[dict[str, Any]] = []
+        self._start_sent = False
+        self._now_s = 0.0
 
     # ----------------------------------------------------------- access
     def uav(self, uav_id: int) -> UavState:
@@ -219,6 +305,7 @@ class GroundCore:
         for u in self._uavs.values():
             if self.gains is not None:
                 u.gains.set_gains(self.gains_version, self.gains)
+                u.gains_set_s = t_s
 
     def receive(self, uav_id: int, data: bytes, t_s: float) -> None:
         """Bytes arrived from ``uav_id``'s link: parse, verify, dispatch."""
@@ -233,11 +320,13 @@ class GroundCore:
         """Auto start, startup timeout, duration end; HEARTBEAT and TIMESYNC at 1 Hz."""
         if self._t_begin_s is None:
             self.begin(t_s)
+        self._now_s = t_s
         if self.finished or self.failed is not None:
             return
+        self._service_uavs(t_s)
         if self.t_start_s is None:
             timeout = self.settings.startup_timeout_s
-            if self.settings.auto_start and self.all_ready():
+            if self.settings.auto_start and self.all_ready() and not any(u.reported_active for u in self._uavs.values()):
                 self.start_mission(t_s)
             elif timeout and self._t_begin_s is not None and t_s - self._t_begin_s > timeout:
                 self.failed = f"mission not started after {timeout:.0f} s"
@@ -262,25 +351,101 @@ class GroundCore:
             u.maps.send_map(self.authority.content_for(u.index), t_s, derived=self.authority.last_change)
 
     def start_mission(self, t_s: float) -> None:
-        """MAV_CMD_MISSION_START to every UAV (param1 = start delay, s)."""
+        """MAV_CMD_MISSION_START to every UAV not started yet (param1 = start delay, param2 = elapsed, s)."""
         delay = self.settings.start_delay_s
         if self.t_start_s is None:
             self.t_start_s = t_s + delay
+        self._start_sent = True
         for u in self._uavs.values():
-            u.link.submit(u.link.mav.command_long_encode(
-                u.system_id, _UAV_COMPONENT, mavlink.MAV_CMD_MISSION_START, 0, delay, 0, 0, 0, 0, 0, 0))
+            if not u.started:
+                self._send_start(u, t_s)
         _log.info("mission start sent (delay %.2f s)", delay)
 
-    def set_flight_mode(self, mode: int) -> None:
-        """MAV_CMD_UAVF_SET_FLIGHT_MODE to every UAV."""
+    def _start_params(self, t_s: float) -> tuple[float, ...]:
+        assert self.t_start_s is not None
+        return (max(0.0, self.t_start_s - t_s), max(0.0, t_s - self.t_start_s), 0.0, 0.0, 0.0, 0.0, 0.0)
+
+    def _send_start(self, u: UavState, t_s: float) -> None:
+        u.needs_start = False
+        self.send_command(u, mavlink.MAV_CMD_MISSION_START, self._start_params(t_s), t_s)
+
+    def send_command(self, u: UavState, command: int, params: tuple[float, ...], t_s: float) -> CommandState:
+        """Send COMMAND_LONG ``command`` to ``u``, retried until acknowledged (replaces a pending one of the same id)."""
+        c = u.commands[command] = CommandState(command, params, t_s, t_s)
+        self._submit_command(u, c)
+        return c
+
+    def _submit_command(self, u: UavState, c: CommandState) -> None:
+        u.link.submit(u.link.mav.command_long_encode(u.system_id, _UAV_COMPONENT, c.command, c.attempts - 1, *c.params))
+
+    def set_flight_mode(self, mode: int, t_s: float | None = None) -> None:
+        """MAV_CMD_UAVF_SET_FLIGHT_MODE to every UAV (acknowledged and retried)."""
+        t = self._now_s if t_s is None else t_s
         for u in self._uavs.values():
-            u.link.submit(u.link.mav.command_long_encode(
-                u.system_id, _UAV_COMPONENT, mavlink.MAV_CMD_UAVF_SET_FLIGHT_MODE, 0, float(mode), 0, 0, 0, 0, 0, 0))
+            self.send_command(u, mavlink.MAV_CMD_UAVF_SET_FLIGHT_MODE, (float(mode), 0, 0, 0, 0, 0, 0), t)
+
+    def _event(self, t_s: float, u: UavState | None, kind: str, text: str, *, fleet: bool = False,
+               severity: int = mavlink.MAV_SEVERITY_WARNING) -> None:
+        """Record an event; ``fleet``: also STATUSTEXT to every other UAV."""
+        self.events.append({"t_s": t_s, "uav": None if u is None else u.system_id, "kind": kind, "text": text})
+        _log.warning("%s", text)
+        if fleet:
+            for other in self._uavs.values():
+                if other is not u:
+                    other.link.submit(other.link.mav.statustext_encode(severity, text.encode()[:50]))
+
+    def _service_uavs(self, t_s: float) -> None:
+        """Command retries and timeouts, liveness, gains confirmation, rejoin starts (every tick; O(UAVs))."""
+        st = self.settings
+        for u in self._uavs.values():
+            for c in u.commands.values():
+                if c.state != "pending" or t_s - c.t_last_s < st.command_retry_s:
+                    continue
+                if t_s - c.t_first_s >= st.command_timeout_s:
+                    c.state, c.t_done_s = "failed", t_s
+                    self._event(t_s, u, "command_failed",
+                                f"UAV {u.system_id}: command {c.command} not acknowledged after {c.attempts} tries")
+                    continue
+                if c.command == mavlink.MAV_CMD_MISSION_START and self.t_start_s is not None:
+                    c.params = self._start_params(t_s)  # the remaining delay, or the mission time elapsed
+                c.attempts += 1
+                c.t_last_s = t_s
+                self._submit_command(u, c)
+            if u.last_heard_s > -math.inf and not u.lost and t_s - u.last_heard_s > st.uav_lost_s:
+                u.lost = True
+                self._event(t_s, u, "uav_lost", f"UAV {u.system_id} lost: silent {t_s - u.last_heard_s:.1f}s",
+                            fleet=True, severity=mavlink.MAV_SEVERITY_CRITICAL)
+            if (not u.gains_warned and self.gains is not None and not u.gains.done
+                    and t_s - u.gains_set_s > st.gains_timeout_s):
+                u.gains_warned = True
+                self._event(t_s, u, "gains_unconfirmed", f"UAV {u.system_id}: gains v{u.gains.version} not confirmed")
+            if u.needs_start and self.t_start_s is not None and self._uav_ready(u):
+                self._event(t_s, u, "rejoin_start", f"UAV {u.system_id}: MISSION_START to rejoin at "
+                            f"t={max(0.0, t_s - self.t_start_s):.1f}s", severity=mavlink.MAV_SEVERITY_NOTICE)
+                self._send_start(u, t_s)
+
+    def _uav_ready(self, u: UavState) -> bool:
+        return u.last_status.get("map_version", 0) >= self.authority.version and (self.gains is None or u.gains.done)
+
+    def _rejoin(self, u: UavState, t_s: float, why: str) -> None:
+        """``u`` restarted: its gains and map from scratch, then (mission started) MISSION_START with the elapsed time."""
+        u.restarts += 1
+        u.reported_active = False
+        u.commands.pop(mavlink.MAV_CMD_MISSION_START, None)
+        u.last_status = {}
+        u.gains = GainsSender(u.system_id)
+        if self.gains is not None:
+            u.gains.set_gains(self.gains_version, self.gains)
+            u.gains_set_s, u.gains_warned = t_s, False
+        u.maps = MapSender(u.system_id)
+        u.maps.send_map(self.authority.content_for(u.index), t_s)
+        u.needs_start = self.t_start_s is not None
+        self._event(t_s, u, "uav_restarted", f"UAV {u.system_id} restarted ({why}): resync", fleet=True,
+                    severity=mavlink.MAV_SEVERITY_WARNING)
 
     def all_ready(self) -> bool:
         """Every UAV reports the current map and gains versions."""
-        v = self.authority.version
-        return all(u.last_status.get("map_version", 0) >= v and (u.gains.done or self.gains is None) for u in self._uavs.values())
+        return all(self._uav_ready(u) for u in self._uavs.values())
 
     # ----------------------------------------------------------- inputs
     def on_uav_message(self, uav_id: int, msg: Any, t_s: float) -> None:
@@ -288,9 +453,24 @@ class GroundCore:
         u = self._uavs[uav_id]
         if msg.get_srcSystem() != uav_id:
             return
+        u.last_heard_s = t_s
+        if u.lost:
+            u.lost = False
+            self._event(t_s, u, "uav_back", f"UAV {u.system_id} back", fleet=True, severity=mavlink.MAV_SEVERITY_NOTICE)
         mid = msg.get_msgId()
         if mid == mavlink.MAVLINK_MSG_ID_UAVF_STATE_ENU:
             u.states_rx += 1
+            if self.t_start_s is None and u.reported_active and not self._start_sent and msg.time_boot_ms > 0:
+                # a restarted ground: the UAVs fly already; adopt their mission time instead of starting again
+                self.t_start_s = t_s - msg.time_boot_ms / 1000.0
+                self._start_sent = True
+                for o in self._uavs.values():
+                    o.needs_start = not o.reported_active and o.last_heard_s > -math.inf
+                self._event(t_s, u, "mission_adopted", f"running mission adopted at t={msg.time_boot_ms / 1000.0:.1f}s",
+                            severity=mavlink.MAV_SEVERITY_NOTICE)
+            if self.t_start_s is not None and t_s >= self.t_start_s and not u.started:
+                u.states_withheld += 1  # not started: not a formation neighbour
+                return
             if int(msg.source_system) == uav_id:
                 self.authority.note_position(uav_id, float(msg.x_m), float(msg.y_m))
             for other in self._uavs.values():
@@ -308,6 +488,10 @@ class GroundCore:
                 self.authority.renumber_above(u.maps.uav_version)
                 self.publish_map(t_s)
         elif mid == mavlink.MAVLINK_MSG_ID_UAVF_LINK_STATUS:
+            prev = u.last_status
+            if prev and (int(msg.map_version) < prev["map_version"] or int(msg.gains_version) < prev["gains_version"]):
+                self._rejoin(u, t_s, f"versions map {prev['map_version']}->{int(msg.map_version)}, "
+                                     f"gains {prev['gains_version']}->{int(msg.gains_version)}")
             u.last_status = {
                 "map_version": int(msg.map_version), "gains_version": int(msg.gains_version),
                 "bad_crc": int(msg.bad_crc), "bad_signature": int(msg.bad_signature),
@@ -331,6 +515,23 @@ class GroundCore:
             self.reports.append(rec)
         elif mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
             u.last_heartbeat_s = t_s
+            active = int(msg.system_status) == mavlink.MAV_STATE_ACTIVE
+            if u.reported_active and not active:
+                self._rejoin(u, t_s, "heartbeat ACTIVE->STANDBY")
+            elif (not active and self._start_sent and not u.started and not u.needs_start
+                  and mavlink.MAV_CMD_MISSION_START not in u.commands):
+                u.needs_start = True  # e.g. after a ground restart: never sent a start by this ground
+            u.reported_active = active
+        elif mid == mavlink.MAVLINK_MSG_ID_COMMAND_ACK:
+            c = u.commands.get(int(msg.command))
+            if c is not None and c.state == "pending":
+                res = int(msg.result)
+                c.result = res
+                if res == mavlink.MAV_RESULT_ACCEPTED:
+                    c.state, c.t_done_s = "acked", t_s
+                elif res not in (mavlink.MAV_RESULT_TEMPORARILY_REJECTED, mavlink.MAV_RESULT_IN_PROGRESS):
+                    c.state, c.t_done_s = "rejected", t_s
+                    self._event(t_s, u, "command_rejected", f"UAV {u.system_id}: command {c.command} refused ({res})")
         elif mid == mavlink.MAVLINK_MSG_ID_STATUSTEXT:
             _log.info("UAV %d: %s", uav_id, msg.text)
 
@@ -344,7 +545,7 @@ class GroundCore:
             self.start_mission(t_s)
             return {"ok": True}
         if cmd in _MODES:
-            self.set_flight_mode(_MODES[cmd])
+            self.set_flight_mode(_MODES[cmd], t_s)
             return {"ok": True}
         if cmd == "status":
             return {"ok": True, "status": self.status()}
@@ -373,9 +574,16 @@ class GroundCore:
         return {
             "map_version": self.authority.version,
             "started": self.t_start_s is not None,
+            "all_started": self.t_start_s is not None and all(u.started for u in self._uavs.values()),
             "uavs": {u.system_id: {"status": u.last_status, "map": u.maps.state, "gains_done": u.gains.done,
                                    "bad_crc": u.link.codec.counters.bad_crc,
-                                   "security_rejects": u.link.codec.counters.security_rejects}
+                                   "security_rejects": u.link.codec.counters.security_rejects,
+                                   "started": u.started, "start_acknowledged": u.start_acked,
+                                   "lost": u.lost, "restarts": u.restarts,
+                                   "heard_age_s": None if u.last_heard_s == -math.inf else self._now_s - u.last_heard_s,
+                                   "heartbeat_age_s": (None if u.last_heartbeat_s == -math.inf
+                                                       else self._now_s - u.last_heartbeat_s),
+                                   "commands": {str(k): c.as_dict(self._now_s) for k, c in u.commands.items()}}
                      for u in self._uavs.values()},
         }
 
@@ -389,6 +597,7 @@ class GroundCore:
             "map_versions_s": {str(v): t - t0_s for v, t in self.map_versions_s.items()},
             "map_history": self.authority.history,
             "reports": reports,
+            "events": [dict(e, t_s=e["t_s"] - t0_s) for e in self.events],
             "links": {
                 str(u.system_id): {
                     "codec": u.link.codec.counters.as_dict(),
@@ -401,8 +610,24 @@ class GroundCore:
                     "gains_done": u.gains.done,
                     "last_status": u.last_status,
                     "states_rx": u.states_rx,
+                    "states_withheld": u.states_withheld,
                     "reports_rx": u.reports_rx,
+                    "restarts": u.restarts,
+                    "started": u.started,
                 }
                 for u in self._uavs.values()
             },
         }
+
+
+def _pull(u: UavState, attr: str) -> Callable[[float], Any | None]:
+    """A scheduler source pulling from ``u.<attr>`` (the sender in place at the time of the pull)."""
+    def pull(now_s: float) -> Any | None:
+        return getattr(u, attr).next_message(now_s)
+    return pull
+
+
+def _idle(u: UavState, attr: str) -> Callable[[], bool]:
+    def idle() -> bool:
+        return bool(getattr(u, attr).pull_idle())
+    return idle

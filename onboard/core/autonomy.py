@@ -59,7 +59,8 @@ from onboard.planning.planner3d import Planner3dSettings
 from onboard.ports import VehicleState
 from onboard.settings import SettingError
 
-__all__ = ["AutonomyCore", "Command", "MPC_PROFILES", "MISSION_START", "NEIGHBOUR_STALE_S", "trajectory_columns",
+__all__ = ["AutonomyCore", "Command", "MPC_PROFILES", "MISSION_START", "NEIGHBOUR_STALE_S", "NEIGHBOUR_LOST_S",
+           "AUTOPILOT_STALE_S", "GROUND_LOST_S", "MAX_ELAPSED_S", "trajectory_columns",
            "make_mode_manager", "fleet_courses", "priorities", "slow_speed"]
 
 _log = logging.getLogger(__name__)
@@ -69,6 +70,15 @@ FloatArray = NDArray[np.float64]
 MISSION_START = mavlink.MAV_CMD_MISSION_START
 #: A neighbour state older than this is reported stale (it is still extrapolated), s.
 NEIGHBOUR_STALE_S = 1.0
+#: A neighbour whose newest state is older than this (mission time) is lost: it no longer counts as a
+#: formation reference; its slot is kept, filled by a virtual member (:meth:`AutonomyCore.fleet_state`), s.
+NEIGHBOUR_LOST_S = 2.0
+#: The autopilot's telemetry older than this puts the UAV in its failsafe (the autopilot's hold), s.
+AUTOPILOT_STALE_S = 1.0
+#: Nothing accepted from the ground for this long: the ground link is reported lost (an event), s.
+GROUND_LOST_S = 3.0
+#: The largest mission time already elapsed a (rejoin) MISSION_START may carry (param2), s.
+MAX_ELAPSED_S = 1e6
 #: Onboard MPC profiles: fields of :class:`onboard.control.mpc.MpcSettings` replaced in the mission
 #: file's ``controller.mpc``.  ``486``: the QP that fits a 486 DX4-100 at 10 Hz in every
 #: cycle, not only on average: horizon 8 steps (0.8 s), 8-sided polygons, at most 15 OSQP
@@ -78,7 +88,8 @@ NEIGHBOUR_STALE_S = 1.0
 #: tracking accuracy on paper_square / paper_obstacles is in docs/processes.md).
 MPC_PROFILES: dict[str, dict[str, Any]] = {
     "mission": {},
-    "486": {"horizon_steps": 8, "polygon_sides": 8, "max_iter": 15, "inexact_residual": 0.1, "rho_update_interval": 10},
+    "486": {"horizon_steps": 8, "polygon_sides": 8, "max_iter": 15, "inexact_residual": 0.1, "rho_update_interval": 10,
+            "solver": "osqp"},
 }
 
 
@@ -137,6 +148,12 @@ class CoreCounters:
     #: cycles whose QP stopped at max_iter and whose iterate was flown (MpcSettings.inexact_residual)
     mpc_inexact: int = 0
     stale_neighbour_cycles: int = 0
+    #: relayed neighbour states dropped because not newer than the one held (per-neighbour monotonic time)
+    neighbour_states_dropped: int = 0
+    #: cycles in which at least one neighbour was lost (filled by its virtual slot member)
+    lost_neighbour_cycles: int = 0
+    #: cycles spent in the autopilot-telemetry failsafe
+    autopilot_stale_cycles: int = 0
     fallback_reasons: dict[str, int] = field(default_factory=dict)
 
 
@@ -247,6 +264,13 @@ class AutonomyCore:
         self.trajectory: list[list[float]] = []
         self.events: list[dict[str, Any]] = []
         self.counters = CoreCounters()
+        #: ENU slot offsets of the formation (None: no formation), for lost neighbours' virtual members
+        self._slots_m: FloatArray | None = (
+            mission.formation_model().positions_enu_m(np.zeros(self.dim)) if mission.in_formation else None)
+        self._lost: set[int] = set()
+        self._autopilot_stale = False
+        self._last_ground_rx_s = -math.inf
+        self._ground_lost = False
         if not mission.in_formation:
             self._set_controller(None)  # no formation, no gains to wait for: each UAV holds its own course
 
@@ -288,10 +312,17 @@ class AutonomyCore:
         if t_s - self._last_status_s >= 1.0:
             self._last_status_s = t_s
             self._send_status(t_s)
+            self._check_ground(t_s)
         t = self.mission_time_s(t_s)
+        if state is not None and t_s - state.t_last_msg_s > AUTOPILOT_STALE_S:
+            return self._autopilot_failsafe(state, t_s, t, hold)
+        if self._autopilot_stale:
+            self._autopilot_stale = False
+            self.notice("autopilot telemetry back after failsafe", t_s, mavlink.MAV_SEVERITY_NOTICE)
         if t is None or state is None:
             if self.t_start_s is None and state is not None:
-                self._offer_state(self._own_vector(state), 0.0)  # the ground and the other UAVs see us before the start
+                # the ground and the other UAVs see us before the start: the autopilot's own (fresh) state
+                self._offer_state(self._own_vector(state), 0.0)
             return Command(hold=hold)
         start = False
         if not self._released and self.forced_mode != mavlink.UAVF_FLIGHT_MODE_HOLD:
@@ -312,6 +343,27 @@ class AutonomyCore:
         if self.record_trajectory:
             self.trajectory.append([t, *own.tolist(), *accel.tolist(), float(danger), float(solved), float(iters)])
         return Command(accel_enu_m_s2=accel, start=start, hold=hold, mission_time_s=t)
+
+    def _autopilot_failsafe(self, state: VehicleState, t_s: float, t: float | None, hold: bool) -> Command:
+        """The autopilot's telemetry is stale: once, the autopilot's hold (its loiter); no stream, no state offered.
+
+        The stream is restarted (``Command.start``) when fresh telemetry returns, unless the
+        operator holds the UAV.
+        """
+        self.counters.autopilot_stale_cycles += 1
+        if not self._autopilot_stale:
+            self._autopilot_stale = True
+            hold = True
+            self._released = False  # re-enter the guided/offboard stream when the telemetry is back
+            self.notice(f"autopilot telemetry stale {t_s - state.t_last_msg_s:.1f}s: HOLD", t_s,
+                        mavlink.MAV_SEVERITY_CRITICAL)
+        return Command(hold=hold, mission_time_s=0.0 if t is None else t)
+
+    def _check_ground(self, t_s: float) -> None:
+        """1 Hz: report the ground link lost when nothing was accepted from it for :data:`GROUND_LOST_S`."""
+        if not self._ground_lost and self._last_ground_rx_s > -math.inf and t_s - self._last_ground_rx_s > GROUND_LOST_S:
+            self._ground_lost = True
+            self.notice(f"ground link lost {t_s - self._last_ground_rx_s:.1f}s", t_s, mavlink.MAV_SEVERITY_WARNING)
 
     def publish_state(self, state: VehicleState, t_s: float) -> tuple[FloatArray, float]:
         """Offer the own state to the ground (latest-wins); returns it and its mission time.
@@ -383,15 +435,33 @@ class AutonomyCore:
         """``(N, 2dim)`` fleet state at mission time ``t_s``: own state + neighbours extrapolated (None if one is unknown)."""
         fleet = np.empty((self.n, 2 * self.dim))
         d = self.dim
-        stale = False
+        stale = lost = False
         for j, sid in enumerate(self.ids):
             if j == self.index:
                 fleet[j] = own
                 continue
             nb = self.neighbours.get(sid)
-            if nb is None:
-                return None
-            age = t_s - nb.t_s
+            age = math.inf if nb is None else t_s - nb.t_s
+            if age > NEIGHBOUR_LOST_S:
+                if nb is None and t_s <= NEIGHBOUR_LOST_S:
+                    return None  # at the start: wait for every neighbour's first state
+                if self._slots_m is not None:
+                    # lost: keep its slot but drop it as a reference (a virtual member exactly at its
+                    # slot relative to this UAV, at this UAV's velocity, pulls on no one)
+                    fleet[j, :d] = own[:d] + self._slots_m[j] - self._slots_m[self.index]
+                    fleet[j, d:] = own[d:]
+                    lost = True
+                    if sid not in self._lost:
+                        self._lost.add(sid)
+                        self.notice(f"neighbour {sid} lost ({age:.1f}s): slot kept, not a reference"[:50], t_s,
+                                    mavlink.MAV_SEVERITY_WARNING)
+                    continue
+                if nb is None:
+                    return None
+            elif sid in self._lost:
+                self._lost.discard(sid)
+                self.notice(f"neighbour {sid} back", t_s, mavlink.MAV_SEVERITY_NOTICE)
+            assert nb is not None
             stale |= age > NEIGHBOUR_STALE_S
             # predicted to now under the acceleration it commanded (double integrator), at most 1 s ahead
             tau = max(0.0, min(age, NEIGHBOUR_STALE_S))
@@ -399,6 +469,8 @@ class AutonomyCore:
             fleet[j, d:] = nb.state[d:] + nb.accel * tau
         if stale:
             self.counters.stale_neighbour_cycles += 1
+        if lost:
+            self.counters.lost_neighbour_cycles += 1
         return fleet
 
     # ------------------------------------------------------------ mode logic set-up
@@ -577,6 +649,10 @@ class AutonomyCore:
         mid = msg.get_msgId()
         if msg.get_srcSystem() != self.ground_system_id:
             return
+        self._last_ground_rx_s = t_s
+        if self._ground_lost:
+            self._ground_lost = False
+            self.notice("ground link back", t_s, mavlink.MAV_SEVERITY_NOTICE)
         if mid in (mavlink.MAVLINK_MSG_ID_UAVF_MAP_ANNOUNCE, mavlink.MAVLINK_MSG_ID_UAVF_MAP_FRAGMENT):
             if getattr(msg, "target_system", self.system_id) not in (0, self.system_id):
                 return
@@ -603,9 +679,15 @@ class AutonomyCore:
             if src != self.system_id and src in self.ids:
                 v = np.array([msg.x_m, msg.y_m, msg.z_m, msg.vx_m_s, msg.vy_m_s, msg.vz_m_s,
                               msg.ax_m_s2, msg.ay_m_s2, msg.az_m_s2], dtype=float)
-                if np.all(np.isfinite(v)):
+                t_nb = msg.time_boot_ms / 1000.0
+                old = self.neighbours.get(src)
+                if old is not None and (t_nb < old.t_s or (t_nb == old.t_s and t_nb != 0.0)):
+                    # per-neighbour monotonic: an older or equal state (a replay, a reordering) is dropped
+                    # (mission time 0: the states before the start and the first flying cycle's replace each other)
+                    self.counters.neighbour_states_dropped += 1
+                elif np.all(np.isfinite(v)):
                     state = np.concatenate([v[: self.dim], v[3 : 3 + self.dim]])
-                    self.neighbours[src] = _Neighbour(msg.time_boot_ms / 1000.0, state, v[6 : 6 + self.dim])
+                    self.neighbours[src] = _Neighbour(t_nb, state, v[6 : 6 + self.dim])
         elif mid == mavlink.MAVLINK_MSG_ID_COMMAND_LONG:
             if msg.target_system in (0, self.system_id):
                 result = self.on_command(msg, t_s)
@@ -614,6 +696,11 @@ class AutonomyCore:
         elif mid == mavlink.MAVLINK_MSG_ID_TIMESYNC:
             if msg.tc1 == 0:
                 self.link.submit(self.link.mav.timesync_encode(int(t_s * 1e9), msg.ts1))
+        elif mid == mavlink.MAVLINK_MSG_ID_STATUSTEXT:
+            text = bytes(msg.text).split(b"\0", 1)[0].decode("utf-8", "replace") if isinstance(msg.text, (bytes, bytearray)) \
+                else str(msg.text)
+            _log.info("UAV %d: ground says: %s", self.system_id, text)
+            self.events.append({"t_s": t_s, "text": f"ground: {text}"})
 
     def on_command(self, msg: Any, t_s: float) -> int:
         """Operator / ground-station command; returns the MAV_RESULT."""
@@ -622,8 +709,12 @@ class AutonomyCore:
                 return int(mavlink.MAV_RESULT_TEMPORARILY_REJECTED)  # no gains or map yet
             if self.t_start_s is None:
                 delay = float(msg.param1) if math.isfinite(msg.param1) and 0 <= msg.param1 < 60 else 0.0
-                self.t_start_s = t_s + delay
-                _log.info("UAV %d: mission starts in %.2f s", self.system_id, delay)
+                # param2: the mission time already elapsed (a UAV rejoining a running mission), s
+                elapsed = float(msg.param2) if math.isfinite(msg.param2) and 0 <= msg.param2 <= MAX_ELAPSED_S else 0.0
+                self.t_start_s = t_s + delay - elapsed
+                if elapsed > 0:
+                    self.notice(f"rejoining at mission time {elapsed:.1f}s", t_s, mavlink.MAV_SEVERITY_NOTICE)
+                _log.info("UAV %d: mission starts in %.2f s (elapsed %.2f s)", self.system_id, delay, elapsed)
             return int(mavlink.MAV_RESULT_ACCEPTED)
         if msg.command == mavlink.MAV_CMD_UAVF_SET_FLIGHT_MODE:
             mode = int(msg.param1)
@@ -653,6 +744,9 @@ class AutonomyCore:
             "mpc_fallback_reasons": dict(self.counters.fallback_reasons),
             "mpc_inexact": self.counters.mpc_inexact,
             "stale_neighbour_cycles": self.counters.stale_neighbour_cycles,
+            "neighbour_states_dropped": self.counters.neighbour_states_dropped,
+            "lost_neighbour_cycles": self.counters.lost_neighbour_cycles,
+            "autopilot_stale_cycles": self.counters.autopilot_stale_cycles,
             "link": self.codec.counters.as_dict(),
             "map_receiver": self.maps.counters.as_dict(),
             "gains_rejected": self.gains.rejected,
