@@ -26,7 +26,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser], name: str
     )
     p.add_argument("scenario", type=Path, help="scenario YAML file (docs/scenarios.md; optional runner: section, docs/runner.md)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR",
-                   help="report directory (an earlier report there is replaced)")
+                   help="report directory: created, or empty, or an earlier report (replaced, only the files its "
+                        "manifest lists); anything else is refused before anything starts")
     p.add_argument("--duration-s", type=float, metavar="S",
                    help="flight time after the mission start, s (default: the scenario's duration_s)")
     p.add_argument("--personality", choices=("px4", "ardupilot"),
@@ -53,6 +54,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser], name: str
 def run(args: argparse.Namespace) -> int:
     """Run the scenario; print the verdicts; return the exit status."""
     from sitl_scenarios.extras import require
+    from sitl_scenarios.report import check_out_dir
     from sitl_scenarios.runner import RunOptions, ScenarioRun
 
     if not args.no_plots:
@@ -64,7 +66,8 @@ def run(args: argparse.Namespace) -> int:
         startup_timeout_s=args.startup_timeout_s, connect_timeout_s=args.connect_timeout_s, plots=not args.no_plots,
         speedup=args.speedup,
     )
-    runner = ScenarioRun(opts)
+    runner = ScenarioRun(opts)  # the scenario and options first (exit 2), then --out, before anything starts
+    check_out_dir(args.out)
     if not args.quiet:
         where = ", ".join(runner.external) if runner.external else f"built-in {runner.personality} {runner.airframe} vehicles"
         print(f"{runner.scenario.name}: {runner.scenario.n_vehicles} UAVs, {runner.duration_s:.0f} s flight, "

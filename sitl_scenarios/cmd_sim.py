@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -26,7 +25,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser], name: str
     )
     p.add_argument("scenario", type=Path, help="scenario YAML file (see docs/scenarios.md)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR",
-                   help="report directory (created; an earlier report there is replaced)")
+                   help="report directory: created, or empty, or an earlier report (replaced, only the files its "
+                        "manifest lists); anything else is refused")
     p.add_argument("--vehicle-model", choices=("double-integrator", "fixedwing"), default="double-integrator",
                    help="vehicle dynamics: the MPC's own model (default), or the built-in fixed-wing (bank-angle lag, "
                         "airspeed limits) commanded through the adapter's bank/pitch/thrust conversion, "
@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
         from onboard.errors import ConfigError
 
         raise ConfigError(str(args.scenario), "dimension", "--vehicle-model fixedwing flies 2-D scenarios only")
-    check_out_dir(args.out)
+    check_out_dir(args.out)  # writable and ours before simulating (exit 2 otherwise)
     show = not args.quiet and sys.stderr.isatty() and available("tqdm")
     bar = None
     if show:
@@ -82,12 +82,11 @@ def run(args: argparse.Namespace) -> int:
         "baud": scenario.link.baud, "latency_s": scenario.link.latency_s, "loss_prob": scenario.link.loss_prob,
         "ber": scenario.link.ber, "seed": args.seed, "startup_s": result.startup_s, "uavs": result.link}
     metrics["mpc_profile"] = args.mpc_profile
-    write_report(args.out, scenario, result, metrics, plots=not args.no_plots)
-    (args.out / "timing.json").write_text(json.dumps({
+    write_report(args.out, scenario, result, metrics, plots=not args.no_plots, extra_json={"timing.json": {
         "wall_time_s": result.wall_time_s,
         "simulated_s": float(result.t_s[-1]),
         "real_time_factor": float(result.t_s[-1] / max(result.wall_time_s, 1e-9)),
-    }, indent=2) + "\n")
+    }})
     if not args.quiet:
         f = metrics["formation"] or {"formed": None}
         if f["formed"] is None:

@@ -31,7 +31,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -375,13 +374,14 @@ class ScenarioRun:
     # ------------------------------------------------------------ main
     def run(self) -> int:
         """Fly and report; returns the exit status (0 pass, 1 fail); raises RunFailedError / RunInterruptedError."""
-        from sitl_scenarios.report import check_out_dir
+        from sitl_scenarios.report import ReportStaging
 
         out = Path(self.opt.out)
-        check_out_dir(out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        # absolute: the children read paths from their config files (relative to the file) and run elsewhere
-        work = Path(tempfile.mkdtemp(prefix=f".{out.name}.run-", dir=out.parent)).resolve()
+        # --out checked (writable, empty or an earlier report) before anything starts; the run writes into
+        # the staging directory, which becomes the report.  Absolute: the children read paths from their
+        # config files (relative to the file) and run elsewhere
+        self._staging = ReportStaging(out, "run-")
+        work = self._staging.path
         log_dir, tlog_dir, proc_dir = work / "logs", work / "tlogs", work / "processes"
         for p in (log_dir, tlog_dir, proc_dir):
             p.mkdir()
@@ -473,33 +473,27 @@ class ScenarioRun:
                            "cpu_s": round(c.cpu_s, 3)} for c in self.children],
         }
 
-    def _move_outputs(self, work: Path, out: Path) -> None:
-        for sub in ("logs", "tlogs", "processes"):
-            if (work / sub).exists():
-                shutil.move(str(work / sub), str(out / sub))
-        for tl in sorted((out / "processes").glob("*.tlog")):  # ground-link tlogs of both ends
-            shutil.move(str(tl), str(out / "tlogs" / tl.name))
-        for name in ("mission.yaml",):
-            if (work / name).exists():
-                shutil.move(str(work / name), str(out / name))
-        shutil.rmtree(work, ignore_errors=True)
+    def _arrange_outputs(self, work: Path) -> None:
+        """Ground-link tlogs of both ends (written beside the processes' files) go to ``tlogs/``."""
+        tlogs = work / "tlogs"
+        tlogs.mkdir(exist_ok=True)
+        for tl in sorted((work / "processes").glob("*.tlog")):
+            shutil.move(str(tl), str(tlogs / tl.name))
 
     def _finish_failed(self, work: Path, out: Path, reason: str) -> None:
         """Keep the logs under ``out`` with a failed metrics.json, then raise."""
-        if out.exists():
-            shutil.rmtree(out)
-        out.mkdir(parents=True)
-        (out / "metrics.json").write_text(json.dumps(
+        (work / "metrics.json").write_text(json.dumps(
             {"scenario": self.scenario.name, "passed": False, "error": reason, "criteria": [], "run": self._run_info()},
             indent=2) + "\n")
-        self._move_outputs(work, out)
+        self._arrange_outputs(work)
+        self._staging.commit()
         if self._stop_reason and reason == self._stop_reason:
             raise RunInterruptedError(f"{reason}; every process stopped; logs in {out / 'logs'}")
         raise RunFailedError(f"{reason} (every process stopped; logs in {out / 'logs'})")
 
     def _finish_report(self, work: Path, out: Path, proc_dir: Path, gcs_m: dict[str, Any], t_wall0: float) -> int:
         from sitl_scenarios.metrics import compute_metrics, evaluate_criteria
-        from sitl_scenarios.report import write_report
+        from sitl_scenarios.report import write_report_files
 
         sc = self.scenario
         tracks = {}
@@ -521,13 +515,13 @@ class ScenarioRun:
         metrics["criteria"] = [{"name": v.name, "passed": v.passed, "detail": v.detail} for v in verdicts]
         metrics["passed"] = all(v.passed for v in verdicts)
         metrics["run"] = self._run_info()
-        write_report(out, sc, result, metrics, plots=self.opt.plots)
+        write_report_files(work, sc, result, metrics, plots=self.opt.plots)
         wall = time.monotonic() - t_wall0
         cpu = {f"{c.role}{'' if c.uav is None else c.uav}": round(c.cpu_s, 3) for c in self.children}
         cycles = {}
         for v in sc.vehicles:
             cycles[f"uav{v.id}"] = json.loads((proc_dir / f"uav{v.id}_metrics.json").read_text())["cycles"]
-        (out / "timing.json").write_text(json.dumps({
+        (work / "timing.json").write_text(json.dumps({
             "clock": ("wall clock: every process runs in real time (real_time_factor 1 by construction)"
                       if self.opt.speedup == 1.0
                       else f"every process runs on a clock {self.opt.speedup:g} times faster than the wall clock"),
@@ -540,7 +534,8 @@ class ScenarioRun:
             "cpu_s": cpu,
             "cpu_fraction_of_one_core": {k: round(v / max(wall, 1e-9), 4) for k, v in cpu.items()},
         }, indent=2) + "\n")
-        self._move_outputs(work, out)
+        self._arrange_outputs(work)
+        self._staging.commit()
         self.metrics, self.verdicts = metrics, verdicts
         return 0 if metrics["passed"] else 1
 

@@ -52,8 +52,8 @@ _INT_BITS = {"uint8_t": (8, False), "uint16_t": (16, False), "uint32_t": (32, Fa
 
 def _field_max(message: Any, name: str) -> int:
     """Largest value of integer field ``name`` of a generated pymavlink message class."""
-    bits, signed = _INT_BITS[message.fieldtypes[message.fieldnames.index(name)]]
-    return 2 ** (bits - 1) - 1 if signed else 2**bits - 1
+    bits, signed = _INT_BITS[str(message.fieldtypes[message.fieldnames.index(name)])]
+    return int(2 ** (bits - 1) - 1 if signed else 2**bits - 1)
 
 
 def _global_position_int() -> Any:

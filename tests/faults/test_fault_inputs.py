@@ -44,8 +44,8 @@ def _fleet(n: int) -> Doc:
 
 
 def _polygon(corners: int, radius_m: float = 100.0, centre: tuple[float, float] = (500.0, 0.0)) -> list[list[float]]:
-    return [[centre[0] + radius_m * math.cos(2 * math.pi * k / corners), centre[1] + radius_m * math.sin(2 * math.pi * k / corners)]
-            for k in range(corners)]
+    angles = [2 * math.pi * k / corners for k in range(corners)]
+    return [[centre[0] + radius_m * math.cos(a), centre[1] + radius_m * math.sin(a)] for a in angles]
 
 
 def _set(path: str, value: Any) -> Callable[[Doc], Doc]:
