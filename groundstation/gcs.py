@@ -8,7 +8,12 @@ ground link per UAV (:mod:`onboard.link.links`: serial port, UDP or TCP), a
 datagram starts with the ``command_token_file``'s token unless ``command_allow_unauthenticated``),
 SIGTERM/SIGINT, a :class:`onboard.ports.Clock` (real time, or ``speedup``
 times faster) and one ``select`` loop over all ports (at most 10 ms per turn).
-At exit ``gcs_metrics.json`` is written beside the tlogs.  Settings: :mod:`groundstation.config`
+``gcs_metrics.json`` is written beside the tlogs every :data:`METRICS_PERIOD_S`
+of real time and at exit (atomic replace); tlogs are appended and flushed at most
+0.25 s after each record.  A link whose port fails at run time is reopened with
+back-off (:class:`onboard.link.links.ReconnectingLink`); the other links and the
+operator port carry on.  SIGTERM/SIGINT stop the loop; the handlers stay
+installed until the shutdown has written the metrics.  Settings: :mod:`groundstation.config`
 (re-exported here).
 """
 
@@ -29,13 +34,15 @@ from groundstation.core import GroundCore
 from groundstation.journal import MapJournal
 from onboard.errors import ConfigError, UavfError
 from onboard.link.keys import load_key, load_token
-from onboard.link.links import SelectableLink, open_ground_link
-from onboard.link.tlog import TlogWriter
+from onboard.link.links import ReconnectingLink, SelectableLink, open_ground_link
+from onboard.link.tlog import TlogWriter, write_json_atomic
 from onboard.ports import Clock, MonotonicClock, ScaledClock
 
-__all__ = ["LinkConfig", "GcsConfig", "load_gcs_config", "GroundStation"]
+__all__ = ["LinkConfig", "GcsConfig", "load_gcs_config", "GroundStation", "METRICS_PERIOD_S"]
 
 _log = logging.getLogger(__name__)
+#: ``gcs_metrics.json`` is rewritten this often while running, s of real time.
+METRICS_PERIOD_S = 5.0
 
 
 class GroundStation:
@@ -64,13 +71,13 @@ class GroundStation:
         self.operator_rejected = 0  #: command datagrams refused for a missing or wrong token
         self.log_dir = Path(config.log_dir)
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        self.ports: dict[int, SelectableLink] = {}
+        self.ports: dict[int, ReconnectingLink] = {}
         self.tlogs: dict[int, TlogWriter] = {}
         self.journal: MapJournal | None = None
         self._cmd_sock: socket.socket | None = None
         try:
             for lk in config.links:
-                self.ports[lk.system_id] = open_ground_link(lk.link_address(), config.baud)
+                self.ports[lk.system_id] = ReconnectingLink(lk.link_address(), config.baud, _open)
                 self.tlogs[lk.system_id] = TlogWriter(self.log_dir / f"gcs_link{lk.system_id}.tlog")
             if config.command_port:
                 self._cmd_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -90,11 +97,14 @@ class GroundStation:
             raise
         self.t_created = self.clock.now_s()
         self._stop = False
+        self._stopping = False
         _log.info("ground station: %d links, map v1 %s, precompute %.3f s", len(self.ports),
                   [repr(lane.graph) for lane in self.core.authority.world.lanes][:1], self.core.precompute_s)
 
     def request_stop(self, *_: object) -> None:
         """Ask the loop to end (signal-handler safe)."""
+        if self._stopping:
+            _log.warning("ground station: stop requested again during the shutdown; finishing it")
         self._stop = True
 
     def on_operator(self, line: str, now_s: float) -> dict[str, Any]:
@@ -110,11 +120,13 @@ class GroundStation:
         old = [signal.signal(s, self.request_stop) for s in (signal.SIGTERM, signal.SIGINT)]
         core = self.core
         wait_s = max(0.001, 0.01 / self.config.speedup)
+        next_metrics_s = time.monotonic() + METRICS_PERIOD_S
         try:
             core.begin(self.clock.now_s())
-            fds = [p.fileno() for p in self.ports.values()] + ([self._cmd_sock.fileno()] if self._cmd_sock else [])
+            cmd_fds = [self._cmd_sock.fileno()] if self._cmd_sock else []
             while not (self._stop or core.finished or core.failed):
-                select.select(fds, [], [], wait_s)
+                # a reopened port has a new descriptor: ask every turn
+                select.select([p.fileno() for p in self.ports.values()] + cmd_fds, [], [], wait_s)
                 now = self.clock.now_s()
                 for sid, port in self.ports.items():
                     for _ in range(16):
@@ -127,11 +139,18 @@ class GroundStation:
                 for sid, port in self.ports.items():
                     for frame in core.transmit(sid, now):
                         port.write(frame)
+                for tlog in self.tlogs.values():
+                    tlog.poll()
+                if time.monotonic() >= next_metrics_s:
+                    next_metrics_s = time.monotonic() + METRICS_PERIOD_S
+                    self._write_metrics_safely()
             return 1 if core.failed else 0
         finally:
-            for s, h in zip((signal.SIGTERM, signal.SIGINT), old, strict=True):
-                signal.signal(s, h)
-            self.shutdown()
+            try:
+                self.shutdown()  # under our handlers: a second SIGTERM cannot cut it short
+            finally:
+                for s, h in zip((signal.SIGTERM, signal.SIGINT), old, strict=True):
+                    signal.signal(s, h)
 
     def _operator(self, now_s: float) -> None:
         if self._cmd_sock is None:
@@ -175,10 +194,31 @@ class GroundStation:
             self._cmd_sock.close()
 
     def shutdown(self) -> None:
-        """Close ports and tlogs, write ``gcs_metrics.json``."""
+        """Close ports and tlogs, write ``gcs_metrics.json`` (idempotent)."""
+        if self._stopping:
+            return
+        self._stopping = True
         self._close()
-        (self.log_dir / "gcs_metrics.json").write_text(json.dumps(self.metrics(), indent=1))
+        self.write_metrics()
+
+    def write_metrics(self) -> Path:
+        """Write ``gcs_metrics.json`` (atomic replace)."""
+        p = self.log_dir / "gcs_metrics.json"
+        write_json_atomic(p, self.metrics())
+        return p
+
+    def _write_metrics_safely(self) -> None:
+        try:
+            self.write_metrics()
+        except OSError as exc:  # a full disk must not stop the ground station
+            _log.error("cannot write %s: %s", self.log_dir / "gcs_metrics.json", exc.strerror or exc)
 
     def metrics(self) -> dict[str, Any]:
         """JSON-ready counters and delivery times (seconds since the ground station started)."""
-        return self.core.metrics(self.t_created)
+        m = self.core.metrics(self.t_created)
+        m["link_ports"] = {str(sid): port.status() for sid, port in self.ports.items()}
+        return m
+
+
+def _open(address: Any, baud: int) -> SelectableLink:
+    return open_ground_link(address, baud)

@@ -248,3 +248,59 @@ def test_bad_link_speedup_is_a_one_line_error_with_status_2(bad: str) -> None:
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "--speedup" in lines[0] and "0 < K <= 100" in lines[0]
+
+
+# ------------------------------------------------------------------ issue 12, defect 7: a port lost at run time
+def test_a_lost_serial_port_is_reopened_with_back_off(tmp_path: Path) -> None:
+    """Real ptys behind a udev-style symlink: the 'radio' goes away, the link survives, comes back on the new device."""
+    import tty
+
+    from onboard.link.links import RECONNECT_MIN_S, ReconnectingLink, open_ground_link
+
+    now = [0.0]
+    radio = tmp_path / "radio"
+    m1, s1 = os.openpty()
+    tty.setraw(m1)
+    radio.symlink_to(os.ttyname(s1))
+    link = ReconnectingLink(str(radio), 115_200, open_ground_link, clock=lambda: now[0])
+    os.close(s1)  # only the link holds the slave now
+    try:
+        os.write(m1, b"hello")
+        got = b""
+        for _ in range(100):  # bounded wait for the pty to deliver
+            got += link.read()
+            if got == b"hello":
+                break
+            time.sleep(0.01)
+        assert got == b"hello"
+        os.close(m1)  # the radio is unplugged / the relay killed
+        assert link.read() == b"" and link.write(b"lost") == 0  # no exception: the program keeps running
+        assert not link.connected and link.failures == 1
+        radio.unlink()
+        m2, s2 = os.openpty()
+        tty.setraw(m2)
+        radio.symlink_to(os.ttyname(s2))  # the device is back (under a new pty)
+        os.close(s2)
+        assert link.read() == b""  # too early: the back-off has not elapsed
+        assert link.reconnects == 0
+        now[0] += RECONNECT_MIN_S
+        link.read()
+        assert link.connected and link.reconnects == 1
+        link.write(b"back")
+        got = b""
+        for _ in range(100):
+            got += os.read(m2, 64)
+            if got == b"back":
+                break
+        assert got == b"back"
+        os.close(m2)
+    finally:
+        link.close()
+
+
+def test_the_first_open_of_a_missing_port_stays_a_configuration_error(tmp_path: Path) -> None:
+    from onboard.link.links import ReconnectingLink
+
+    with pytest.raises(LinkError) as err:
+        ReconnectingLink(str(tmp_path / "ttyUSB9"))
+    assert err.value.exit_status == 2

@@ -92,3 +92,87 @@ def test_a_broken_tlog_is_a_one_line_error(recording: dict[str, Any], tmp_path: 
     p = _replay(recording, tmp_path / "out", bad)
     assert p.returncode == 2
     assert "bad.tlog" in p.stderr and "Traceback" not in p.stderr
+
+
+# ------------------------------------------------------------------ issue 12, defect 8: tlogs never lost
+def _heartbeats(path: Path) -> int:
+    from pymavlink import mavutil
+
+    m = mavutil.mavlink_connection(str(path))
+    n = 0
+    while m.recv_match(type="HEARTBEAT") is not None:
+        n += 1
+    return n
+
+
+def _codec_with(tlog: Any) -> Any:
+    from onboard.link.codec import MavCodec
+    from onboard.link.keys import SigningKey
+
+    return MavCodec(255, 190, SigningKey(bytes(range(1, 33))), link_id=1, tlog=tlog)
+
+
+def test_a_restart_appends_to_the_tlog_instead_of_overwriting_it(tmp_path: Path) -> None:
+    from onboard.link.tlog import TlogWriter
+
+    p = tmp_path / "gcs_link1.tlog"
+    for run in range(2):  # the program, then the same program restarted
+        with TlogWriter(p) as tlog:
+            g = _codec_with(tlog)
+            for _ in range(3 + run):
+                g.encode(g.mav.heartbeat_encode(6, 8, 0, 0, 4))
+    assert _heartbeats(p) == 7  # pymavlink reads both runs' records
+
+
+def test_tlog_records_reach_the_os_within_the_flush_period(tmp_path: Path) -> None:
+    from onboard.link.tlog import FLUSH_PERIOD_S, TlogWriter
+
+    now = [0.0]
+    p = tmp_path / "uav1.tlog"
+    tlog = TlogWriter(p, monotonic=lambda: now[0])
+    g = _codec_with(tlog)
+    g.encode(g.mav.heartbeat_encode(6, 8, 0, 0, 4))
+    now[0] = FLUSH_PERIOD_S  # no further frame: the driver's poll every loop turn flushes
+    tlog.poll()
+    assert _heartbeats(p) == 1  # on disk before close (a SIGKILL now loses nothing)
+    now[0] += 0.01
+    g.encode(g.mav.heartbeat_encode(6, 8, 0, 0, 4))
+    tlog.poll()
+    assert p.stat().st_size == len(p.read_bytes())
+    tlog.close()
+    assert _heartbeats(p) == 2
+    assert FLUSH_PERIOD_S <= 0.25  # the documented bound: at most 0.5 s lost, with a poll every loop turn
+
+
+_KILLED_WRITER = """
+import sys, time
+from onboard.link.codec import MavCodec
+from onboard.link.keys import SigningKey
+from onboard.link.tlog import TlogWriter
+tlog = TlogWriter(sys.argv[1])
+g = MavCodec(255, 190, SigningKey(bytes(range(1, 33))), link_id=1, tlog=tlog)
+n = 0
+while True:
+    g.encode(g.mav.heartbeat_encode(6, 8, 0, n, 4))
+    tlog.poll()
+    n += 1
+    if n == 300:
+        print("ready", flush=True)
+    time.sleep(0.002)
+"""
+
+
+def test_a_killed_writer_leaves_whole_records_pymavlink_reads(tmp_path: Path) -> None:
+    import signal
+
+    p = tmp_path / "uav1.tlog"
+    proc = subprocess.Popen([sys.executable, "-c", _KILLED_WRITER, str(p)], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=60)
+    records = read_tlog(p)  # raises on a torn record
+    # at most 0.25 s of frames (<= 125 at one per 2 ms or slower) are still buffered when it dies
+    assert len(records) >= 300 - 125
+    assert _heartbeats(p) == len(records)

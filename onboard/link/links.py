@@ -20,17 +20,26 @@ line a link is ``ADDRESS:SYSID`` (:func:`parse_link_option`): the last
 
 from __future__ import annotations
 
+import logging
+import os
 import re
 import socket
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal, Protocol
+from typing import Any, Literal, Protocol
 
 from onboard.autopilot.address import AddressError, parse_address
 from onboard.errors import LinkError
 from onboard.ports import GroundLink
 
 __all__ = ["LinkAddressError", "GroundLinkAddress", "parse_ground_link", "parse_link_option", "SelectableLink",
-           "UdpLink", "TcpLink", "open_ground_link", "GRAMMAR"]
+           "UdpLink", "TcpLink", "ReconnectingLink", "open_ground_link", "GRAMMAR", "RECONNECT_MIN_S", "RECONNECT_MAX_S"]
+
+_log = logging.getLogger(__name__)
+#: First and longest wait between attempts to reopen a failed ground link, s (doubling in between).
+RECONNECT_MIN_S = 0.1
+RECONNECT_MAX_S = 2.0
 
 GRAMMAR = "DEVICE, DEVICE:BAUD, serial:DEVICE[:BAUD], udpin:HOST:PORT, udpout:HOST:PORT or tcp:HOST:PORT"
 
@@ -193,3 +202,128 @@ def open_ground_link(address: str | GroundLinkAddress, baud: int = 115_200) -> S
     if a.scheme == "tcp":
         return TcpLink(a.host, a.port)
     return UdpLink(a.scheme, a.host, a.port)
+
+
+class ReconnectingLink:
+    """A ground link that survives the loss of its port at run time: reopened with back-off.
+
+    The first open happens here and raises :class:`~onboard.errors.LinkError` as
+    :func:`open_ground_link` does (a configuration error: exit status 2).  Afterwards a
+    read or write that fails (the USB radio unplugged, the ``uavf link`` relay killed, the
+    TCP peer gone) closes the port; until it is open again reads return ``b""`` and writes
+    are dropped (returning 0), so the program keeps running and its link-loss failsafe
+    holds the vehicle.  Reopening is tried after 0.1 s, then after doubling waits up to
+    2 s (:data:`RECONNECT_MIN_S`, :data:`RECONNECT_MAX_S`); a reopened port carries on
+    (the signing streams are unchanged, so the peers accept its frames at once).
+
+    While the port is down, :meth:`fileno` is the read end of a private pipe that never
+    becomes readable, so a ``select`` over it simply times out.
+
+    Parameters
+    ----------
+    address, baud:
+        As for :func:`open_ground_link`.
+    opener:
+        ``opener(address, baud)`` opens the byte pipe (default :func:`open_ground_link`).
+    clock:
+        Monotonic time of the back-off, s.
+    """
+
+    def __init__(self, address: str | GroundLinkAddress, baud: int = 115_200,
+                 opener: Callable[[str | GroundLinkAddress, int], SelectableLink] | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.address = address
+        self.baud = baud
+        self._opener = opener or open_ground_link
+        self._clock = clock
+        self._port: SelectableLink | None = self._opener(address, baud)
+        self._idle_r, self._idle_w = os.pipe()
+        self._wait_s = RECONNECT_MIN_S
+        self._next_try_s = 0.0
+        self._closed = False
+        self.failures = 0  #: run-time failures of the port
+        self.reconnects = 0  #: successful reopenings
+        self.dropped_bytes = 0  #: bytes written while the port was down
+        self.down_since_s: float | None = None
+
+    @property
+    def connected(self) -> bool:
+        """Whether the port is open now."""
+        return self._port is not None
+
+    def status(self) -> dict[str, Any]:
+        """Counters for metrics and the operator."""
+        return {"connected": self.connected, "failures": self.failures, "reconnects": self.reconnects,
+                "dropped_bytes": self.dropped_bytes}
+
+    def fileno(self) -> int:
+        """The port's descriptor, or a never-readable pipe while it is down."""
+        port = self._port
+        return port.fileno() if port is not None else self._idle_r
+
+    def read(self, max_bytes: int = 4096) -> bytes:
+        port = self._port if self._port is not None else self._reopen()
+        if port is None:
+            return b""
+        try:
+            return port.read(max_bytes)
+        except LinkError as exc:
+            self._lost(exc)
+            return b""
+
+    def write(self, data: bytes) -> int:
+        port = self._port if self._port is not None else self._reopen()
+        if port is None:
+            self.dropped_bytes += len(data)
+            return 0
+        try:
+            return port.write(data)
+        except LinkError as exc:
+            self._lost(exc)
+            self.dropped_bytes += len(data)
+            return 0
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        if self._port is not None:
+            self._port.close()
+            self._port = None
+        os.close(self._idle_r)
+        os.close(self._idle_w)
+
+    def _lost(self, exc: LinkError) -> None:
+        self.failures += 1
+        if self._port is not None:
+            try:
+                self._port.close()
+            except Exception:  # noqa: BLE001 - closing a vanished device
+                pass
+        self._port = None
+        now = self._clock()
+        self.down_since_s = now
+        self._wait_s = RECONNECT_MIN_S
+        self._next_try_s = now + self._wait_s
+        _log.error("ground link %s lost (%s); reopening it with back-off (the vehicle keeps its link-loss failsafe)",
+                   self.address, exc)
+
+    def _reopen(self) -> SelectableLink | None:
+        if self._closed:
+            return None
+        now = self._clock()
+        if now < self._next_try_s:
+            return None
+        try:
+            self._port = self._opener(self.address, self.baud)
+        except LinkError as exc:
+            self._wait_s = min(RECONNECT_MAX_S, self._wait_s * 2.0)
+            self._next_try_s = now + self._wait_s
+            _log.debug("ground link %s: reopen failed (%s); next try in %.1f s", self.address, exc, self._wait_s)
+            return None
+        self.reconnects += 1
+        down = now - self.down_since_s if self.down_since_s is not None else 0.0
+        self.down_since_s = None
+        self._wait_s = RECONNECT_MIN_S
+        _log.warning("ground link %s reopened after %.1f s", self.address, down)
+        return self._port

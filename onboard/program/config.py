@@ -101,7 +101,7 @@ class OnboardConfig:
     prestream: bool = False
     speedup: float = 1.0
     insecure_key: bool = False
-    metrics_period_s: float = 2.0
+    metrics_period_s: float = 5.0
 
     def __post_init__(self) -> None:
         if self.mpc_profile not in MPC_PROFILES:

@@ -14,13 +14,22 @@ tlog, and runs one loop on a :class:`onboard.ports.Clock`:
 * in between, the node's **link service**: ``select`` on the ground link (at
   most 10 ms of real time), parse, verify, dispatch; write the scheduler's frames.
 
-It writes ``uav<ID>.tlog`` (the ground link) and, at exit,
-``uav<ID>_metrics.json``.
+It writes ``uav<ID>.tlog`` (the ground link; appended, never overwritten, flushed
+at most 0.25 s after each record: :mod:`onboard.link.tlog`) and
+``uav<ID>_metrics.json``: every ``metrics_period_s`` of real time while it
+runs, before the shutdown's ``hold()`` and at exit, each time by an atomic
+replace (a reader sees the old or the new file, never half of one).
+
+SIGTERM/SIGINT stop the loop; the handlers stay installed until the shutdown
+(hold, close, metrics) has completed, so a second signal during the hold's
+retries is logged and the shutdown still finishes.  A ground link that fails
+at run time is reopened with back-off (:class:`onboard.link.links.ReconnectingLink`)
+while the core's link-loss failsafe holds the vehicle; exit status 2 stays for
+configuration errors at start (``docs/processes.md``, "Exit status").
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import select
@@ -38,9 +47,9 @@ from onboard.core.sensor import SimulatedSensor
 from onboard.errors import ConfigError, UavfError
 from onboard.link.codec import MavCodec
 from onboard.link.keys import load_key
-from onboard.link.links import open_ground_link
+from onboard.link.links import ReconnectingLink, open_ground_link
 from onboard.link.replay import TLOG_SCHEME, TlogReplay
-from onboard.link.tlog import TlogWriter
+from onboard.link.tlog import TlogWriter, write_json_atomic
 from onboard.mission.schema import load_scenario
 from onboard.ports import Clock, GroundLink, ManualClock, MonotonicClock, ScaledClock, Vehicle
 from onboard.program.bringup import BringupSettings, open_vehicle
@@ -102,7 +111,7 @@ class OnboardProcess:
         key = load_key(c.key_file, insecure=c.insecure_key)
         self.log_dir = Path(c.log_dir)
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        self.port = link if link is not None else open_ground_link(c.serial_device, c.baud)
+        self.port = link if link is not None else ReconnectingLink(c.serial_device, c.baud, open_ground_link)
         self._tlog = TlogWriter(self.log_dir / f"uav{c.system_id}{'_replay' if self._replay else ''}.tlog")
         clk = self.clock
         # signing timestamps: Unix time; on a given (fake) clock, a fixed epoch plus that clock (deterministic)
@@ -120,25 +129,32 @@ class OnboardProcess:
         self.node = OnboardNode(self.core, self.vehicle, self.port, sensor, NodeOptions(prestream=c.prestream))
         self.stats = CycleStats()
         self._stop = False
+        self._stopping = False
+        self._next_metrics_s = time.monotonic() + c.metrics_period_s
 
     # ------------------------------------------------------------ loop
     def request_stop(self, *_: object) -> None:
         """Ask the loop to end after the current iteration (signal-handler safe)."""
+        if self._stopping:
+            _log.warning("UAV %d: stop requested again during the shutdown; finishing it (hold, metrics)",
+                         self.config.system_id)
         self._stop = True
 
     def run(self) -> int:
         """The loop, until stopped or ``duration_s`` after the start; returns the exit status."""
         old = [signal.signal(s, self.request_stop) for s in (signal.SIGTERM, signal.SIGINT)]
         try:
-            if self._replay is not None:
-                return self._run_replay(self._replay)
-            while not self._stop and not self.step():
-                self._wait(0.01)
-            return 0
+            try:
+                if self._replay is not None:
+                    return self._run_replay(self._replay)
+                while not self._stop and not self.step():
+                    self._wait(0.01)
+                return 0
+            finally:
+                self.shutdown()  # under our handlers: a second SIGTERM cannot cut it short
         finally:
             for s, h in zip((signal.SIGTERM, signal.SIGINT), old, strict=False):
                 signal.signal(s, h)
-            self.shutdown()
 
     _deadline: float | None = None
     _rephased = False
@@ -169,6 +185,11 @@ class OnboardProcess:
             if self._done(after):
                 return True
         self.node.service(self.clock.now_s())
+        self._tlog.poll()
+        period = self.config.metrics_period_s
+        if period > 0 and time.monotonic() >= self._next_metrics_s:
+            self._next_metrics_s = time.monotonic() + period
+            self._write_metrics_safely()
         return False
 
     def _run_replay(self, replay: TlogReplay) -> int:
@@ -196,7 +217,12 @@ class OnboardProcess:
 
     # ------------------------------------------------------------ exit
     def shutdown(self) -> None:
-        """Hold the vehicle, flush the link, close everything, write the metrics file."""
+        """Write the metrics, hold the vehicle, close everything, write the metrics again."""
+        if self._stopping:
+            return
+        self._stopping = True
+        self._tlog.flush()
+        self._write_metrics_safely()  # before the hold's retries (seconds on a real autopilot)
         try:
             self.vehicle.hold()
         except UavfError as exc:
@@ -208,6 +234,12 @@ class OnboardProcess:
             self._tlog.close()
             self.write_metrics()
 
+    def _write_metrics_safely(self) -> None:
+        try:
+            self.write_metrics()
+        except OSError as exc:  # a full disk must not end the flight
+            _log.error("UAV %d: cannot write the metrics file: %s", self.config.system_id, exc.strerror or exc)
+
     def metrics(self) -> dict[str, Any]:
         """JSON-ready summary of the run (the core's, plus the loop's timing and memory)."""
         m = self.core.metrics()
@@ -216,10 +248,13 @@ class OnboardProcess:
         return m
 
     def write_metrics(self) -> Path:
-        """Write ``uav<ID>_metrics.json`` into the log directory."""
+        """Write ``uav<ID>_metrics.json`` into the log directory (atomic replace)."""
         p = self.log_dir / f"uav{self.config.system_id}_metrics.json"
-        p.write_text(json.dumps(self.metrics()))
+        m = self.metrics()
+        m["link_port"] = self.port.status() if isinstance(self.port, ReconnectingLink) else None
+        write_json_atomic(p, m)
         return p
+
 
 
 def _bringup(c: OnboardConfig) -> BringupSettings:

@@ -175,3 +175,145 @@ def test_operator_port_needs_the_token(tmp_path: Path) -> None:
     finally:
         os.close(slave)
         os.close(master)
+
+
+# ------------------------------------------------------------------ defect 7: the relay killed at run time
+def _wait_for_line(proc: object, needle: str, lines: list[str]) -> bool:
+    """Read the process's stderr until a line contains ``needle`` (True) or the stream ends (False)."""
+    stream = proc.stderr  # type: ignore[attr-defined]
+    for line in stream:
+        lines.append(line)
+        if needle in line:
+            return True
+    return False
+
+
+@pytest.mark.integration
+def test_killing_the_link_relay_leaves_gcs_and_onboard_running(tmp_path: Path) -> None:
+    """Old behaviour: both exited with status 2 (a configuration error to systemd: never restarted)."""
+    import json
+    import signal
+    import subprocess
+    import sys
+
+    from onboard.link.keys import write_new_key
+    from sitl_scenarios.serial_link import spawn_link_process
+
+    write_new_key(tmp_path / "link.key")
+    mission = str(ROOT / "sitl_scenarios" / "paper_square.yaml")
+    lp = spawn_link_process(tmp_path / "link", 1)
+    common = ["--mission-file", mission, "--key-file", str(tmp_path / "link.key")]
+    procs = {
+        "gcs": subprocess.Popen([sys.executable, "-m", "onboard.program.cli", "gcs", "--link", f"{lp.links[0]['ground']}:1",
+                                 "--log-dir", str(tmp_path / "gcs"), *common], cwd=ROOT, stderr=subprocess.PIPE, text=True),
+        "onboard": subprocess.Popen([sys.executable, "-m", "onboard.program.cli", "onboard", "--serial-device",
+                                     lp.links[0]["air"], "--system-id", "1", "--autopilot", "direct",
+                                     "--log-dir", str(tmp_path / "uav"), *common], cwd=ROOT, stderr=subprocess.PIPE,
+                                    text=True),
+    }
+    lines: dict[str, list[str]] = {k: [] for k in procs}
+    try:
+        # both up and talking: the UAV's link status reaches the ground's tlog
+        tlog = tmp_path / "gcs" / "gcs_link1.tlog"
+        for _ in range(600):  # bounded: 60 s
+            if tlog.exists() and tlog.stat().st_size > 2000 and (tmp_path / "uav" / "uav1.tlog").exists():
+                break
+            assert all(p.poll() is None for p in procs.values()), lines
+            import time
+
+            time.sleep(0.1)
+        lp.process.send_signal(signal.SIGKILL)
+        lp.process.wait(timeout=30)
+        for name, p in procs.items():
+            assert _wait_for_line(p, "lost", lines[name]), (name, p.poll(), lines[name])
+            assert p.poll() is None, (name, lines[name])  # still running after the port failed
+        for p in procs.values():
+            p.send_signal(signal.SIGTERM)
+        for name, p in procs.items():
+            assert p.wait(timeout=60) == 0, (name, lines[name])
+        gm = json.loads((tmp_path / "gcs" / "gcs_metrics.json").read_text())
+        assert gm["link_ports"]["1"]["failures"] >= 1
+        um = json.loads((tmp_path / "uav" / "uav1_metrics.json").read_text())
+        assert um["link_port"]["failures"] >= 1
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+        lp.stop()
+
+
+# ------------------------------------------------------------------ defect 8: metrics survive a SIGTERM during hold()
+_HOLD_SIGTERM = """
+import os, signal, sys, threading, time
+from onboard.program.process import OnboardProcess, load_onboard_config
+cfg = load_onboard_config(None, {"serial_device": sys.argv[1], "system_id": 1, "mission_file": sys.argv[2],
+                                 "key_file": sys.argv[3], "log_dir": sys.argv[4], "autopilot": "direct"})
+proc = OnboardProcess(cfg)
+real_hold = proc.vehicle.hold
+def hold(timeout_s=5.0):  # an autopilot that needs retries; systemd's second SIGTERM arrives meanwhile
+    os.kill(os.getpid(), signal.SIGTERM)
+    time.sleep(0.3)
+    real_hold(timeout_s)
+    print("hold done", flush=True)
+proc.vehicle.hold = hold
+threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGTERM)).start()
+sys.exit(proc.run())
+"""
+
+
+def test_a_sigterm_during_the_shutdown_hold_still_writes_the_metrics(tmp_path: Path) -> None:
+    import json
+    import os
+    import subprocess
+    import sys
+    import tty
+
+    from onboard.link.keys import write_new_key
+
+    write_new_key(tmp_path / "link.key")
+    master, slave = os.openpty()
+    tty.setraw(master)
+    try:
+        p = subprocess.run([sys.executable, "-c", _HOLD_SIGTERM, os.ttyname(slave),
+                            str(ROOT / "sitl_scenarios" / "paper_square.yaml"), str(tmp_path / "link.key"), str(tmp_path)],
+                           cwd=ROOT, capture_output=True, text=True, timeout=120)
+    finally:
+        os.close(slave)
+        os.close(master)
+    assert p.returncode == 0, p.stderr[-2000:]  # old: killed by the second SIGTERM (-15), no metrics
+    assert "hold done" in p.stdout
+    m = json.loads((tmp_path / "uav1_metrics.json").read_text())
+    assert "cycles" in m and m["cycles"]["cycles"] > 0
+    assert not list(tmp_path.glob(".*.tmp"))  # the atomic replace leaves no temporary file
+
+
+def test_metrics_are_rewritten_while_running(tmp_path: Path) -> None:
+    """The metrics file exists before the program ends (old: only at exit), and is always whole JSON."""
+    import json
+    import os
+    import tty
+
+    from onboard.link.keys import write_new_key
+    from onboard.ports import ManualClock
+    from onboard.program.process import OnboardProcess, load_onboard_config
+
+    write_new_key(tmp_path / "link.key")
+    master, slave = os.openpty()
+    tty.setraw(master)
+    cfg = load_onboard_config(None, {"serial_device": os.ttyname(slave), "system_id": 1, "autopilot": "direct",
+                                     "mission_file": str(ROOT / "sitl_scenarios" / "paper_square.yaml"),
+                                     "key_file": str(tmp_path / "link.key"), "log_dir": str(tmp_path),
+                                     "metrics_period_s": 1e-6})
+    proc = OnboardProcess(cfg, clock=ManualClock(0.0))
+    path = tmp_path / "uav1_metrics.json"
+    try:
+        for _ in range(3):
+            proc.step()
+            proc.clock.advance(0.1)  # type: ignore[attr-defined]
+        assert json.loads(path.read_text())["cycles"]["cycles"] >= 1  # written while running
+    finally:
+        proc.shutdown()
+        os.close(slave)
+        os.close(master)
+    assert json.loads(path.read_text())["cycles"]["cycles"] >= 3
