@@ -33,8 +33,9 @@ pytestmark = pytest.mark.faults
 ROOT = Path(__file__).resolve().parents[2]
 SHORT = ROOT / "sitl_scenarios" / "paper_obstacles_short.yaml"
 SQUARE = ROOT / "sitl_scenarios" / "paper_square.yaml"
-#: an obstacle the operator adds after the restart, across the fleet's course (x 1250..1300 m, y -40..40 m)
-E_CORNERS = [(1250.0, -40.0), (1300.0, -40.0), (1300.0, 40.0), (1250.0, 40.0)]
+#: an obstacle the operator adds after the restart, across the regrouped fleet's course (without it the four
+#: UAVs cross x = 1250..1300 m at y = 67..88 m, 51.7..52.5 s)
+E_CORNERS = [(1250.0, 40.0), (1300.0, 40.0), (1300.0, 110.0), (1250.0, 110.0)]
 D_CORNERS = [(850.0, -40.0), (900.0, -40.0), (900.0, 0.0), (850.0, 0.0)]
 RESTART_S = 36.0  # after the pop-up D (detected near 26 s) became map v2 everywhere
 
@@ -93,8 +94,9 @@ class _RestartingGround:
         if not self.restarted and t_s >= RESTART_S:
             self.restarted = True
             old = self.core
-            if old.authority.journal is not None:
-                old.authority.journal.close()
+            journal = getattr(old.authority, "journal", None)
+            if journal is not None:
+                journal.close()
             self.core = self._new_core()
             self.core.begin(t_s)
             self.core.t_start_s = old.t_start_s  # (the MISSION_START resend is the liveness work's concern)
