@@ -4,7 +4,9 @@ Each subcommand lives in its own module exposing ``register(subparsers)``,
 which adds an argparse sub-parser and sets ``func(args) -> int`` on it.
 Modules are imported lazily so that, e.g., ``uavf onboard`` never pays for
 plotting libraries.  Project errors (:class:`onboard.errors.UavfError`) are
-printed as one line, without a traceback, and set the exit status.
+printed as one line, without a traceback, and set the exit status; an
+unforeseen ``OSError`` is one line too, with exit status 1 (``-vv`` logs its
+traceback).
 """
 
 from __future__ import annotations
@@ -79,6 +81,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UavfError as exc:
         print(f"uavf {args.command}: error: {exc}", file=sys.stderr)
         return exc.exit_status
+    except OSError as exc:  # an I/O failure no check foresaw (disk full, a file removed meanwhile): one line, not a traceback
+        logging.getLogger(__name__).debug("uavf %s", args.command, exc_info=True)  # -vv shows the traceback
+        where = f": {exc.filename}" if exc.filename else ""
+        print(f"uavf {args.command}: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"uavf {args.command}: interrupted", file=sys.stderr)
         return 130

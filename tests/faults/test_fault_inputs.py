@@ -297,3 +297,26 @@ def test_run_relative_out_outside_the_repository(tmp_path: Path) -> None:
     assert {"logs/gcs.log", "processes/onboard1.yaml", "timing.json", "mission.yaml"} <= listed
     assert listed == {str(x.relative_to(out)) for x in out.rglob("*") if x.is_file() and x.name != MANIFEST}
     assert not list(cwd.iterdir())
+
+
+def test_disk_full_while_writing_keeps_the_previous_report(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                           square_doc: Doc, monkeypatch: pytest.MonkeyPatch) -> None:
+    """An I/O failure after the flight: exit 1, one line, the earlier report intact, no staging left."""
+    import errno
+
+    import sitl_scenarios.report as report
+
+    scen = _square_file(tmp_path, square_doc)
+    out = tmp_path / "rep"
+    assert main(["sim", str(scen), "--out", str(out), "--no-plots", "--quiet"]) in (0, 1)
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+
+    def full(path: Path, *_a: Any, **_k: Any) -> None:
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+    monkeypatch.setattr(report, "_write_csv", full)
+    capsys.readouterr()
+    assert main(["sim", str(scen), "--out", str(out), "--no-plots", "--quiet"]) == 1
+    assert "No space left on device" in _one_line_error(capsys, "sim")
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["rep", "s.yaml"]
