@@ -370,6 +370,12 @@ def _check_semantics(s: Scenario, source: str) -> None:
                 " (one row [x_min, x_max, y_min, y_max, z_min, z_max] per obstacle)",
             )
         cubs = s.cuboids()
+        for k, c in enumerate(cubs):
+            far = float(np.max(np.abs(c.vertices_m)))
+            if not far <= carry.MAX_EXTENT_M:
+                raise ConfigError(source, f"space_matrix_m[{k}]",
+                                  f"a corner {far:.3g} m from the origin; obstacles must lie within "
+                                  f"{carry.MAX_EXTENT_M:.3g} m (the extent a flight may cover)")
         lim = s.limits
         for i, v in enumerate(s.vehicles):
             z = v.position_m[2]

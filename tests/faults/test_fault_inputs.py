@@ -121,6 +121,18 @@ def test_sim_cli_refuses_with_one_line_and_status_2(tmp_path: Path, capsys: pyte
     assert not out.exists()
 
 
+def test_3d_cuboid_beyond_the_extent_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    doc = yaml.safe_load((ROOT / "sitl_scenarios" / "cuboids_paper.yaml").read_text())
+    doc["space_matrix_m"][1] = [480.0, 1e300, -10.0, 60.0, 0.0, 90.0]
+    with pytest.raises(ConfigError) as ei:
+        parse_scenario(doc, "bad.yaml")
+    assert ei.value.key == "space_matrix_m[1]" and "within" in ei.value.message
+    p = tmp_path / "bad.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    assert main(["sim", str(p), "--out", str(tmp_path / "o"), "--quiet", "--no-plots"]) == 2
+    assert "space_matrix_m[1]" in _one_line_error(capsys, "sim")
+
+
 def test_limits_agree_with_the_codecs() -> None:
     """Oracles: the limits the schema applies are exactly what the link codecs accept."""
     from onboard.link.content import gains_messages
