@@ -463,9 +463,7 @@ class GroundCore:
             if self.t_start_s is None and u.reported_active and not self._start_sent and msg.time_boot_ms > 0:
                 # a restarted ground: the UAVs fly already; adopt their mission time instead of starting again
                 self.t_start_s = t_s - msg.time_boot_ms / 1000.0
-                self._start_sent = True
-                for o in self._uavs.values():
-                    o.needs_start = not o.reported_active and o.last_heard_s > -math.inf
+                self._start_sent = True  # a UAV reporting STANDBY gets a rejoin start (HEARTBEAT below)
                 self._event(t_s, u, "mission_adopted", f"running mission adopted at t={msg.time_boot_ms / 1000.0:.1f}s",
                             severity=mavlink.MAV_SEVERITY_NOTICE)
             if self.t_start_s is not None and t_s >= self.t_start_s and not u.started:

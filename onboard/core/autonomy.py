@@ -60,7 +60,7 @@ from onboard.ports import VehicleState
 from onboard.settings import SettingError
 
 __all__ = ["AutonomyCore", "Command", "MPC_PROFILES", "MISSION_START", "NEIGHBOUR_STALE_S", "NEIGHBOUR_LOST_S",
-           "AUTOPILOT_STALE_S", "GROUND_LOST_S", "MAX_ELAPSED_S", "trajectory_columns",
+           "AUTOPILOT_STALE_S", "GROUND_LOST_S", "LOOP_STALL_S", "MAX_ELAPSED_S", "trajectory_columns",
            "make_mode_manager", "fleet_courses", "priorities", "slow_speed"]
 
 _log = logging.getLogger(__name__)
@@ -77,6 +77,8 @@ NEIGHBOUR_LOST_S = 2.0
 AUTOPILOT_STALE_S = 1.0
 #: Nothing accepted from the ground for this long: the ground link is reported lost (an event), s.
 GROUND_LOST_S = 3.0
+#: Two flying control cycles further apart than this: the loop stalled (an event), s.
+LOOP_STALL_S = 0.5
 #: The largest mission time already elapsed a (rejoin) MISSION_START may carry (param2), s.
 MAX_ELAPSED_S = 1e6
 #: Onboard MPC profiles: fields of :class:`onboard.control.mpc.MpcSettings` replaced in the mission
@@ -154,6 +156,8 @@ class CoreCounters:
     lost_neighbour_cycles: int = 0
     #: cycles spent in the autopilot-telemetry failsafe
     autopilot_stale_cycles: int = 0
+    #: flying cycles that came more than LOOP_STALL_S after the previous one
+    loop_stalls: int = 0
     fallback_reasons: dict[str, int] = field(default_factory=dict)
 
 
@@ -271,6 +275,7 @@ class AutonomyCore:
         self._autopilot_stale = False
         self._last_ground_rx_s = -math.inf
         self._ground_lost = False
+        self._last_fly_s = -math.inf
         if not mission.in_formation:
             self._set_controller(None)  # no formation, no gains to wait for: each UAV holds its own course
 
@@ -324,6 +329,10 @@ class AutonomyCore:
                 # the ground and the other UAVs see us before the start: the autopilot's own (fresh) state
                 self._offer_state(self._own_vector(state), 0.0)
             return Command(hold=hold)
+        if t_s - self._last_fly_s > LOOP_STALL_S and self._last_fly_s > -math.inf:
+            self.counters.loop_stalls += 1
+            self.notice(f"control loop stalled {t_s - self._last_fly_s:.1f}s", t_s, mavlink.MAV_SEVERITY_WARNING)
+        self._last_fly_s = t_s
         start = False
         if not self._released and self.forced_mode != mavlink.UAVF_FLIGHT_MODE_HOLD:
             self._released = True
@@ -446,10 +455,14 @@ class AutonomyCore:
                 if nb is None and t_s <= NEIGHBOUR_LOST_S:
                     return None  # at the start: wait for every neighbour's first state
                 if self._slots_m is not None:
-                    # lost: keep its slot but drop it as a reference (a virtual member exactly at its
-                    # slot relative to this UAV, at this UAV's velocity, pulls on no one)
-                    fleet[j, :d] = own[:d] + self._slots_m[j] - self._slots_m[self.index]
-                    fleet[j, d:] = own[d:]
+                    if nb is None or self.mode_name != "danger":
+                        # lost: keep its slot but drop it as a reference (a virtual member exactly at its
+                        # slot relative to this UAV, at this UAV's velocity, pulls on no one)
+                        fleet[j, :d] = own[:d] + self._slots_m[j] - self._slots_m[self.index]
+                        fleet[j, d:] = own[d:]
+                    else:  # danger mode (formation broken): dead reckoning at its last velocity, for separation
+                        fleet[j, :d] = nb.state[:d] + nb.state[d:] * age
+                        fleet[j, d:] = nb.state[d:]
                     lost = True
                     if sid not in self._lost:
                         self._lost.add(sid)
@@ -747,6 +760,7 @@ class AutonomyCore:
             "neighbour_states_dropped": self.counters.neighbour_states_dropped,
             "lost_neighbour_cycles": self.counters.lost_neighbour_cycles,
             "autopilot_stale_cycles": self.counters.autopilot_stale_cycles,
+            "loop_stalls": self.counters.loop_stalls,
             "link": self.codec.counters.as_dict(),
             "map_receiver": self.maps.counters.as_dict(),
             "gains_rejected": self.gains.rejected,
