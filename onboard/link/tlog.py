@@ -119,9 +119,7 @@ def write_json_atomic(path: Path, doc: Any) -> None:
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         with open(tmp, "w", encoding="utf-8") as f:
-            json.dump(doc, f)
-            f.flush()
-            os.fsync(f.fileno())
+            json.dump(doc, f)  # no fsync: the loops must not block on the disk; atomic against a crash, not a power cut
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
