@@ -263,3 +263,21 @@ def test_guidance_float_loop_equals_the_numpy_form() -> None:
             worst = max(worst, float(np.abs(a - b).max()))
             p, v = a[1, :dim], a[1, dim:]
     assert worst < 1e-6  # rounding only (summation order)
+
+
+def test_guidance_planar_fast_path_equals_the_general_loop_exactly() -> None:
+    # The 2-D scalar form is the general loop's arithmetic in the same order: bit-identical references.
+    from onboard.danger.avoidance import GuidanceReference
+
+    rng = np.random.default_rng(7)
+    for trial in range(200):
+        w = np.cumsum(rng.normal(0, 200, (int(rng.integers(2, 7)), 2)), axis=0)
+        kw = dict(speed_m_s=25.0, dt_s=0.1, horizon_steps=20, turn_accel_m_s2=float(rng.uniform(1, 5)),
+                  lookahead_m=float(rng.uniform(20, 150)), reach_m=5.0)
+        fast, general = GuidanceReference(w, **kw), GuidanceReference(w, **kw)
+        p, v = w[0] + rng.normal(0, 30, 2), rng.normal(0, 15, 2) if trial % 13 else np.zeros(2)
+        for _ in range(30):
+            a = fast.step(p, v)
+            b = general._step_general([float(x) for x in p], [float(x) for x in v])
+            assert fast.leg == general.leg and np.array_equal(a, b)
+            p, v = a[1, :2], a[1, 2:]

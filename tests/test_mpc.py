@@ -126,22 +126,24 @@ def test_settings_are_validated() -> None:
         VehicleLimits(17.9, 35.7, -1.0)
 
 
-BOUNDED = MpcSettings(horizon_steps=8, polygon_sides=8, max_iter=15, inexact_residual=0.1, rho_update_interval=10)
+BOUNDED = MpcSettings(horizon_steps=8, polygon_sides=8, max_iter=15, inexact_residual=0.1, rho_update_interval=10,
+                      solver="osqp")
 
 
 def _fly_turn(settings: MpcSettings, steps: int = 300, turn_m_s2: float = 3.0, offset_m: float = 10.0):
     """Track a 25 m/s reference circle (``turn_m_s2``) from a cold start ``offset_m`` off it."""
     m = MpcTracker(2, 0.1, LIM, settings)
     m.setup()
-    solve = m._solver.solve
     m.rho_updates = []  # OSQP's step-size updates per solve (each a refactorisation)
+    if settings.solver == "osqp":
+        solve = m._solver.solve
 
-    def counting_solve(*a, **k):  # type: ignore[no-untyped-def]
-        r = solve(*a, **k)
-        m.rho_updates.append(int(r.info.rho_updates))
-        return r
+        def counting_solve(*a, **k):  # type: ignore[no-untyped-def]
+            r = solve(*a, **k)
+            m.rho_updates.append(int(r.info.rho_updates))
+            return r
 
-    m._solver.solve = counting_solve
+        m._solver.solve = counting_solve
     a, b = discrete_model(2, 0.1)
     h = settings.horizon_steps
     x, u = np.array([0.0, offset_m, 25.0, 0.0]), np.zeros(2)
@@ -182,7 +184,8 @@ def test_bounded_iterations_track_like_the_converged_qp() -> None:
 
 
 def test_without_inexact_acceptance_a_capped_qp_falls_back() -> None:
-    m, out, _, _ = _fly_turn(MpcSettings(horizon_steps=8, polygon_sides=8, max_iter=15, rho_update_interval=10), steps=5)
+    m, out, _, _ = _fly_turn(MpcSettings(horizon_steps=8, polygon_sides=8, max_iter=15, rho_update_interval=10, solver="osqp"),
+                            steps=5)
     first = out[0][0]
     assert not first.solved and ("maximum iterations" in first.status or "inaccurate" in first.status)
     assert m.fallbacks >= 1 and m.inexact == 0
@@ -196,6 +199,84 @@ def test_bounded_settings_are_validated() -> None:
     with pytest.raises(SettingError, match="rho_update_interval"):
         MpcSettings(rho_update_interval=-1)
     with pytest.raises(SettingError, match="rho_update_interval"):  # rho would never adapt inside the cap
-        MpcSettings(max_iter=15, inexact_residual=0.1, rho_update_interval=0)
+        MpcSettings(max_iter=15, inexact_residual=0.1, rho_update_interval=0, solver="osqp")
     with pytest.raises(SettingError, match="rho_update_interval"):
-        MpcSettings(max_iter=15, inexact_residual=0.1, rho_update_interval=15)
+        MpcSettings(max_iter=15, inexact_residual=0.1, rho_update_interval=15, solver="osqp")
+    with pytest.raises(SettingError, match="inexact_residual"):  # an early-stopped active-set iterate is no plan
+        MpcSettings(max_iter=15, inexact_residual=0.1, rho_update_interval=10, solver="daqp")
+    with pytest.raises(SettingError, match="solver"):
+        MpcSettings(solver="gurobi")
+
+
+def _turn_reference(k: int, h: int) -> np.ndarray:
+    t = 0.1 * (k + np.arange(1, h + 1))
+    w = 3.0 / 25.0 * t
+    r = 25.0 ** 2 / 3.0
+    return np.column_stack([r * np.sin(w), r * (1 - np.cos(w)), 25 * np.cos(w), 25 * np.sin(w)])
+
+
+def _tilting_wall(k: int, h: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A wall on the circle's inside whose normal turns every step, closing in: it binds."""
+    ang = 0.02 * k
+    n = np.tile([-np.sin(ang), np.cos(ang)], (h, 1))
+    return n, np.full(h, 12.0 - 0.05 * k), np.ones(h, dtype=bool)
+
+
+def test_daqp_and_osqp_give_the_same_commands() -> None:
+    # The two solvers on the same QP sequence (the turn above, closed through DAQP's commands):
+    # DAQP's optimum is exact, OSQP's within eps_abs = eps_rel, so the commands agree to that order.
+    settings = {"horizon_steps": 15, "eps_abs": 1e-5, "eps_rel": 1e-5}
+    trackers = {s: MpcTracker(2, 0.1, LIM, MpcSettings(solver=s, **settings)) for s in ("daqp", "osqp")}
+    for m in trackers.values():
+        m.setup()
+    a, b = discrete_model(2, 0.1)
+    x, u = np.array([0.0, 10.0, 25.0, 0.0]), np.zeros(2)
+    worst = 0.0
+    for k in range(150):
+        out = {s: m.step(x, u, _turn_reference(k, 15)) for s, m in trackers.items()}
+        assert out["daqp"].solved and out["osqp"].solved
+        worst = max(worst, float(np.abs(out["daqp"].accel_m_s2 - out["osqp"].accel_m_s2).max()))
+        u = out["daqp"].accel_m_s2
+        x = a @ x + b @ u
+    assert worst < 2e-3, worst
+
+
+def test_daqp_plans_satisfy_the_optimality_conditions() -> None:
+    # The exact oracle for a convex QP: its KKT conditions, checked on every step of a danger-mode
+    # flight (a tilting wall, soft half-planes with slacks, the matrix updated each step).  OSQP cannot
+    # serve: with the slack weight (1e4) its answers here are 0.1-1 m/s^2 off at eps 1e-4..1e-3.
+    h = 15
+    m = MpcTracker(2, 0.1, LIM, MpcSettings(horizon_steps=h), obstacle_constraints=True)
+    m.setup()
+    hess = m._h_dense
+    a, b = discrete_model(2, 0.1)
+    x, u = np.array([0.0, 10.0, 25.0, 0.0]), np.zeros(2)
+    bound = 0
+    for k in range(150):
+        res = m.step(x, u, _turn_reference(k, h), _tilting_wall(k, h))
+        assert res.solved, res.status
+        z, lam = m._du_prev, m.last_duals
+        ax = m._a_dense @ z
+        lo, hi = m._l_buf, m._u_buf
+        assert np.all(ax >= lo - 1e-6) and np.all(ax <= hi + 1e-6)  # primal feasible
+        grad = hess @ z + m._q
+        assert np.abs(grad + m._a_dense.T @ lam).max() <= 1e-6 * max(1.0, np.abs(grad).max())  # stationary
+        upper_act, lower_act = lam > 1e-9, lam < -1e-9  # a multiplier only on a bound that holds with equality
+        assert np.allclose(ax[upper_act], hi[upper_act], atol=1e-6)
+        assert np.allclose(ax[lower_act], lo[lower_act], atol=1e-6)
+        bound += int(np.any(lower_act[m._obs_row0:m._obs_row0 + h]))
+        u = res.accel_m_s2
+        x = a @ x + b @ u
+    assert bound > 50  # the wall's rows were active: the test exercised them
+
+
+def test_daqp_falls_back_on_an_infeasible_qp_and_recovers() -> None:
+    # v_min and a_max cannot both hold from a standstill: DAQP reports infeasibility, the step falls
+    # back (the solver output is never applied), and the next feasible step is solved from scratch.
+    m = MpcTracker(2, 0.1, LIM, MpcSettings(horizon_steps=10))
+    m.setup()
+    ref = np.column_stack([25.0 * 0.1 * np.arange(1, 11), np.zeros(10), np.full(10, 25.0), np.zeros(10)])
+    bad = m.step(np.array([0.0, 0.0, 0.5, 0.0]), np.zeros(2), ref)
+    assert not bad.solved and "infeasible" in bad.status and m.fallbacks == 1
+    good = m.step(np.array([0.0, 0.0, 25.0, 0.0]), np.zeros(2), ref)
+    assert good.solved and np.linalg.norm(good.accel_m_s2) <= LIM.accel_max_m_s2 + 1e-9

@@ -32,7 +32,7 @@ from onboard.control.constraints import ball_normals, closest_normals
 from onboard.model.vehicle import discrete_model
 from onboard.settings import SettingError, require_int_range, require_nonnegative, require_positive
 
-__all__ = ["VehicleLimits", "MpcSettings", "MpcResult", "MpcTracker", "prediction_matrices"]
+__all__ = ["VehicleLimits", "MpcSettings", "MpcResult", "MpcTracker", "QP_SOLVERS", "prediction_matrices"]
 
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
@@ -50,6 +50,16 @@ class _OsqpSolver(Protocol):
     def solve(self, raise_error: bool = ...) -> Any: ...
 
 
+#: The QP solvers :class:`MpcTracker` can use (``MpcSettings.solver``).
+QP_SOLVERS = ("daqp", "osqp")
+#: DAQP's exit flags that mean an optimum (1: optimal; 2: optimal with soft constraints relaxed, unused here).
+_DAQP_OPTIMAL = (1, 2)
+#: The status string of each DAQP exit flag (daqp's api.h).
+_DAQP_STATUS = {1: "solved", 2: "solved", -1: "primal infeasible", -2: "cycling", -3: "unbounded",
+                -4: "maximum iterations reached", -5: "nonconvex", -6: "overdetermined initial active set",
+                -7: "time limit reached"}
+#: DAQP's infinity: bounds beyond +-this are treated as absent.
+_DAQP_INF = 1e30
 #: OSQP's infinity: ``OSQP.update()`` clips the bounds to +-this before passing them on.
 _OSQP_INFTY = 1e30
 
@@ -145,6 +155,13 @@ class MpcSettings:
         command is saturated at ``a_max`` and its next speed checked against
         the speed band (3-D: and the climb/descent limits, which have no
         reserve).
+    solver:
+        The QP solver: ``daqp`` (a dual active-set method: the exact optimum
+        of the QP within ``primal_tol`` 1e-6, its factorisation kept between
+        steps and warm-started from the last active set) or ``osqp`` (ADMM to
+        ``eps_abs``/``eps_rel``: the reference, and the one whose iterations
+        can be capped with a usable iterate, ``inexact_residual``).  Measured
+        side by side on the QPs of paper_obstacles: docs/safe_mode.md.
     eps_abs, eps_rel:
         OSQP tolerances.
     check_termination:
@@ -174,8 +191,14 @@ class MpcSettings:
     rho_update_interval: int = 0
     speed_margin_m_s: float = 0.05
     obstacle_slack_weight: float = 1.0e4
+    solver: str = "daqp"
 
     def __post_init__(self) -> None:
+        if self.solver not in QP_SOLVERS:
+            raise SettingError("solver", f"must be one of {', '.join(QP_SOLVERS)}, got {self.solver!r}")
+        if self.solver == "daqp" and self.inexact_residual > 0:
+            raise SettingError("inexact_residual", "needs solver 'osqp' (an active-set iterate stopped early is "
+                               "not a usable plan); got solver 'daqp'")
         require_int_range(self, "horizon_steps", 1, 500)
         require_positive(self, "q_position", "q_velocity", "r_delta_u", "eps_abs", "eps_rel")
         require_nonnegative(self, "speed_margin_m_s", "inexact_residual")
@@ -269,8 +292,7 @@ class MpcTracker:
         self._reasons_logged: set[str] = set()
 
     def setup(self) -> None:
-        """Build ``Theta, psi, Gamma``, the QP matrices, and set up OSQP once."""
-        import osqp
+        """Build ``Theta, psi, Gamma``, the QP matrices, and set up the QP solver once."""
         from scipy import sparse
 
         st, d = self.settings, self.dim
@@ -348,6 +370,43 @@ class MpcTracker:
         self._q[n_du:] = st.obstacle_slack_weight
         self._n_du = n_du
         a_csc.data = self._a_data.copy()
+        self._daqp: Any = None
+        self._solver = None
+        self._ext = None
+        if st.solver == "daqp":
+            import daqp
+
+            # dense data (60 columns at most in 2-D): the obstacle entries are written in place
+            self._a_dense = np.ascontiguousarray(a_csc.toarray())
+            self._obs_entry_rc = (ent_rows[self._obs_idx], col_of[self._obs_idx])
+            self._h_dense = np.ascontiguousarray(p_full)
+            self._daqp = daqp.Model()
+            flag, _ = self._daqp.setup(self._h_dense, self._q.copy(), self._a_dense,
+                                       np.minimum(self._u, _DAQP_INF), np.maximum(self._l, -_DAQP_INF))
+            if flag < 0:
+                raise RuntimeError(f"DAQP could not set up the MPC's QP (exit flag {flag})")
+            self._daqp.settings = {"iter_limit": st.max_iter}
+            self._daqp_reset = False
+        else:
+            self._setup_osqp(p_full, a_csc)
+        self._du_prev: FloatArray | None = None
+        self._v_pred: FloatArray | None = None
+        # per-step work, precomputed (step() only fills these buffers; the arithmetic is unchanged)
+        self._vel_rows, self._pos_rows = vel_rows, pos_rows
+        self._acc_upper = self._u[: self._n_acc].reshape(h, self._sides)  # a view: one row per step
+        self._l_buf = np.empty(n_rows)
+        self._u_buf = np.empty(n_rows)
+        self._ws = np.zeros(n_du + ho)  # warm start: the shifted plan, zeros after it
+        #: The last solved ``dU`` (for inspection and tests), or None.
+        self.last_delta_u: FloatArray | None = None
+        #: The last solution's obstacle slacks, metres (0 = constraints held).
+        self.last_slack_m: FloatArray | None = None
+
+    def _setup_osqp(self, p_full: FloatArray, a_csc: Any) -> None:
+        import osqp
+        from scipy import sparse
+
+        st = self.settings
         self._solver = osqp.OSQP()
         self._solver.setup(
             P=sparse.triu(sparse.csc_matrix(p_full), format="csc"),
@@ -364,19 +423,7 @@ class MpcTracker:
             check_termination=st.check_termination,
             **({"adaptive_rho_interval": st.rho_update_interval} if st.rho_update_interval else {}),
         )
-        self._du_prev: FloatArray | None = None
-        self._v_pred: FloatArray | None = None
-        # per-step work, precomputed (step() only fills these buffers; the arithmetic is unchanged)
-        self._vel_rows, self._pos_rows = vel_rows, pos_rows
-        self._acc_upper = self._u[: self._n_acc].reshape(h, self._sides)  # a view: one row per step
-        self._l_buf = np.empty(n_rows)
-        self._u_buf = np.empty(n_rows)
-        self._ws = np.zeros(n_du + ho)  # warm start: the shifted plan, zeros after it
         self._ext = _direct_solver(self._solver)
-        #: The last solved ``dU`` (for inspection and tests), or None.
-        self.last_delta_u: FloatArray | None = None
-        #: The last solution's obstacle slacks, metres (0 = constraints held).
-        self.last_slack_m: FloatArray | None = None
 
     def step(
         self,
@@ -400,7 +447,7 @@ class MpcTracker:
             the predicted position at step i must satisfy ``normals[i] . p >= offsets[i]``
             where ``active[i]`` (softened by a heavily weighted slack).
         """
-        if self._solver is None:
+        if self._solver is None and self._daqp is None:
             raise RuntimeError("MpcTracker.setup() must be called before step()")
         st, lim, d = self.settings, self.limits, self.dim
         h = st.horizon_steps
@@ -436,16 +483,24 @@ class MpcTracker:
             top = np.inf if lim.altitude_max_m is None else lim.altitude_max_m
             upper[s1 + h:s1 + 2 * h] = top - pz
             lower[s1 + h:s1 + 2 * h] = lim.altitude_min_m - pz
+        a_changed = False
         if halfplanes is not None:
             if not self._ho:
                 raise ValueError("this MpcTracker was built without obstacle_constraints")
             normals, offsets, active = halfplanes
+            if self._daqp is not None:
+                # an inactive row is free (-inf..inf): its matrix entries cannot change the optimum, so they
+                # keep their old values and only a change in an active row's normal costs a new factorisation
+                normals = np.where(active[:, None], normals, self._obs_normals)
             if not np.array_equal(normals, self._obs_normals):
                 self._obs_normals = np.array(normals, dtype=float)
                 vals = self._obs_normals[self._obs_step, self._obs_axis] * self._obs_coef
-                if self._ext is not None:
+                if self._daqp is not None:
+                    self._a_dense[self._obs_entry_rc] = vals
+                    a_changed = True
+                elif self._ext is not None:
                     self._ext.update_data_mat(P_x=None, P_i=None, A_x=vals, A_i=self._obs_idx)
-                else:
+                elif self._solver is not None:
                     self._solver.update(Ax=vals, Ax_idx=self._obs_idx)
             f_p = f[self._pos_rows].reshape(h, d)  # = psi_p x + gamma_p u_prev
             rows = self._obs_row0 + np.flatnonzero(active)
@@ -454,6 +509,9 @@ class MpcTracker:
         k_idx = closest_normals(dirs, self._normals)
         rows = self._vmin_row0 + k_idx
         lower[rows] = lim.speed_min_m_s + st.speed_margin_m_s - spd[rows - self._n_acc]
+        if self._daqp is not None:
+            return self._solve_daqp(x, u_prev, f_v, lower, upper, a_changed)
+        assert self._solver is not None
         ext = self._ext
         if ext is not None:  # what OSQP.update() passes on: the bounds clipped to +-OSQP_INFTY
             ext.update_data_vec(q=q, l=np.maximum(lower, -_OSQP_INFTY, out=self._l_buf),
@@ -498,7 +556,38 @@ class MpcTracker:
             return self._fallback(x, f"QP not solved: {status}", iters)
         if inexact:
             self.inexact += 1
-        sol = np.asarray(x_sol)
+        return self._accept(np.asarray(x_sol), u_prev, f_v, status, iters, inexact)
+
+    def _solve_daqp(self, x: FloatArray, u_prev: FloatArray, f_v: FloatArray, lower: FloatArray, upper: FloatArray,
+                    a_changed: bool) -> MpcResult:
+        """Solve this step's QP with DAQP (warm-started from the last active set) and accept or fall back."""
+        model = self._daqp
+        lo = np.maximum(lower, -_DAQP_INF, out=self._l_buf)
+        hi = np.minimum(upper, _DAQP_INF, out=self._u_buf)
+        data: dict[str, Any] = {"f": self._q, "bupper": hi, "blower": lo}
+        if a_changed:
+            data["A"] = self._a_dense
+        if self._daqp_reset:  # after a failure: start again from an empty active set
+            data["sense"] = np.zeros(hi.shape[0], dtype=np.int32)
+            self._daqp_reset = False
+        model.update(**data)
+        x_sol, _fval, flag, info = model.solve()
+        iters = int(info["iterations"])
+        status = _DAQP_STATUS.get(int(flag), f"daqp exit flag {flag}")
+        finite = x_sol is not None and (math.isfinite(float(np.sum(x_sol))) or bool(np.all(np.isfinite(x_sol))))
+        if int(flag) not in _DAQP_OPTIMAL or not finite:
+            self._du_prev = None
+            self._v_pred = None
+            self._daqp_reset = True
+            return self._fallback(x, f"QP not solved: {status}", iters)
+        #: DAQP's multipliers of the last solved QP, one per row (positive: upper bound active; negative: lower).
+        self.last_duals = info["lam"]
+        return self._accept(np.asarray(x_sol, dtype=float), u_prev, f_v, "solved", iters, False)
+
+    def _accept(self, sol: FloatArray, u_prev: FloatArray, f_v: FloatArray, status: str, iters: int,
+                inexact: bool) -> MpcResult:
+        """Keep a solved plan (for the next warm start and linearisation) and return its first command."""
+        lim, d, h, n_du = self.limits, self.dim, self.settings.horizon_steps, self._n_du
         self._du_prev = sol
         du = sol[:n_du]
         self.last_slack_m = sol[n_du:]

@@ -220,8 +220,14 @@ def separating_halfplanes(
     offsets = np.zeros(h)
     active = np.zeros(h, dtype=bool)
     best = np.full(h, np.inf)
+    # the points' joint bounding box, as floats: a polygon out of range of all of them costs no array work
+    lo_x, hi_x = float(points_m[:, 0].min()), float(points_m[:, 0].max())
+    lo_y, hi_y = float(points_m[:, 1].min()), float(points_m[:, 1].max())
     for poly in polygons:
         bb = poly.bbox_m
+        if (hi_x < bb[0] - range_m or lo_x > bb[2] + range_m or hi_y < bb[1] - range_m
+                or lo_y > bb[3] + range_m):
+            continue
         near = ~((points_m[:, 0] < bb[0] - range_m) | (points_m[:, 0] > bb[2] + range_m)
                  | (points_m[:, 1] < bb[1] - range_m) | (points_m[:, 1] > bb[3] + range_m))
         if not near.any():
@@ -298,10 +304,17 @@ class PathReference:
 
 
 def _dot(a: list[float], b: list[float]) -> float:
+    # unrolled for 2-D and 3-D: the same sum, in the same order, as sum(x * y for x, y in zip(a, b))
+    if len(a) == 2:
+        return a[0] * b[0] + a[1] * b[1]
+    if len(a) == 3:
+        return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
     return sum(x * y for x, y in zip(a, b, strict=True))
 
 
 def _sub(a: list[float], b: list[float]) -> list[float]:
+    if len(a) == 2:
+        return [a[0] - b[0], a[1] - b[1]]
     return [x - y for x, y in zip(a, b, strict=True)]
 
 
@@ -360,11 +373,19 @@ class GuidanceReference:
         self.leg = 0  # current leg: waypoints[leg] -> waypoints[leg + 1]
         # the per-step loop on Python floats (the same arithmetic as the numpy form, without its per-call cost)
         self._w: list[list[float]] = w.tolist()
+        self._legs2: list[tuple[float, ...]] | None = None  # the 2-D form's per-leg constants, built on first use
 
     def step(self, position_m: FloatArray, velocity_m_s: FloatArray) -> FloatArray:
         """``(H_z, 2 dim)`` references ``[p, v]`` predicted from the UAV's state (2-D or 3-D)."""
         p = [float(x) for x in np.asarray(position_m, dtype=float)]
         v = [float(x) for x in np.asarray(velocity_m_s, dtype=float)]
+        dim = len(p)
+        if dim == 2:
+            return self._step_2d(p[0], p[1], v[0], v[1])
+        return self._step_general(p, v)
+
+    def _step_general(self, p: list[float], v: list[float]) -> FloatArray:
+        """:meth:`step` in any dimension, on lists of floats."""
         dim = len(p)
         self.leg = self._advance_f(self.leg, p)
         leg = self.leg
@@ -398,6 +419,72 @@ class GuidanceReference:
             leg = self._advance_f(leg, p)
             out[i, :dim] = p
             out[i, dim:] = vel
+        return out
+
+    def _step_2d(self, px: float, py: float, vx: float, vy: float) -> FloatArray:
+        """:meth:`step` in the plane, on scalars: the same arithmetic in the same order (tested against the
+        general form), without the per-call cost of the vector helpers (the danger-mode hot path)."""
+        w = self._w
+        last_leg = len(w) - 2
+        reach, look = self.reach_m, self.lookahead_m
+        if self._legs2 is None:  # per leg: start, unit direction, length, and end - start
+            built: list[tuple[float, ...]] = []
+            for k in range(len(w) - 1):
+                (ax, ay), (bx, by) = w[k], w[k + 1]
+                dx, dy = bx - ax, by - ay
+                length = math.sqrt(dx * dx + dy * dy)
+                built.append((ax, ay, dx / length, dy / length, length, bx, by, dx, dy))
+            self._legs2 = built
+        legs = self._legs2
+
+        def advance(leg: int, x: float, y: float) -> int:
+            while leg < last_leg:
+                _, _, _, _, _, ex, ey, dx, dy = legs[leg]
+                qx, qy = x - ex, y - ey
+                if qx * dx + qy * dy >= 0.0 or math.sqrt(qx * qx + qy * qy) <= reach:
+                    leg += 1
+                else:
+                    break
+            return leg
+
+        self.leg = leg = advance(self.leg, px, py)
+        speed = math.sqrt(vx * vx + vy * vy)
+        if speed > 1e-6:
+            hx, hy = vx / speed, vy / speed
+        else:
+            ax, ay, ux, uy, *_ = legs[leg]
+            hx, hy = ux, uy
+        out = np.empty((self.horizon_steps, 4))
+        dt = self.dt_s
+        turn, target = self.turn_accel_m_s2, self.speed_m_s
+        half = 0.5 * turn * dt
+        for i in range(self.horizon_steps):
+            speed += min(max(target - speed, -half), half)
+            ax, ay, ux, uy, length, *_ = legs[leg]
+            sa = (px - ax) * ux + (py - ay) * uy + look
+            if leg != last_leg:
+                sa = min(sa, length)
+            aimx, aimy = ax + sa * ux - px, ay + sa * uy - py
+            norm = math.sqrt(aimx * aimx + aimy * aimy)
+            if norm > 1e-9:
+                wx, wy = aimx / norm, aimy / norm
+                max_angle = turn / max(speed, 1e-3) * dt
+                c = min(max(hx * wx + hy * wy, -1.0), 1.0)
+                if math.acos(c) <= max_angle:
+                    hx, hy = wx, wy
+                else:
+                    qx, qy = wx - c * hx, wy - c * hy
+                    n = math.sqrt(qx * qx + qy * qy)
+                    if n < 1e-12:
+                        qx, qy = -hy, hx
+                        n = math.sqrt(qx * qx + qy * qy) or 1.0
+                    qx, qy = qx / n, qy / n
+                    cs, sn = math.cos(max_angle), math.sin(max_angle)
+                    hx, hy = cs * hx + sn * qx, cs * hy + sn * qy
+            velx, vely = speed * hx, speed * hy
+            px, py = px + velx * dt, py + vely * dt
+            leg = advance(leg, px, py)
+            out[i, 0], out[i, 1], out[i, 2], out[i, 3] = px, py, velx, vely
         return out
 
     def _advance_f(self, leg: int, p: list[float]) -> int:
