@@ -17,7 +17,8 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_the_base_install_is_what_a_uav_needs() -> None:
     deps = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
     names = {d.split(">")[0].split("=")[0].split("[")[0].strip().lower() for d in deps}
-    assert names == {"numpy", "scipy", "osqp", "pyyaml", "pymavlink", "pyserial", "fastcrc"}
+    # daqp: the mission profile's MPC solver; osqp: the reference and the 486 profile's
+    assert names == {"numpy", "scipy", "osqp", "daqp", "pyyaml", "pymavlink", "pyserial", "fastcrc"}
     extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
     assert any(x.startswith("matplotlib") for x in extras["sim"]) and any(x.startswith("mavsdk") for x in extras["mavsdk"])
 
