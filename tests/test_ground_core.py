@@ -310,3 +310,94 @@ def test_gains_sender_is_idle_only_when_it_has_nothing_left_to_send() -> None:
     assert not g.pull_idle() and g.next_message(0.0) is not None
     g.on_status(1)
     assert g.pull_idle() and g.next_message(10.0) is None
+
+
+# ---------------------------------------------------------------- issue 12: acknowledged commands, liveness, rejoin
+def _ack_all(rig: Rig, sid: int, result: int = mavlink.MAV_RESULT_ACCEPTED) -> None:
+    """Make the fake UAV answer every COMMAND_LONG it got so far (once each)."""
+    u = rig.uavs[sid]
+    done = getattr(u, "_acked", 0)
+    cmds = u.of_type(mavlink.MAVLINK_MSG_ID_COMMAND_LONG)
+    for m in cmds[done:]:
+        u.link.submit(u.link.mav.command_ack_encode(m.command, result, 0, 0, 255, 190))
+    u._acked = len(cmds)  # type: ignore[attr-defined]
+
+
+def test_unacknowledged_start_is_retried_then_reported_failed() -> None:
+    rig = Rig(command_retry_s=0.5, command_timeout_s=3.0)
+    core = rig.core
+    rig.run(10.0, until=lambda: core.t_start_s is not None)
+    assert core.t_start_s is not None
+    t_sent = rig.clock.now_s()
+    for _ in range(100):  # UAV 1 acknowledges, UAV 2 stays silent about commands
+        rig.step()
+        _ack_all(rig, 1)
+    rig.run(3.5)
+    starts_2 = _commands(rig.uavs[2], mavlink.MAV_CMD_MISSION_START)
+    starts_1 = _commands(rig.uavs[1], mavlink.MAV_CMD_MISSION_START)
+    assert len(starts_1) == 1 and 5 <= len(starts_2) <= 7  # every 0.5 s for 3 s
+    # the retries carry the remaining delay, then the mission time already elapsed (param2)
+    assert starts_2[0].param1 == pytest.approx(2.0) and starts_2[0].param2 == 0.0
+    assert starts_2[-1].param1 == 0.0 and starts_2[-1].param2 == pytest.approx(0.5, abs=0.05)  # last try 2.5 s after the first
+    st = core.status()
+    assert st["uavs"][1]["start_acknowledged"] and st["uavs"][1]["started"]
+    assert not st["uavs"][2]["started"] and not st["all_started"]
+    assert st["uavs"][2]["commands"][str(mavlink.MAV_CMD_MISSION_START)]["state"] == "failed"
+    failed = [e for e in core.events if e["kind"] == "command_failed"]
+    assert [e["uav"] for e in failed] == [2] and failed[0]["t_s"] - t_sent == pytest.approx(3.0, abs=0.05)
+
+
+def test_flight_mode_command_acknowledged_and_refusal_reported() -> None:
+    rig = Rig(auto_start=False)
+    t = rig.run(3.0)
+    rig.core.on_operator("hold", t)
+    rig.step()
+    rig.step()
+    _ack_all(rig, 1)
+    _ack_all(rig, 2, mavlink.MAV_RESULT_UNSUPPORTED)
+    rig.run(2.0)
+    st = rig.core.status()["uavs"]
+    key = str(mavlink.MAV_CMD_UAVF_SET_FLIGHT_MODE)
+    assert st[1]["commands"][key]["state"] == "acked" and st[1]["commands"][key]["attempts"] == 1
+    assert st[2]["commands"][key]["state"] == "rejected"
+    assert len(_commands(rig.uavs[1], mavlink.MAV_CMD_UAVF_SET_FLIGHT_MODE)) == 1
+    assert [e["uav"] for e in rig.core.events if e["kind"] == "command_rejected"] == [2]
+
+
+def test_silent_uav_is_announced_lost_with_its_age_and_back() -> None:
+    rig = Rig(uav_lost_s=3.0)
+    rig.run(3.0)
+    rig.uavs[2].send_status = False  # UAV 2 goes silent
+    t_silent = rig.clock.now_s()
+    rig.run(5.0)
+    core = rig.core
+    st = core.status()["uavs"]
+    assert st[2]["lost"] and st[2]["heard_age_s"] > 3.0 and not st[1]["lost"]
+    lost = [e for e in core.events if e["kind"] == "uav_lost"]
+    assert [e["uav"] for e in lost] == [2] and lost[0]["t_s"] - core.uav(2).last_heard_s == pytest.approx(3.0, abs=0.02)
+    assert lost[0]["t_s"] - t_silent <= 3.0
+    texts = [bytes(m.text.encode() if isinstance(m.text, str) else m.text)
+             for m in rig.uavs[1].of_type(mavlink.MAVLINK_MSG_ID_STATUSTEXT)]
+    assert any(b"UAV 2 lost" in x for x in texts)  # the fleet is told
+    assert not rig.uavs[2].of_type(mavlink.MAVLINK_MSG_ID_STATUSTEXT) or all(
+        "UAV 2 lost" not in str(m.text) for m in rig.uavs[2].of_type(mavlink.MAVLINK_MSG_ID_STATUSTEXT))
+    rig.uavs[2].send_status = True
+    rig.run(1.5)
+    assert not core.status()["uavs"][2]["lost"] and [e["kind"] for e in core.events if e["uav"] == 2][-1] == "uav_back"
+
+
+def test_restart_seen_in_link_status_resends_gains_and_map() -> None:
+    rig = Rig()
+    core = rig.core
+    rig.run(10.0, until=lambda: core.all_ready())
+    rig.run(1.5)
+    assert core.uav(2).gains.done and core.uav(2).maps.state == "done"
+    # UAV 2's process restarts: a fresh receiver and assembler (versions 0)
+    u = rig.uavs[2]
+    u.maps = MapReceiver()
+    u.gains = GainsAssembler()
+    u.link.add_source(u.maps.next_message)
+    rig.run(6.0, until=lambda: u.maps.current_version == 1 and u.gains.current_version == 1)
+    assert u.maps.current_version == 1 and u.gains.current_version == 1
+    assert core.uav(2).restarts == 1 and core.status()["uavs"][2]["restarts"] == 1
+    assert [e["kind"] for e in core.events if e["uav"] == 2] == ["uav_restarted"]
