@@ -386,7 +386,7 @@ def fly_with_faults(
     g = ground
     return FaultRun(
         t_s=t, position_m=p, ids=ids, t_start_s=None if g is None else g.t_start_s, onboard_events=events,
-        ground_events=list(g.events) if g is not None else [],
+        ground_events=list(getattr(g, "events", [])) if g is not None else [],
         flying_since_s=flying_since, flying_at_end={u: flying[i] for i, u in enumerate(ids)},
         status=g.status() if g is not None else {},
         core_metrics={ids[i]: _counters(nd.core) for i, nd in enumerate(nodes) if nd is not None},
@@ -405,9 +405,10 @@ def _sim_time(core: AutonomyCore, e: dict[str, Any]) -> float:
 
 def _counters(core: AutonomyCore) -> dict[str, Any]:
     c = core.counters
-    return {"neighbour_states_dropped": c.neighbour_states_dropped, "lost_neighbour_cycles": c.lost_neighbour_cycles,
-            "autopilot_stale_cycles": c.autopilot_stale_cycles,
-            "loop_stalls": c.loop_stalls, "stale_neighbour_cycles": c.stale_neighbour_cycles,
+    return {"neighbour_states_dropped": getattr(c, "neighbour_states_dropped", 0),
+            "lost_neighbour_cycles": getattr(c, "lost_neighbour_cycles", 0),
+            "autopilot_stale_cycles": getattr(c, "autopilot_stale_cycles", 0),
+            "loop_stalls": getattr(c, "loop_stalls", 0), "stale_neighbour_cycles": c.stale_neighbour_cycles,
             "started": core.started, "mode": core.mode_name}
 
 

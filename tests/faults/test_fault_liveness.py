@@ -59,7 +59,7 @@ def _safe_and_started(r: FaultRun, sc: Scenario = SC, t_start_s: float | None = 
     assert r.min_separation_m() >= SEPARATION_MIN_M
     assert all(r.flying_since_s[u] for u in r.ids), r.flying_since_s
     assert all(r.flying_at_end.values()), r.flying_at_end
-    assert all(r.status["uavs"][u]["started"] for u in r.ids) and r.status["all_started"]
+    assert all(r.status["uavs"][u].get("started") for u in r.ids) and r.status.get("all_started")
 
 
 @pytest.fixture(scope="module")
