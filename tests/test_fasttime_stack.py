@@ -250,8 +250,10 @@ def test_impaired_links_lose_only_what_the_link_corrupted_or_the_scheduler_super
         codec = impaired.nodes[dst].core.metrics()["link"]
         rejected = codec["bad_crc"] + codec["bad_frame"] + codec["unknown_msgid"] + codec["bad_signature"]
         superseded = impaired.result.ground["links"][str(dst)]["superseded"]
-        # every lost neighbour state is accounted for by a frame the link corrupted or a slot overwritten (+1 in flight)
-        assert 0 < missing <= rejected + superseded + len(IDS) - 1, (dst, missing, rejected, superseded)
+        # every lost neighbour state is accounted for by a frame the link corrupted (a UAVF_STATE_BATCH carries
+        # up to one state of each other UAV) or a slot overwritten, + one per neighbour in flight
+        others = len(IDS) - 1
+        assert 0 < missing <= rejected * others + superseded + others, (dst, missing, rejected, superseded)
 
 
 # ------------------------------------------------------------------ link budget and health

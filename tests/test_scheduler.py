@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
+from onboard.link.batch import BATCH_MAX, expand, pack_states
 from onboard.link.codec import MavCodec
 from onboard.link.dialect import uavf_mavlink as mavlink
+from onboard.link.endpoint import LinkEndpoint
 from onboard.link.keys import SigningKey
 from onboard.link.mapcodec import GroundMap
 from onboard.link.mapsync import MapSender
@@ -63,11 +66,58 @@ def test_priorities_and_latest_wins() -> None:
     cmd = mavlink.MAVLink_command_long_message(1, 191, mavlink.MAV_CMD_UAVF_SET_FLIGHT_MODE, 0, 2, 0, 0, 0, 0, 0, 0)
     assert sch.submit(cmd)
     frames = sch.poll(0.0) + sch.poll(1.0)
-    got = rx.feed(b"".join(frames))
+    got = expand(rx.feed(b"".join(frames)))
     assert got[0].get_type() == "COMMAND_LONG"
     states = [(m.source_system, m.time_boot_ms) for m in got if m.get_type() == "UAVF_STATE_ENU"]
     assert states == [(2, 99), (3, 7)]  # stale values replaced, not queued
     assert sch.counters.superseded == 99
+    assert len(frames) == 2  # the command, then both states in one UAVF_STATE_BATCH
+
+
+def _states(n: int) -> list:  # type: ignore[type-arg]
+    rng = np.random.default_rng(n)
+    return [mavlink.MAVLink_uavf_state_enu_message(int(rng.integers(0, 2**32)), src, *rng.normal(0, 1e3, 9).astype(np.float32))
+            for src in range(2, 2 + n)]
+
+
+def test_waiting_states_leave_as_one_batch_and_arrive_bit_for_bit() -> None:
+    # 8 neighbours waiting: one batch of BATCH_MAX (6) and one of 2, in turn order; each state comes
+    # out of the receiving link end as the UAVF_STATE_ENU it was, every field equal, with the relay's header.
+    codec = _codec()
+    sch = LinkScheduler(codec.encode, SchedulerSettings(telemetry_reserve=0.0))
+    sent = _states(8)
+    for m in sent:
+        sch.offer(m, source=int(m.source_system))
+    frames = sch.poll(0.0)
+    assert len(frames) == 2 and sch.counters.bytes_by_type.get("UAVF_STATE_BATCH") == sum(len(f) for f in frames)
+    rx = LinkEndpoint(MavCodec(1, 191, KEY, clock=lambda: 1.7e9))
+    got = rx.receive(b"".join(frames))
+    assert [m.get_type() for m in got] == ["UAVF_STATE_ENU"] * 8
+    for a, b in zip(sent, got, strict=True):
+        assert a.to_dict() == b.to_dict()
+        assert b.get_srcSystem() == 255 and b.get_msgId() == mavlink.MAVLINK_MSG_ID_UAVF_STATE_ENU
+    # fewer bytes than eight single frames (one header and signature per six states)
+    single = LinkScheduler(_codec().encode, SchedulerSettings(telemetry_reserve=0.0, batch_states=False))
+    for m in _states(8):
+        single.offer(m, source=int(m.source_system))
+    singles = single.poll(0.0)
+    assert len(singles) == 8 and sum(map(len, frames)) < sum(map(len, singles))
+
+
+def test_a_lone_state_is_sent_as_a_plain_state_frame() -> None:
+    sch = LinkScheduler(_codec().encode, SchedulerSettings(telemetry_reserve=0.0))
+    sch.offer(_states(1)[0], source=2)
+    (frame,) = sch.poll(0.0)
+    msgid = frame[7] | frame[8] << 8 | frame[9] << 16
+    assert msgid == mavlink.MAVLINK_MSG_ID_UAVF_STATE_ENU
+
+
+def test_a_batch_with_an_impossible_count_yields_nothing() -> None:
+    bad = pack_states(_states(2))
+    bad.count = BATCH_MAX + 1
+    assert expand([bad]) == []
+    with pytest.raises(ValueError, match="1..6"):
+        pack_states(_states(7))
 
 
 def test_command_queue_is_bounded() -> None:

@@ -63,7 +63,7 @@ def test_the_recording_is_a_tlog_pymavlink_reads(recording: dict[str, Any]) -> N
     from pymavlink import mavutil
 
     frames = read_tlog(recording["tlog"])
-    assert len(frames) > 300
+    assert len(frames) > 200  # 20 s of relayed neighbour states (one UAVF_STATE_BATCH a period), map, gains, heartbeats
     m = mavutil.mavlink_connection(str(recording["tlog"]), dialect=None)
     n = 0
     while m.recv_msg() is not None:

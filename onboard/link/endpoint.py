@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+from onboard.link.batch import expand
 from onboard.link.codec import MavCodec
 from onboard.link.scheduler import LinkScheduler, SchedulerSettings
 
@@ -38,8 +39,12 @@ class LinkEndpoint:
         return self.codec.mav
 
     def receive(self, data: bytes) -> list[Any]:
-        """Parse ``data``; returns the accepted messages (bad CRC, bad signature, replays dropped)."""
-        return self.codec.feed(data) if data else []
+        """Parse ``data``; returns the accepted messages (bad CRC, bad signature, replays dropped).
+
+        A ``UAVF_STATE_BATCH`` comes out as the ``UAVF_STATE_ENU`` messages it carries
+        (:mod:`onboard.link.batch`).
+        """
+        return expand(self.codec.feed(data)) if data else []
 
     def transmit(self, t_s: float) -> list[bytes]:
         """The frames the scheduler releases at ``t_s`` (s, the driver's clock)."""

@@ -19,7 +19,9 @@ Service order, each time there are tokens:
    generated only when bytes are free;
 4. **telemetry** -- latest-wins slots keyed by (source, message type)
    (:meth:`offer`): a new value replaces the unsent old one in place (counted
-   as ``superseded``); slots are served oldest-first.
+   as ``superseded``); slots are served oldest-first.  With ``batch_states``,
+   relayed neighbour states waiting together leave as one ``UAVF_STATE_BATCH``
+   frame in the oldest one's turn (:mod:`onboard.link.batch`).
 
 Frames are encoded (and signed) only when chosen, by the ``encode`` callable
 (:meth:`onboard.link.codec.MavCodec.encode`).
@@ -46,6 +48,8 @@ from collections.abc import Callable, Hashable
 from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Any
+
+from onboard.link.batch import BATCH_MAX, batchable, pack_states
 
 __all__ = ["MessageClass", "SchedulerSettings", "SchedulerCounters", "LinkScheduler"]
 
@@ -74,12 +78,16 @@ class SchedulerSettings:
         Fraction of the rate reserved for telemetry while map updates are pending, 0..1.
     max_commands:
         Commands queued at most.
+    batch_states:
+        Send the ``UAVF_STATE_ENU`` waiting together as one ``UAVF_STATE_BATCH`` (up to
+        :data:`onboard.link.batch.BATCH_MAX` to a frame); False: one frame each.
     """
 
     rate_b_s: float = 11_520.0
     burst_s: float = 0.05
     telemetry_reserve: float = 0.25
     max_commands: int = 32
+    batch_states: bool = True
 
 
 @dataclass
@@ -217,6 +225,11 @@ class LinkScheduler:
 
     def _pop_telemetry(self) -> Any:
         _, msg = self._telemetry.popitem(last=False)
+        if self.settings.batch_states and batchable(msg):
+            # the other waiting states go with it, in their turn order, as one UAVF_STATE_BATCH
+            more = [k for k, m in self._telemetry.items() if batchable(m)][: BATCH_MAX - 1]
+            if more:
+                return pack_states([msg] + [self._telemetry.pop(k) for k in more])
         return msg
 
     def _next(self, now_s: float) -> bytes | None:

@@ -180,5 +180,10 @@
       <field type="uint16_t" name="maps_rejected">Map transfers rejected (checksum, content, stale) (wraps).</field>
       <field type="uint8_t" name="flight_mode" enum="UAVF_FLIGHT_MODE">Mode the UAV is in.</field>
     </message>
+    <message id="43007" name="UAVF_STATE_BATCH">
+      <description>Ground to UAV: several relayed UAVF_STATE_ENU in one frame (one header and one signature instead of one each). Entries are packed little-endian, 41 bytes each: time_boot_ms uint32, source_system uint8, then x, y, z, vx, vy, vz, ax, ay, az as float32 (the UAVF_STATE_ENU fields, in its order and units). The receiver's link layer hands each entry on as a UAVF_STATE_ENU with this frame's header.</description>
+      <field type="uint8_t" name="count">Entries in this batch (at most 6).</field>
+      <field type="uint8_t[246]" name="entries">count packed entries; the rest zero (truncated on the wire).</field>
+    </message>
   </messages>
 </mavlink>
