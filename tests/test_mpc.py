@@ -264,7 +264,7 @@ def test_daqp_plans_satisfy_the_optimality_conditions() -> None:
         upper_act, lower_act = lam > 1e-9, lam < -1e-9  # a multiplier only on a bound that holds with equality
         assert np.allclose(ax[upper_act], hi[upper_act], atol=1e-6)
         assert np.allclose(ax[lower_act], lo[lower_act], atol=1e-6)
-        bound += int(np.any(lower_act[m._obs_row0:m._obs_row0 + h]))
+        bound += int(np.any(lower_act[m._obs_row0:m._obs_row0 + h]) or np.any(lower_act[m._n_base:]))
         u = res.accel_m_s2
         x = a @ x + b @ u
     assert bound > 50  # the wall's rows were active: the test exercised them

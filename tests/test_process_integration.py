@@ -37,6 +37,7 @@ import pytest
 import yaml
 
 from onboard.geometry.planar import distance_point_polygon
+from onboard.link.batch import expand
 from onboard.link.mapsync import APPLIED
 from onboard.mission.schema import load_scenario
 from sitl_scenarios.process_run import ProcessRun, fleet_track, read_tlog, window_peak_b_s
@@ -137,11 +138,12 @@ def test_tlogs_hold_every_state_the_ground_counted_and_relayed(flown: dict[str, 
         own = [m for _, m in read_tlog(wd / f"gcs_link{sid}.tlog")
                if m.get_type() == "UAVF_STATE_ENU" and m.get_srcSystem() == sid]
         assert len(own) == flown["gcs"]["links"][str(sid)]["states_rx"]  # the ground's tlog holds what it counted
-        at_uav = read_tlog(wd / f"uav{sid}.tlog")  # what the UAV accepted from the ground
+        # what the UAV accepted from the ground (relayed states arrive in UAVF_STATE_BATCH frames)
+        at_uav = expand([m for _, m in read_tlog(wd / f"uav{sid}.tlog")])
         for src in IDS:
             if src == sid:
                 continue
-            t = [m.time_boot_ms / 1000.0 for _, m in at_uav
+            t = [m.time_boot_ms / 1000.0 for m in at_uav
                  if m.get_type() == "UAVF_STATE_ENU" and m.get_srcSystem() == 255 and m.source_system == src]
             # src's states reached sid over the whole flight, in mission time (counted exactly in fast time)
             assert t and min(t) <= 1.0 and max(t) >= FLIGHT_S - 1.0, (src, sid)

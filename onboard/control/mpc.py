@@ -60,6 +60,8 @@ _DAQP_STATUS = {1: "solved", 2: "solved", -1: "primal infeasible", -2: "cycling"
                 -7: "time limit reached"}
 #: DAQP's infinity: bounds beyond +-this are treated as absent.
 _DAQP_INF = 1e30
+#: Obstacle normals the DAQP form keeps rows for between steps (see :meth:`MpcTracker.setup`).
+_NORMAL_SLOTS = 8
 #: OSQP's infinity: ``OSQP.update()`` clips the bounds to +-this before passing them on.
 _OSQP_INFTY = 1e30
 
@@ -376,13 +378,34 @@ class MpcTracker:
         if st.solver == "daqp":
             import daqp
 
-            # dense data (60 columns at most in 2-D): the obstacle entries are written in place
-            self._a_dense = np.ascontiguousarray(a_csc.toarray())
+            # Dense data (60 columns at most in 2-D).  Obstacle half-planes: besides the H_z rows of the
+            # common layout (whose normals are written in place, a refactorisation each time), H_z rows for
+            # each of _NORMAL_SLOTS normals kept between steps.  The keep-out polygons do not change between
+            # map versions, so neither do the normals their separating edges have: a step's half-plane goes
+            # to the rows of its normal's slot (a bound only), and the matrix changes only when a normal is
+            # seen first.  Unused rows are free (-inf..inf) and cannot change the optimum.
+            base = a_csc.toarray()
+            self._n_base = n_rows
+            nv = n_du + ho
+            self._tp = self._theta_p.reshape(h, d, n_du)
+            self._slot_rows = np.zeros((_NORMAL_SLOTS * ho, nv))
+            self._slot_key: dict[bytes, int] = {}
+            self._slot_used = 0
+            if ho:
+                for k in range(_NORMAL_SLOTS):  # every slot starts as the x axis (no zero rows for DAQP)
+                    self._fill_slot(k, np.eye(d)[0])
+            self._a_dense = np.ascontiguousarray(np.vstack([base, self._slot_rows]))
             self._obs_entry_rc = (ent_rows[self._obs_idx], col_of[self._obs_idx])
             self._h_dense = np.ascontiguousarray(p_full)
+            self._slot_lower = np.full(_NORMAL_SLOTS * ho, -_DAQP_INF)
             self._daqp = daqp.Model()
-            flag, _ = self._daqp.setup(self._h_dense, self._q.copy(), self._a_dense,
-                                       np.minimum(self._u, _DAQP_INF), np.maximum(self._l, -_DAQP_INF))
+            m_rows = self._a_dense.shape[0]
+            self._l_buf = np.full(m_rows, -_DAQP_INF)
+            self._u_buf = np.full(m_rows, _DAQP_INF)
+            self._l_buf[:n_rows] = np.maximum(self._l, -_DAQP_INF)
+            self._u_buf[:n_rows] = np.minimum(self._u, _DAQP_INF)
+            flag, _ = self._daqp.setup(self._h_dense, self._q.copy(), self._a_dense, self._u_buf.copy(),
+                                       self._l_buf.copy())
             if flag < 0:
                 raise RuntimeError(f"DAQP could not set up the MPC's QP (exit flag {flag})")
             self._daqp.settings = {"iter_limit": st.max_iter}
@@ -394,8 +417,9 @@ class MpcTracker:
         # per-step work, precomputed (step() only fills these buffers; the arithmetic is unchanged)
         self._vel_rows, self._pos_rows = vel_rows, pos_rows
         self._acc_upper = self._u[: self._n_acc].reshape(h, self._sides)  # a view: one row per step
-        self._l_buf = np.empty(n_rows)
-        self._u_buf = np.empty(n_rows)
+        if self._daqp is None:
+            self._l_buf = np.empty(n_rows)
+            self._u_buf = np.empty(n_rows)
         self._ws = np.zeros(n_du + ho)  # warm start: the shifted plan, zeros after it
         #: The last solved ``dU`` (for inspection and tests), or None.
         self.last_delta_u: FloatArray | None = None
@@ -489,6 +513,7 @@ class MpcTracker:
                 raise ValueError("this MpcTracker was built without obstacle_constraints")
             normals, offsets, active = halfplanes
             if self._daqp is not None:
+                normals, offsets, active, a_changed = self._place_in_slots(f, normals, offsets, active)
                 # an inactive row is free (-inf..inf): its matrix entries cannot change the optimum, so they
                 # keep their old values and only a change in an active row's normal costs a new factorisation
                 normals = np.where(active[:, None], normals, self._obs_normals)
@@ -558,12 +583,60 @@ class MpcTracker:
             self.inexact += 1
         return self._accept(np.asarray(x_sol), u_prev, f_v, status, iters, inexact)
 
+    def _fill_slot(self, k: int, normal: FloatArray) -> None:
+        """Rows of normal slot ``k``: ``normal . p(k+i) + s_i`` for every step i (dU and slack columns)."""
+        h, n_du = self.settings.horizon_steps, self._n_du
+        rows = self._slot_rows[k * h:(k + 1) * h]
+        rows[:, :n_du] = np.einsum("j,ijc->ic", normal, self._tp)
+        rows[np.arange(h), n_du + np.arange(h)] = 1.0
+
+    def _place_in_slots(
+        self, f: FloatArray, normals: FloatArray, offsets: FloatArray, active: NDArray[np.bool_]
+    ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_], bool]:
+        """Put this step's active half-planes in their normals' slots (DAQP); returns what is left for the
+        common obstacle rows (the normals that found no slot) and whether the matrix changed."""
+        h, d = self.settings.horizon_steps, self.dim
+        normals = np.ascontiguousarray(normals, dtype=float)
+        lower = self._slot_lower
+        lower.fill(-_DAQP_INF)
+        idx = np.flatnonzero(active)
+        if not idx.size:
+            return normals, offsets, active, False
+        keys = [normals[i].tobytes() for i in idx]
+        new = [key for key in dict.fromkeys(keys) if key not in self._slot_key]
+        changed = False
+        if new and self._slot_used + len(new) > _NORMAL_SLOTS:  # full: start again with this step's normals
+            self._slot_key.clear()
+            self._slot_used = 0
+            new = list(dict.fromkeys(keys))
+        for key in new[: _NORMAL_SLOTS - self._slot_used]:
+            k = self._slot_used
+            self._slot_used += 1
+            self._slot_key[key] = k
+            self._fill_slot(k, np.frombuffer(key, dtype=float))
+            changed = True
+        if changed:
+            self._a_dense[self._n_base:] = self._slot_rows
+        f_p = f[self._pos_rows].reshape(h, d)
+        rhs = offsets - np.sum(normals * f_p, axis=1)
+        rest = active.copy()
+        for i, key in zip(idx, keys, strict=True):
+            slot = self._slot_key.get(key)
+            if slot is not None:
+                lower[slot * h + i] = rhs[i]
+                rest[i] = False
+        return normals, offsets, rest, changed
+
     def _solve_daqp(self, x: FloatArray, u_prev: FloatArray, f_v: FloatArray, lower: FloatArray, upper: FloatArray,
                     a_changed: bool) -> MpcResult:
         """Solve this step's QP with DAQP (warm-started from the last active set) and accept or fall back."""
         model = self._daqp
-        lo = np.maximum(lower, -_DAQP_INF, out=self._l_buf)
-        hi = np.minimum(upper, _DAQP_INF, out=self._u_buf)
+        n = self._n_base
+        lo, hi = self._l_buf, self._u_buf
+        np.maximum(lower, -_DAQP_INF, out=lo[:n])
+        np.minimum(upper, _DAQP_INF, out=hi[:n])
+        if self._ho:
+            lo[n:] = self._slot_lower
         data: dict[str, Any] = {"f": self._q, "bupper": hi, "blower": lo}
         if a_changed:
             data["A"] = self._a_dense
