@@ -51,6 +51,8 @@ LANES = 4
 #: the receiving UAV (0-based): UAV 2 of 4 holds lanes 0 and 1, the larger per-UAV content
 UAV_INDEX = 1
 HELD = lanes_for_uav(UAV_INDEX)
+#: its system id and link id (1-based, as ``uavf onboard`` / ``uavf gcs`` use them)
+UAV_ID = UAV_INDEX + 1
 TARGET_S = {"full_7": 0.25, "full_100": 3.0, "popup_30": 0.5, "popup_30_graph_delta": 0.5}
 
 
@@ -79,7 +81,9 @@ def deliver(relay: SerialLinkRelay, ground_path: str, air_path: str, old_world: 
     key = SigningKey(bytes(range(32)))
     g_port, a_port = open_serial(ground_path), open_serial(air_path)
     try:
-        gc, ac = MavCodec(255, 190, key, link_id=1), MavCodec(1, 191, key, link_id=2)
+        # as the programs do: both ends of UAV i's link sign with link id i (and accept only it),
+        # the UAV's system id is i
+        gc, ac = MavCodec(255, 190, key, link_id=UAV_ID), MavCodec(UAV_ID, 191, key, link_id=UAV_ID)
         gs, as_ = LinkScheduler(gc.encode), LinkScheduler(ac.encode)
         sender = MapSender(1)
         validated: dict[int, ObstacleMap] = {}
@@ -87,7 +91,8 @@ def deliver(relay: SerialLinkRelay, ground_path: str, air_path: str, old_world: 
         if old_world is not None:
             cur = ground_map_from_obstacle_map(old_world, 1, HELD)
             sender.acked_version = 1
-            sender._maps[1] = cur  # the UAV already flies on v1 (delta base)
+            sender._maps[1] = cur  # the UAV already flies on v1 (delta base),
+            sender._confirmed = {1}  # acknowledged APPLIED to this sender (only such a map is a delta base)
             validated[1] = obstacle_map_from_ground_map(cur, settings, BUFFER_M, LANES)
 
         def derive(base: GroundMap, d: ObstacleDelta) -> GroundMap:
