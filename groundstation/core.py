@@ -41,7 +41,9 @@ scheduler: commands > map/gains > telemetry within 11,520 B/s), a
   and map are sent again from scratch and, once it reports them, MISSION_START with
   the elapsed mission time; a UAV that has not started is not relayed to the others
   as a neighbour after the mission start.  A restarted ground core adopts a running
-  mission (its start time from a started UAV's state) instead of starting it again.
+  mission instead of starting it again: from the journal's ``start`` record (the
+  start on the wall clock; at :meth:`GroundCore.begin`, before any UAV reports),
+  refined by the first started UAV's state (its start time from that state's time).
 
 Events (:attr:`GroundCore.events`): ``{"t_s", "uav", "kind", "text"}``, kinds
 ``command_failed``, ``command_rejected``, ``uav_lost``, ``uav_back``, ``uav_restarted``,
@@ -52,6 +54,7 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -219,7 +222,8 @@ class GroundCore:
         Byte rate and priorities of every link (default 11,520 B/s).
     journal:
         The map journal (:class:`groundstation.journal.MapJournal`): the map is rebuilt from it and
-        every new version journalled before it is sent (None: nothing persisted).
+        every new version journalled before it is sent; the mission start (and end) is journalled
+        too, and a start it holds is restored at :meth:`begin` (None: nothing persisted).
 
     Raises
     ------
@@ -253,6 +257,11 @@ class GroundCore:
         #: seconds the driver measured for the map and gains precomputation (reported in :meth:`metrics`)
         self.precompute_s = 0.0
         self.authority = MapAuthority(mission, journal=journal)
+        self._journal = journal
+        #: the wall clock of the journalled start (Unix s): the signing clock
+        self._wall_clock: Callable[[], float] = signing_clock if signing_clock is not None else time.time
+        #: the start time came from the journal (a started UAV's state refines it once)
+        self._start_from_journal = False
         #: the safe-mode gains (None for ``formation.shape: none``: every UAV holds its own course)
         self.gains = mission_gains(mission) if mission.in_formation else None
         self.gains_version = 1
@@ -301,11 +310,38 @@ class GroundCore:
         if self._t_begin_s is not None:
             return
         self._t_begin_s = t_s
+        self._restore_start(t_s)
         self.publish_map(t_s)
         for u in self._uavs.values():
             if self.gains is not None:
                 u.gains.set_gains(self.gains_version, self.gains)
                 u.gains_set_s = t_s
+
+    def _restore_start(self, t_s: float) -> None:
+        """A journalled start of a mission still running: adopt it (no second MISSION_START)."""
+        j = self._journal
+        if j is None or j.start is None:
+            return
+        elapsed_s = self._wall_clock() - j.start[1]  # negative: restarted within the start delay
+        duration = self.settings.duration_s
+        if duration and elapsed_s >= duration:
+            _log.info("journalled mission start %.1f s ago: that flight is over, starting afresh", elapsed_s)
+            j.record_end(t_s, self._wall_clock())
+            return
+        self.t_start_s = t_s - elapsed_s
+        self._start_sent = True  # a UAV reporting STANDBY gets a rejoin start (HEARTBEAT)
+        self._start_from_journal = True
+        self._event(t_s, None, "mission_adopted", f"running mission adopted from the journal at t={elapsed_s:.1f}s",
+                    severity=mavlink.MAV_SEVERITY_NOTICE)
+
+    def _journal_start(self, t_s: float) -> None:
+        """Journal the mission start time (ground clock) and its wall-clock time."""
+        if self._journal is not None and self.t_start_s is not None:
+            self._journal.record_start(self.t_start_s, self._wall_clock() + (self.t_start_s - t_s))
+
+    def _journal_end(self, t_s: float) -> None:
+        if self._journal is not None:
+            self._journal.record_end(t_s, self._wall_clock())
 
     def receive(self, uav_id: int, data: bytes, t_s: float) -> None:
         """Bytes arrived from ``uav_id``'s link: parse, verify, dispatch."""
@@ -334,6 +370,7 @@ class GroundCore:
                 return
         elif self.settings.duration_s and t_s - self.t_start_s >= self.settings.duration_s:
             self.finished = True
+            self._journal_end(t_s)
             return
         if t_s - self._last_hb_s >= 1.0:
             self._last_hb_s = t_s
@@ -355,6 +392,7 @@ class GroundCore:
         delay = self.settings.start_delay_s
         if self.t_start_s is None:
             self.t_start_s = t_s + delay
+            self._journal_start(t_s)
         self._start_sent = True
         for u in self._uavs.values():
             if not u.started:
@@ -460,10 +498,14 @@ class GroundCore:
         mid = msg.get_msgId()
         if mid == mavlink.MAVLINK_MSG_ID_UAVF_STATE_ENU:
             u.states_rx += 1
-            if self.t_start_s is None and u.reported_active and not self._start_sent and msg.time_boot_ms > 0:
+            if (u.reported_active and msg.time_boot_ms > 0
+                    and (self._start_from_journal or (self.t_start_s is None and not self._start_sent))):
                 # a restarted ground: the UAVs fly already; adopt their mission time instead of starting again
+                # (after a start from the journal: refine it from the UAV's own mission time)
                 self.t_start_s = t_s - msg.time_boot_ms / 1000.0
                 self._start_sent = True  # a UAV reporting STANDBY gets a rejoin start (HEARTBEAT below)
+                self._start_from_journal = False
+                self._journal_start(t_s)
                 self._event(t_s, u, "mission_adopted", f"running mission adopted at t={msg.time_boot_ms / 1000.0:.1f}s",
                             severity=mavlink.MAV_SEVERITY_NOTICE)
             if self.t_start_s is not None and t_s >= self.t_start_s and not u.started:
@@ -549,6 +591,7 @@ class GroundCore:
             return {"ok": True, "status": self.status()}
         if cmd == "stop":
             self.finished = True
+            self._journal_end(t_s)
             return {"ok": True}
         if cmd == "obstacle":
             try:

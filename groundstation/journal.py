@@ -12,6 +12,8 @@ Records (``"t"`` is the type)::
     {"t": "map", "version": V, "crc32": C, "reason": R, "added": [[[x, y], ...], ...],
      "removed": [i, ...], "obstacles": N, "c": ...}
     {"t": "ack", "uav": ID, "version": V, "crc32": C, "c": ...}
+    {"t": "start", "t_start_s": T, "wall_s": W, "c": ...}
+    {"t": "end", "t_s": T, "wall_s": W, "c": ...}
 
 * ``map``: the world became version ``V`` (whole-map CRC-32 ``C`` of the
   every-lane content) by removing the obstacles at indices ``removed`` (of the
@@ -21,6 +23,13 @@ Records (``"t"`` is the type)::
   world issued under a new version) or ``restore`` (rebuilt at a restart under
   a new version because its CRC differed from the journal's).
 * ``ack``: UAV ``ID`` reported version ``V`` applied (its lanes' content, CRC ``C``).
+* ``start``: the mission starts (started) at ``T`` on the ground core's clock, s,
+  which is ``W`` on the wall (signing, Unix) clock, s: written when the ground
+  sends the first MISSION_START, or adopts a running mission.  A restarted
+  ground core derives its new start time from the wall clock (its own clock's
+  origin is not the old process's) and does not start the mission again.
+* ``end``: the mission ended (duration elapsed, operator ``stop``) at ``T`` /
+  ``W``: an earlier ``start`` no longer names a running mission.
 
 Reading (:meth:`MapJournal.open`): the valid prefix is kept.  The first line
 that does not parse, fails its CRC, is not newline-terminated or breaks the
@@ -36,6 +45,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import math
 import os
 import zlib
 from collections.abc import Sequence
@@ -131,6 +141,9 @@ class MapJournal:
         Every map record, oldest first (versions strictly increasing).
     acked:
         Per UAV id, the newest (version, CRC-32) it reported applied.
+    start:
+        The newest ``start`` record as (ground-clock start time s, wall-clock start time s),
+        None if there is none or an ``end`` record follows it.
     warnings:
         What was dropped from a damaged tail at open (also logged).
     """
@@ -139,6 +152,7 @@ class MapJournal:
     mission_id: str
     maps: list[MapRecord] = field(default_factory=list)
     acked: dict[int, tuple[int, int]] = field(default_factory=dict)
+    start: tuple[float, float] | None = None
     warnings: list[str] = field(default_factory=list)
     _fd: int | None = None
 
@@ -237,6 +251,13 @@ class MapJournal:
                 raise ValueError("bad ack record")
             if version >= self.acked.get(uav, (0, 0))[0]:
                 self.acked[uav] = (version, crc)
+        elif t == "start":
+            t_start, wall = rec["t_start_s"], rec["wall_s"]
+            if not all(isinstance(x, (int, float)) and math.isfinite(x) for x in (t_start, wall)):
+                raise ValueError("bad start record")
+            self.start = (float(t_start), float(wall))
+        elif t == "end":
+            self.start = None
         else:
             raise ValueError(f"unknown record type {t!r}")
 
@@ -277,6 +298,20 @@ class MapJournal:
             return
         self._append({"t": "ack", "uav": int(uav_id), "version": int(version), "crc32": int(crc32)})
         self.acked[uav_id] = (int(version), int(crc32))
+
+    def record_start(self, t_start_s: float, wall_s: float) -> None:
+        """Journal that the mission starts at ``t_start_s`` (ground clock, s) = ``wall_s`` (Unix, s)."""
+        if not (math.isfinite(t_start_s) and math.isfinite(wall_s)):
+            raise JournalError(self.path, f"mission start time must be finite, got {t_start_s!r}, {wall_s!r}")
+        self._append({"t": "start", "t_start_s": float(t_start_s), "wall_s": float(wall_s)})
+        self.start = (float(t_start_s), float(wall_s))
+
+    def record_end(self, t_s: float, wall_s: float) -> None:
+        """Journal that the mission ended (no running mission to adopt at the next start)."""
+        if self.start is None:
+            return
+        self._append({"t": "end", "t_s": float(t_s), "wall_s": float(wall_s)})
+        self.start = None
 
     def close(self) -> None:
         """Close the file (appends then raise :class:`JournalError`)."""

@@ -401,3 +401,83 @@ def test_restart_seen_in_link_status_resends_gains_and_map() -> None:
     assert u.maps.current_version == 1 and u.gains.current_version == 1
     assert core.uav(2).restarts == 1 and core.status()["uavs"][2]["restarts"] == 1
     assert [e["kind"] for e in core.events if e["uav"] == 2] == ["uav_restarted"]
+
+
+def test_restarted_ground_restores_the_journalled_start_and_does_not_start_again(tmp_path: Path) -> None:
+    """The journal records the mission start; a restarted core adopts it before any UAV reports (issue 12)."""
+    from groundstation.journal import MapJournal
+
+    mission = load_scenario(MISSION)
+    jpath = tmp_path / "gcs_journal.jsonl"
+    rig = Rig(start_delay_s=1.0)
+    journal = MapJournal.open(jpath, mission)
+    rig.core = GroundCore(mission, KEY, IDS, GroundCoreSettings(start_delay_s=1.0),
+                          signing_clock=lambda: UNIX0 + rig.clock.now_s(), journal=journal)
+    rig.core.begin(rig.clock.now_s())
+    rig.run(10.0, until=lambda: rig.core.t_start_s is not None)
+    t_start = rig.core.t_start_s
+    assert t_start is not None
+    rig.run(3.0)
+    starts_before = {sid: len(_commands(u, mavlink.MAV_CMD_MISSION_START)) for sid, u in rig.uavs.items()}
+    assert all(n >= 1 for n in starts_before.values())
+    journal.close()
+    assert MapJournal.open(jpath, mission).start == (pytest.approx(t_start), pytest.approx(UNIX0 + t_start, abs=1e-3))
+
+    # the ground process restarts 2 s later on a clock with another origin (a new process's monotonic
+    # clock); the fake UAVs hold map v1 and gains and report them, but send no HEARTBEAT (nothing ACTIVE)
+    rig.clock.advance(2.0)
+    offset_s = -500.0
+    journal = MapJournal.open(jpath, mission)
+    rig.core = GroundCore(mission, KEY, IDS, GroundCoreSettings(start_delay_s=1.0),
+                          signing_clock=lambda: UNIX0 + rig.clock.now_s(), journal=journal)
+
+    class _Shifted:
+        def __init__(self, core: GroundCore) -> None:
+            self.core = core
+
+        def __getattr__(self, name: str) -> Any:
+            attr = getattr(self.core, name)
+            if name in ("begin", "tick"):
+                return lambda t: attr(t + offset_s)
+            if name in ("receive",):
+                return lambda sid, data, t: attr(sid, data, t + offset_s)
+            if name == "transmit":
+                return lambda sid, t: attr(sid, t + offset_s)
+            return attr
+
+    core = rig.core
+    rig.core = _Shifted(core)  # type: ignore[assignment]
+    now = rig.clock.now_s()
+    rig.core.begin(now)
+    # mission time on the new ground clock: the same as before the restart
+    assert core.t_start_s == pytest.approx(t_start + offset_s)
+    assert [e["kind"] for e in core.events] == ["mission_adopted"]
+    rig.run(6.0)
+    assert core.all_ready()
+    for sid, u in rig.uavs.items():
+        assert len(_commands(u, mavlink.MAV_CMD_MISSION_START)) == starts_before[sid]  # no second start
+    assert core.t_start_s == pytest.approx(t_start + offset_s)
+    assert core.status()["started"]
+
+
+def test_journalled_start_of_a_finished_mission_is_not_adopted(tmp_path: Path) -> None:
+    """After ``stop`` (an ``end`` record) or beyond the duration, a new ground starts the mission afresh."""
+    from groundstation.journal import MapJournal
+
+    mission = load_scenario(MISSION)
+    jpath = tmp_path / "j.jsonl"
+    j = MapJournal.open(jpath, mission)
+    j.record_start(10.0, UNIX0 + 10.0)
+    j.close()
+    j = MapJournal.open(jpath, mission)
+    assert j.start == (10.0, UNIX0 + 10.0)
+    j.record_end(20.0, UNIX0 + 20.0)
+    j.close()
+    assert MapJournal.open(jpath, mission).start is None
+
+    j = MapJournal.open(tmp_path / "k.jsonl", mission)
+    j.record_start(10.0, UNIX0 + 10.0)
+    core = GroundCore(mission, KEY, IDS, GroundCoreSettings(duration_s=60.0), signing_clock=lambda: UNIX0 + 100.0,
+                      journal=j)
+    core.begin(0.0)
+    assert core.t_start_s is None and j.start is None  # 90 s after a 60 s mission's start: over
