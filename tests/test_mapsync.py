@@ -404,3 +404,24 @@ def test_edge_check_with_the_mission_buffer_refuses_an_edge_through_the_buffer_o
         check_edges_clear(m, 4.0)
     with pytest.raises(MapFormatError):
         ReceiverSettings(edge_buffer_m=-1.0)
+
+
+def test_onboard_core_checks_edges_against_the_mission_buffer() -> None:
+    """The autonomy core's receiver uses ``danger.buffer_m``: an edge through the buffer only is refused on board."""
+    from pathlib import Path
+
+    from onboard.core.autonomy import AutonomyCore
+    from onboard.mission.schema import load_scenario
+
+    mission = load_scenario(Path(__file__).resolve().parents[1] / "sitl_scenarios" / "paper_obstacles_short.yaml")
+    buffer_m = mission.danger.buffer_m
+    assert buffer_m > 2.0
+    core = AutonomyCore(mission, 1, MavCodec(1, 191, None, link_id=1))
+    assert core.maps.settings.edge_buffer_m == buffer_m
+    # an edge 2 m clear of the raw obstacle, inside its buffer
+    verts = np.array([[-20.0, 12.0], [20.0, 12.0]])
+    m = GroundMap.build(1, [square(0.0, 0.0, 10.0)], verts, [[0, 1]])
+    blob = encode_map(m)
+    ev = _feed(core.maps, [_announce(1, blob, map_crc32(m))] + _frags(1, blob))
+    assert isinstance(ev[-1], MapRejected) and f"buffered by {buffer_m:g} m" in ev[-1].reason
+    assert core.maps.counters.edges_blocked == 1 and core.maps.current is None

@@ -53,7 +53,7 @@ from onboard.link.content import (
 from onboard.link.dialect import uavf_mavlink as mavlink
 from onboard.link.endpoint import LinkEndpoint
 from onboard.link.mapcodec import GroundMap, MapFormatError, ObstacleDelta
-from onboard.link.mapsync import MapApplied, MapReceiver, MapRejected
+from onboard.link.mapsync import MapApplied, MapReceiver, MapRejected, ReceiverSettings
 from onboard.mission.schema import Scenario
 from onboard.planning.planner3d import Planner3dSettings
 from onboard.ports import VehicleState
@@ -240,7 +240,8 @@ class AutonomyCore:
         self.link = LinkEndpoint(codec, scheduler)
         self.lanes = lanes_for_uav(self.index)
         self._worlds: dict[int, ObstacleMap] = {}
-        self.maps = MapReceiver(validator=self._validate_map, deriver=self._derive_map)
+        self.maps = MapReceiver(ReceiverSettings(edge_buffer_m=mission.danger.buffer_m),
+                                validator=self._validate_map, deriver=self._derive_map)
         self.link.add_source(self.maps.next_message)
         nd = self.n * self.dim
         self.gains = GainsAssembler((nd, 2 * nd, nd))
