@@ -4,7 +4,10 @@ Used by the integration tests and the link benchmarks.  Every process is
 started in its own session and stopped (SIGTERM, then SIGKILL) by
 :meth:`ProcessRun.stop`, also when the caller fails (use it as a context
 manager).  Logs (stderr of each process), tlogs and metrics files end up in
-``workdir``.
+``workdir``.  For fault tests a process can be killed (:meth:`ProcessRun.kill_onboard`,
+:meth:`ProcessRun.kill_gcs`) and started again with the same command line
+(:meth:`ProcessRun.restart_onboard`, :meth:`ProcessRun.restart_gcs`; its log is appended to);
+:attr:`ProcessRun.spawned` keeps every process ever started, for a "none left running" check.
 
 Afterwards :func:`read_tlog` and :func:`fleet_track` read the ground
 station's tlogs: the UAVs' own states as the ground received them.
@@ -74,6 +77,9 @@ class ProcessRun:
     gcs: subprocess.Popen[bytes] | None = None
     onboard: list[subprocess.Popen[bytes]] = field(default_factory=list)
     autopilots: list[str] = field(default_factory=list)
+    #: every process started (restarts included), in start order
+    spawned: list[subprocess.Popen[bytes]] = field(default_factory=list)
+    _commands: dict[str, list[str]] = field(default_factory=dict)
 
     def start(self) -> None:
         """Start the link relay, the ground station and the onboard processes."""
@@ -88,7 +94,8 @@ class ProcessRun:
                           "--log-dir", str(wd), "--duration", str(self.duration_s), "--startup-timeout", "60"]
         for sid, lk in zip(self.ids, self.links.links, strict=False):
             gcs_cmd += ["--link", f"{lk['ground']}:{sid}"]
-        self.gcs = self._spawn(gcs_cmd + self.gcs_args, wd / "gcs.log")
+        self._commands["gcs"] = gcs_cmd + self.gcs_args
+        self.gcs = self._spawn(self._commands["gcs"], wd / "gcs.log")
         if self.autopilots and len(self.autopilots) != len(self.ids):
             raise ValueError(f"{len(self.autopilots)} autopilot addresses for {len(self.ids)} UAVs")
         for k, (sid, lk) in enumerate(zip(self.ids, self.links.links, strict=False)):
@@ -97,12 +104,47 @@ class ProcessRun:
                           "--duration", str(self.duration_s + 2.0)]
             if self.autopilots:
                 cmd += ["--autopilot", self.autopilots[k]]
-            self.onboard.append(self._spawn(cmd + self.onboard_args, wd / f"onboard{sid}.log"))
+            self._commands[f"onboard{sid}"] = cmd + self.onboard_args
+            self.onboard.append(self._spawn(self._commands[f"onboard{sid}"], wd / f"onboard{sid}.log"))
+
+    def _spawn(self, cmd: list[str], log_path: Path, append: bool = False) -> subprocess.Popen[bytes]:
+        with open(log_path, "ab" if append else "wb") as err:
+            proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err, env=_env(), start_new_session=True, cwd=_ROOT)
+        self.spawned.append(proc)
+        return proc
 
     @staticmethod
-    def _spawn(cmd: list[str], log_path: Path) -> subprocess.Popen[bytes]:
-        with open(log_path, "wb") as err:
-            return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err, env=_env(), start_new_session=True, cwd=_ROOT)
+    def _kill(proc: subprocess.Popen[bytes], sig: int = signal.SIGKILL) -> int:
+        """Send ``sig`` to the process's group (its session) and wait for it; returns its status."""
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            pass
+        return proc.wait(timeout=30.0)
+
+    def kill_onboard(self, sid: int, sig: int = signal.SIGKILL) -> int:
+        """Kill UAV ``sid``'s onboard process (default SIGKILL: no shutdown, no final metrics)."""
+        return self._kill(self.onboard[self.ids.index(sid)], sig)
+
+    def restart_onboard(self, sid: int) -> subprocess.Popen[bytes]:
+        """Start UAV ``sid``'s onboard process again with its first command line (same config)."""
+        k = self.ids.index(sid)
+        if self.onboard[k].poll() is None:
+            raise RuntimeError(f"onboard process of UAV {sid} is still running")
+        self.onboard[k] = self._spawn(self._commands[f"onboard{sid}"], Path(self.workdir) / f"onboard{sid}.log", append=True)
+        return self.onboard[k]
+
+    def kill_gcs(self, sig: int = signal.SIGKILL) -> int:
+        """Kill the ground station (default SIGKILL)."""
+        assert self.gcs is not None
+        return self._kill(self.gcs, sig)
+
+    def restart_gcs(self) -> subprocess.Popen[bytes]:
+        """Start the ground station again with its first command line (same links, journal and logs)."""
+        if self.gcs is not None and self.gcs.poll() is None:
+            raise RuntimeError("the ground station is still running")
+        self.gcs = self._spawn(self._commands["gcs"], Path(self.workdir) / "gcs.log", append=True)
+        return self.gcs
 
     def wait(self, timeout_s: float) -> int:
         """Wait for the ground station to end (it stops ``duration_s`` after the start); returns its status."""
