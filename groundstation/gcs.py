@@ -37,6 +37,7 @@ from onboard.link.keys import load_key, load_token
 from onboard.link.links import ReconnectingLink, SelectableLink, open_ground_link
 from onboard.link.tlog import TlogWriter, write_json_atomic
 from onboard.ports import Clock, MonotonicClock, ScaledClock
+from onboard.program.paths import ensure_writable_dir
 
 __all__ = ["LinkConfig", "GcsConfig", "load_gcs_config", "GroundStation", "METRICS_PERIOD_S"]
 
@@ -69,8 +70,7 @@ class GroundStation:
         key = load_key(config.key_file, insecure=config.insecure_key)
         self._token = load_token(config.command_token_file, config.insecure_key) if config.command_token_file else None
         self.operator_rejected = 0  #: command datagrams refused for a missing or wrong token
-        self.log_dir = Path(config.log_dir)
-        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.log_dir = ensure_writable_dir(config.log_dir)  # a configuration error (exit 2) before any port is opened
         self.ports: dict[int, ReconnectingLink] = {}
         self.tlogs: dict[int, TlogWriter] = {}
         self.journal: MapJournal | None = None

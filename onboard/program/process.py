@@ -54,6 +54,7 @@ from onboard.mission.schema import load_scenario
 from onboard.ports import Clock, GroundLink, ManualClock, MonotonicClock, ScaledClock, Vehicle
 from onboard.program.bringup import BringupSettings, open_vehicle
 from onboard.program.config import OnboardConfig, load_onboard_config
+from onboard.program.paths import ensure_writable_dir
 
 __all__ = ["OnboardConfig", "load_onboard_config", "OnboardProcess", "CycleStats", "config_dict"]
 
@@ -109,8 +110,7 @@ class OnboardProcess:
         self.clock: Clock = clock or (ScaledClock(c.speedup) if c.speedup != 1.0 else MonotonicClock())
         self._speedup = c.speedup if self._replay is None else 1.0
         key = load_key(c.key_file, insecure=c.insecure_key)
-        self.log_dir = Path(c.log_dir)
-        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.log_dir = ensure_writable_dir(c.log_dir)  # a configuration error (exit 2) before any port is opened
         self.port = link if link is not None else ReconnectingLink(c.serial_device, c.baud, open_ground_link)
         self._tlog = TlogWriter(self.log_dir / f"uav{c.system_id}{'_replay' if self._replay else ''}.tlog")
         clk = self.clock
