@@ -113,6 +113,31 @@ def test_every_uav_received_the_map_and_the_popup_update(flown: dict[str, Any]) 
         assert uav["map_receiver"]["bad_checksum"] == 0 and uav["map_receiver"]["invalid_content"] == 0
 
 
+#: a UAV's own state older than this at an instant of :func:`_own_track` fails the test, s (two skipped cycles)
+OWN_MAX_AGE_S = 0.35
+
+
+def _own_track(flown: dict[str, Any], t_s: np.ndarray) -> np.ndarray:
+    """Every UAV's own state at the mission times ``t_s``, from its onboard metrics (``(K, N, 4)``).
+
+    The latest state at or before each instant, moved to it with its own velocity.  Not the
+    ground's tlogs: they end where the ground station stopped (``FLIGHT_S`` after the start on
+    its clock) minus whatever was still in the UAVs' schedulers and the relay then, which is
+    more mission time the more loaded the machine is (a check on "the last samples" of the
+    ground's record was a check at 49.1-49.5 s instead of 51 s on a loaded machine).
+    """
+    out = np.zeros((len(t_s), len(IDS), 4))
+    for j, sid in enumerate(IDS):
+        tr = np.array(flown["uav"][sid]["trajectory"])
+        i = np.searchsorted(tr[:, 0], t_s + 1e-9, side="right") - 1
+        assert np.all(i >= 0), sid
+        age = t_s - tr[i, 0]
+        assert age.max() <= OWN_MAX_AGE_S, f"UAV {sid}: no own state for {age.max():.2f} s before {t_s[age.argmax()]:.1f} s"
+        out[:, j, :2] = tr[i, 1:3] + tr[i, 3:5] * age[:, None]
+        out[:, j, 2:] = tr[i, 3:5]
+    return out
+
+
 def test_formation_formed_broke_and_regrouped(flown: dict[str, Any]) -> None:
     t, st = flown["t"], flown["states"]
     # (nearly: a loaded 2-core CI machine skips a few onboard cycles; 457 of 510 were seen once)
@@ -126,7 +151,10 @@ def test_formation_formed_broke_and_regrouped(flown: dict[str, Any]) -> None:
     during = err[(t >= t_on) & (t <= t_off)]
     assert during.max() > 10.0, "the formation broke in danger mode"
     assert t_off < FLIGHT_S - 5.0, f"still in danger mode at {t_off:.1f} s"
-    assert err[-5:].max() < REGROUP_M, f"not regrouped: error {err[-5:].max():.2f} m at the end"
+    # regrouped at the end of the flight: on fixed mission times, from the UAVs' own records (see _own_track)
+    t_end = np.arange(FLIGHT_S - 0.5, FLIGHT_S + 1e-9, 0.1)
+    end = np.array([formation.error_m(s[:, :2]) for s in _own_track(flown, t_end)])
+    assert end.max() < REGROUP_M, f"not regrouped: error {end.max():.2f} m in the last 0.5 s"
     speed = np.linalg.norm(st[:, :, 2:], axis=2)
     lim = flown["mission"].limits
     assert speed.min() > lim.speed_min_m_s * 0.99 and speed.max() < lim.speed_max_m_s * 1.01
