@@ -281,3 +281,29 @@ def test_guidance_planar_fast_path_equals_the_general_loop_exactly() -> None:
             b = general._step_general([float(x) for x in p], [float(x) for x in v])
             assert fast.leg == general.leg and np.array_equal(a, b)
             p, v = a[1, :2], a[1, 2:]
+
+
+def test_separating_halfplanes_on_a_polygon_set_are_the_per_polygon_ones() -> None:
+    # The stacked form (every keep-out polygon at once) against the per-polygon loop on random fields,
+    # with points near several polygons, out of range of all, and on an edge's extension.
+    from onboard.danger.avoidance import separating_halfplanes
+    from onboard.geometry.planar import ConvexPolygon, PolygonSet, convex_hull
+
+    rng = np.random.default_rng(5)
+    used = 0
+    for trial in range(300):
+        polys = []
+        for _ in range(int(rng.integers(1, 7))):
+            c = rng.uniform(-400, 400, 2)
+            if trial % 2:
+                lo = c - rng.uniform(5, 60, 2)
+                polys.append(ConvexPolygon.from_rectangle(lo, lo + rng.uniform(10, 120, 2)))
+            else:
+                polys.append(convex_hull(c + rng.normal(0, 50, (7, 2))))
+        pts = rng.uniform(-500, 500, (20, 2))
+        a = separating_halfplanes(pts, polys, 150.0)
+        b = separating_halfplanes(pts, PolygonSet(polys), 150.0)
+        for x, y in zip(a, b, strict=True):
+            assert np.array_equal(x, y), trial
+        used += int(a[2].sum())
+    assert used > 500  # points in range were exercised

@@ -219,3 +219,33 @@ def test_segment_predicate_against_sampling(p: tuple[float, float], q: tuple[flo
         # sampling resolution is seg_len / 2000; a miss by more than that is exact
         if depth.max() < -seg_len / 1000:
             assert not blocked
+
+
+def test_polygon_set_gives_the_per_polygon_answers() -> None:
+    # The stacked test of a few segments against all polygons at once (the danger-zone corridors)
+    # against segments_blocked on random fields, with segments along edges and through vertices.
+    from onboard.geometry.planar import ConvexPolygon, PolygonSet, convex_hull, segments_blocked
+
+    rng = np.random.default_rng(11)
+    seen = [0, 0]
+    for trial in range(300):
+        polys = []
+        for _ in range(int(rng.integers(0, 6))):
+            c = rng.uniform(-300, 300, 2)
+            if trial % 3 == 0:
+                lo = c - rng.uniform(5, 60, 2)
+                polys.append(ConvexPolygon.from_rectangle(lo, lo + rng.uniform(10, 120, 2)))
+            else:
+                polys.append(convex_hull(c + rng.normal(0, 40, (8, 2))))
+        p = rng.uniform(-400, 400, (int(rng.integers(1, 9)), 2))
+        q = p + rng.normal(0, 250, p.shape)
+        if polys and trial % 5 == 0:  # along an edge and through a vertex of the first polygon
+            v = polys[0].vertices_m
+            p[0], q[0] = v[0], v[1]
+            if len(p) > 1:
+                p[1], q[1] = v[0] + (v[0] - v[1]), v[0]
+        got = PolygonSet(polys).segments_blocked(p, q)
+        assert np.array_equal(got, segments_blocked(p, q, polys)), trial
+        seen[0] += int(got.sum())
+        seen[1] += int((~got).sum())
+    assert min(seen) > 100, seen  # both answers were exercised

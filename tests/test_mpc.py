@@ -280,3 +280,27 @@ def test_daqp_falls_back_on_an_infeasible_qp_and_recovers() -> None:
     assert not bad.solved and "infeasible" in bad.status and m.fallbacks == 1
     good = m.step(np.array([0.0, 0.0, 25.0, 0.0]), np.zeros(2), ref)
     assert good.solved and np.linalg.norm(good.accel_m_s2) <= LIM.accel_max_m_s2 + 1e-9
+
+
+def test_daqp_obstacle_free_steps_equal_the_full_qp() -> None:
+    # Steps without an active half-plane solve the QP without obstacle rows and slacks; the full QP
+    # (every obstacle row free) has the same optimum, slacks 0: the commands agree to round-off.
+    h = 15
+    fast = MpcTracker(2, 0.1, LIM, MpcSettings(horizon_steps=h), obstacle_constraints=True)
+    full = MpcTracker(2, 0.1, LIM, MpcSettings(horizon_steps=h), obstacle_constraints=True)
+    fast.setup()
+    full.setup()
+    full._daqp_free = None  # always the full QP
+    a, b = discrete_model(2, 0.1)
+    x, u = np.array([0.0, 10.0, 25.0, 0.0]), np.zeros(2)
+    worst = 0.0
+    for k in range(150):
+        wall = _tilting_wall(k, h) if 40 <= k < 80 else None  # a danger-mode stretch in the middle
+        r1 = fast.step(x, u, _turn_reference(k, h), wall)
+        r2 = full.step(x, u, _turn_reference(k, h), wall)
+        assert r1.solved and r2.solved
+        worst = max(worst, float(np.abs(r1.accel_m_s2 - r2.accel_m_s2).max()))
+        assert np.all(full.last_slack_m >= -1e-9) and (wall is not None or np.abs(full.last_slack_m).max() < 1e-9)
+        u = r1.accel_m_s2
+        x = a @ x + b @ u
+    assert worst < 1e-6, worst

@@ -18,7 +18,7 @@ from onboard.control.lqr import SafeModeGains
 from onboard.control.mpc import MpcResult, MpcSettings, MpcTracker, VehicleLimits
 from onboard.control.reference import CourseHoldReference, SafeModeReference
 from onboard.danger.avoidance import GuidanceReference, LoiterReference, PathReference, separating_halfplanes
-from onboard.geometry.planar import ConvexPolygon
+from onboard.geometry.planar import ConvexPolygon, PolygonSet
 
 __all__ = ["FlightController", "ControlOutput"]
 
@@ -80,6 +80,7 @@ class FlightController:
         self._turn_accel = 0.8 * limits.accel_max_m_s2 if turn_accel_m_s2 is None else turn_accel_m_s2
         self._mpc = MpcTracker(self.dim, self.dt_s, limits, mpc_settings, obstacle_constraints=obstacle_constraints)
         self._ref: SafeModeReference | CourseHoldReference | None = None
+        self._keep_set: PolygonSet | None = None  # the keep-out polygons, stacked (per map)
         self._u_prev = np.zeros(self.dim)
 
     def setup(self) -> None:
@@ -133,7 +134,9 @@ class FlightController:
             reference = path.step(own[: self.dim], own[self.dim:])
         halfplanes = None
         if keep_out:
-            halfplanes = separating_halfplanes(reference[:, : self.dim], keep_out, HALFPLANE_RANGE_M)
+            if self._keep_set is None or self._keep_set.polygons != tuple(keep_out):
+                self._keep_set = PolygonSet(keep_out)  # stacked once per map
+            halfplanes = separating_halfplanes(reference[:, : self.dim], self._keep_set, HALFPLANE_RANGE_M)
         elif keep_out_boxes is not None and keep_out_boxes[0].shape[0]:
             from onboard.danger.modes3d import box_halfplanes
 

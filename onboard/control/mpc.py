@@ -373,6 +373,7 @@ class MpcTracker:
         self._n_du = n_du
         a_csc.data = self._a_data.copy()
         self._daqp: Any = None
+        self._daqp_free: Any = None
         self._solver = None
         self._ext = None
         if st.solver == "daqp":
@@ -410,6 +411,20 @@ class MpcTracker:
                 raise RuntimeError(f"DAQP could not set up the MPC's QP (exit flag {flag})")
             self._daqp.settings = {"iter_limit": st.max_iter}
             self._daqp_reset = False
+            # Steps without an active half-plane (most of a flight) solve the obstacle-free QP: the same
+            # optimum (every obstacle row free, so each slack is 0 at the optimum, its cost being
+            # w s + w s^2 with s >= 0), at two thirds of the columns and three quarters of the rows.
+            if ho:
+                m0 = self._obs_row0
+                self._free_rows = m0
+                self._daqp_free = daqp.Model()
+                flag, _ = self._daqp_free.setup(np.ascontiguousarray(p_full[:n_du, :n_du]), self._q[:n_du].copy(),
+                                                np.ascontiguousarray(base[:m0, :n_du]), self._u_buf[:m0].copy(),
+                                                self._l_buf[:m0].copy())
+                if flag < 0:
+                    raise RuntimeError(f"DAQP could not set up the MPC's obstacle-free QP (exit flag {flag})")
+                self._daqp_free.settings = {"iter_limit": st.max_iter}
+                self._free_reset = False
         else:
             self._setup_osqp(p_full, a_csc)
         self._du_prev: FloatArray | None = None
@@ -508,10 +523,14 @@ class MpcTracker:
             upper[s1 + h:s1 + 2 * h] = top - pz
             lower[s1 + h:s1 + 2 * h] = lim.altitude_min_m - pz
         a_changed = False
+        any_obstacle = False
+        if halfplanes is None and self._daqp is not None and self._ho:
+            self._slot_lower.fill(-_DAQP_INF)  # no half-plane this step: every slot row free
         if halfplanes is not None:
             if not self._ho:
                 raise ValueError("this MpcTracker was built without obstacle_constraints")
             normals, offsets, active = halfplanes
+            any_obstacle = bool(np.any(active))
             if self._daqp is not None:
                 normals, offsets, active, a_changed = self._place_in_slots(f, normals, offsets, active)
                 # an inactive row is free (-inf..inf): its matrix entries cannot change the optimum, so they
@@ -535,6 +554,8 @@ class MpcTracker:
         rows = self._vmin_row0 + k_idx
         lower[rows] = lim.speed_min_m_s + st.speed_margin_m_s - spd[rows - self._n_acc]
         if self._daqp is not None:
+            if self._daqp_free is not None and not any_obstacle and not a_changed:
+                return self._solve_daqp_free(x, u_prev, f_v, lower, upper)
             return self._solve_daqp(x, u_prev, f_v, lower, upper, a_changed)
         assert self._solver is not None
         ext = self._ext
@@ -656,6 +677,31 @@ class MpcTracker:
         #: DAQP's multipliers of the last solved QP, one per row (positive: upper bound active; negative: lower).
         self.last_duals = info["lam"]
         return self._accept(np.asarray(x_sol, dtype=float), u_prev, f_v, "solved", iters, False)
+
+    def _solve_daqp_free(self, x: FloatArray, u_prev: FloatArray, f_v: FloatArray, lower: FloatArray,
+                         upper: FloatArray) -> MpcResult:
+        """:meth:`_solve_daqp` for a step without an active obstacle row: the obstacle-free QP (slacks 0)."""
+        model, m0, n_du = self._daqp_free, self._free_rows, self._n_du
+        lo = np.maximum(lower[:m0], -_DAQP_INF)
+        hi = np.minimum(upper[:m0], _DAQP_INF)
+        data: dict[str, Any] = {"f": self._q[:n_du], "bupper": hi, "blower": lo}
+        if self._free_reset:
+            data["sense"] = np.zeros(m0, dtype=np.int32)
+            self._free_reset = False
+        model.update(**data)
+        x_sol, _fval, flag, info = model.solve()
+        iters = int(info["iterations"])
+        status = _DAQP_STATUS.get(int(flag), f"daqp exit flag {flag}")
+        finite = x_sol is not None and (math.isfinite(float(np.sum(x_sol))) or bool(np.all(np.isfinite(x_sol))))
+        if int(flag) not in _DAQP_OPTIMAL or not finite:
+            self._du_prev = None
+            self._v_pred = None
+            self._free_reset = True
+            return self._fallback(x, f"QP not solved: {status}", iters)
+        sol = np.zeros(n_du + self._ho)
+        sol[:n_du] = x_sol
+        self.last_duals = None
+        return self._accept(sol, u_prev, f_v, "solved", iters, False)
 
     def _accept(self, sol: FloatArray, u_prev: FloatArray, f_v: FloatArray, status: str, iters: int,
                 inexact: bool) -> MpcResult:

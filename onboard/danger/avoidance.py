@@ -15,7 +15,13 @@ from typing import cast
 import numpy as np
 from numpy.typing import NDArray
 
-from onboard.geometry.planar import ConvexPolygon, distance_point_polygon, point_in_interior, segments_blocked
+from onboard.geometry.planar import (
+    ConvexPolygon,
+    PolygonSet,
+    distance_point_polygon,
+    point_in_interior,
+    segments_blocked,
+)
 from onboard.settings import SettingError, require_nonnegative, require_positive
 
 __all__ = [
@@ -141,21 +147,25 @@ def corridor_blocked(position_m: FloatArray, direction: FloatArray, length_m: fl
 
 
 def corridors_blocked(
-    positions_m: FloatArray, directions: FloatArray, length_m: float, polygons: Sequence[ConvexPolygon]
+    positions_m: FloatArray, directions: FloatArray, length_m: float, polygons: Sequence[ConvexPolygon] | PolygonSet
 ) -> list[bool]:
-    """:func:`corridor_blocked` for every row of ``positions_m`` / ``directions`` ``(N, 2)``, in one pass."""
+    """:func:`corridor_blocked` for every row of ``positions_m`` / ``directions`` ``(N, 2)``, in one pass
+    (``polygons`` stacked once in a :class:`~onboard.geometry.planar.PolygonSet` saves the per-polygon work)."""
     p = np.atleast_2d(np.asarray(positions_m, dtype=float))
     if not polygons:
         return [False] * len(p)
-    return [bool(b) for b in segments_blocked(p, p + length_m * np.asarray(directions, dtype=float), polygons)]
+    ends = p + length_m * np.asarray(directions, dtype=float)
+    if isinstance(polygons, PolygonSet):
+        return polygons.segments_blocked(p, ends).tolist()  # type: ignore[no-any-return]
+    return [bool(b) for b in segments_blocked(p, ends, polygons)]
 
 
 def clear_of(position_m: FloatArray, polygons: Sequence[ConvexPolygon], clearance_m: float) -> bool:
     """True if every polygon is at least ``clearance_m`` away from ``position_m``."""
+    x, y = float(position_m[0]), float(position_m[1])
     for poly in polygons:
-        bb = poly.bbox_m
-        if (position_m[0] < bb[0] - clearance_m or position_m[0] > bb[2] + clearance_m
-                or position_m[1] < bb[1] - clearance_m or position_m[1] > bb[3] + clearance_m):
+        b0, b1, b2, b3 = poly.bbox_floats_m
+        if x < b0 - clearance_m or x > b2 + clearance_m or y < b1 - clearance_m or y > b3 + clearance_m:
             continue
         if distance_point_polygon(position_m, poly) < clearance_m:
             return False
@@ -206,7 +216,7 @@ def push_out(
 
 
 def separating_halfplanes(
-    points_m: FloatArray, polygons: Sequence[ConvexPolygon], range_m: float
+    points_m: FloatArray, polygons: Sequence[ConvexPolygon] | PolygonSet, range_m: float
 ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
     """For each point, the supporting half-plane of its nearest polygon that it lies outside.
 
@@ -215,6 +225,8 @@ def separating_halfplanes(
     considered only within ``range_m`` (bounding-box test); ``active`` is False
     where none is.
     """
+    if isinstance(polygons, PolygonSet):
+        return _separating_halfplanes_stacked(points_m, polygons, range_m)
     h = points_m.shape[0]
     normals = np.zeros((h, 2))
     offsets = np.zeros(h)
@@ -224,10 +236,10 @@ def separating_halfplanes(
     lo_x, hi_x = float(points_m[:, 0].min()), float(points_m[:, 0].max())
     lo_y, hi_y = float(points_m[:, 1].min()), float(points_m[:, 1].max())
     for poly in polygons:
-        bb = poly.bbox_m
-        if (hi_x < bb[0] - range_m or lo_x > bb[2] + range_m or hi_y < bb[1] - range_m
-                or lo_y > bb[3] + range_m):
+        b0, b1, b2, b3 = poly.bbox_floats_m
+        if hi_x < b0 - range_m or lo_x > b2 + range_m or hi_y < b1 - range_m or lo_y > b3 + range_m:
             continue
+        bb = poly.bbox_m
         near = ~((points_m[:, 0] < bb[0] - range_m) | (points_m[:, 0] > bb[2] + range_m)
                  | (points_m[:, 1] < bb[1] - range_m) | (points_m[:, 1] > bb[3] + range_m))
         if not near.any():
@@ -240,6 +252,32 @@ def separating_halfplanes(
         normals[better] = poly.normals[edge[better]]
         offsets[better] = poly.offsets_m[edge[better]]
         active |= better
+    return normals, offsets, active
+
+
+def _separating_halfplanes_stacked(
+    points_m: FloatArray, polys: PolygonSet, range_m: float
+) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
+    """:func:`separating_halfplanes` on a :class:`PolygonSet`: every polygon at once, the same choices
+    (the nearest polygon in range, the first of equals; its edge of largest margin, the first of equals)."""
+    h = points_m.shape[0]
+    if not polys.polygons:
+        return np.zeros((h, 2)), np.zeros(h), np.zeros(h, dtype=bool)
+    bb = polys.bboxes_m
+    x, y = points_m[:, :1], points_m[:, 1:2]
+    near = ~((x < bb[:, 0] - range_m) | (x > bb[:, 2] + range_m) | (y < bb[:, 1] - range_m) | (y > bb[:, 3] + range_m))
+    active: NDArray[np.bool_] = np.asarray(near.any(axis=1), dtype=bool)
+    if not active.any():
+        return np.zeros((h, 2)), np.zeros(h), active
+    margins = points_m @ polys.normals_t - polys.offsets_m  # (H, K): > 0 outside that edge
+    sep = np.maximum.reduceat(margins, polys.starts, axis=1)  # (H, P): each polygon's largest margin
+    k_total = margins.shape[1]
+    first = np.minimum.reduceat(np.where(margins == np.repeat(sep, polys.counts, axis=1), np.arange(k_total), k_total),
+                                polys.starts, axis=1)  # the column of its first edge attaining it
+    j = np.argmin(np.where(near, sep, np.inf), axis=1)
+    col = first[np.arange(h), j]
+    normals: FloatArray = np.where(active[:, None], polys.normals_t.T[col], 0.0)
+    offsets: FloatArray = np.where(active, polys.offsets_m[col], 0.0)
     return normals, offsets, active
 
 

@@ -35,7 +35,7 @@ from onboard.danger.avoidance import (
     corridors_blocked,
     push_out,
 )
-from onboard.geometry.planar import ConvexPolygon, buffer_polygon, convex_hull, distance_point_polygon
+from onboard.geometry.planar import ConvexPolygon, PolygonSet, buffer_polygon, convex_hull, distance_point_polygon
 from onboard.planning.planners import plan
 from onboard.planning.result import PlanResult
 from onboard.planning.visibility import StaticGraph
@@ -270,6 +270,7 @@ class ModeManager:
         self.threat_log: list[tuple[float, int, int]] = []
         #: (t_s, UAV index) when a UAV joins the single file through a narrow passage.
         self.single_file_log: list[tuple[float, int]] = []
+        self._zone_set: PolygonSet | None = None
 
     @property
     def mode(self) -> Mode:
@@ -319,7 +320,9 @@ class ModeManager:
         st = self.settings
         p = np.asarray(positions_m, dtype=float)
         v = np.zeros_like(p) if velocities_m_s is None else np.asarray(velocities_m_s, dtype=float)
-        blocked = corridors_blocked(p, self.course_dirs, st.lookahead_m, world.zone)
+        if self._zone_set is None or self._zone_set.polygons != world.zone:
+            self._zone_set = PolygonSet(world.zone)  # stacked once per map, not every cycle
+        blocked = corridors_blocked(p, self.course_dirs, st.lookahead_m, self._zone_set)
         threats = self.threats(p, v)
         for i, th in enumerate(threats):
             for j in th:

@@ -39,6 +39,7 @@ __all__ = [
     "COLLINEAR_TOL_M",
     "MITRE_LIMIT",
     "ConvexPolygon",
+    "PolygonSet",
     "convex_hull",
     "buffer_polygon",
     "point_in_interior",
@@ -156,7 +157,7 @@ class ConvexPolygon:
     closed polygon.
     """
 
-    __slots__ = ("_vertices", "_normals", "_offsets", "_bbox")
+    __slots__ = ("_vertices", "_normals", "_offsets", "_bbox", "_bbox_f")
 
     _vertices: FloatArray
     _normals: FloatArray
@@ -233,6 +234,7 @@ class ConvexPolygon:
         self._normals = normals
         self._offsets = offsets
         self._bbox = bbox
+        self._bbox_f: tuple[float, float, float, float] = (float(bbox[0]), float(bbox[1]), float(bbox[2]), float(bbox[3]))
 
     @classmethod
     def from_rectangle(cls, min_m: ArrayLike, max_m: ArrayLike) -> ConvexPolygon:
@@ -276,6 +278,11 @@ class ConvexPolygon:
     def bbox_m(self) -> FloatArray:
         """``(4,)`` read-only bounding box ``[min_x, min_y, max_x, max_y]``, metres."""
         return self._bbox
+
+    @property
+    def bbox_floats_m(self) -> tuple[float, float, float, float]:
+        """:attr:`bbox_m` as Python floats (for comparisons without array work), metres."""
+        return self._bbox_f
 
     @property
     def area_m2(self) -> float:
@@ -496,6 +503,10 @@ def _blocked_from_margins(s0: FloatArray, s1: FloatArray) -> FloatArray:
     return np.asarray(entry.max(axis=1) < exit_.min(axis=1))
 
 
+#: Up to this many segments, :func:`segments_blocked` picks each polygon's candidates on floats.
+_FEW_SEGMENTS = 16
+
+
 def segments_blocked(
     starts_m: ArrayLike, ends_m: ArrayLike, polygons: Sequence[ConvexPolygon]
 ) -> NDArray[np.bool_]:
@@ -524,22 +535,81 @@ def segments_blocked(
     # the segments' joint bounding box, as floats: a polygon outside it costs no array work
     lo_x, hi_x = float(min(p[:, 0].min(), q[:, 0].min())), float(max(p[:, 0].max(), q[:, 0].max()))
     lo_y, hi_y = float(min(p[:, 1].min(), q[:, 1].min())), float(max(p[:, 1].max(), q[:, 1].max()))
+    few = len(p) <= _FEW_SEGMENTS
+    if few:  # each segment's bounding box as floats: the same comparisons as the array form, without its cost
+        seg_box = [(min(a, c), max(a, c), min(b, d), max(b, d)) for (a, b), (c, d) in zip(p.tolist(), q.tolist(), strict=True)]
     for poly in polygons:
         bb = poly.bbox_m
         if hi_x <= bb[0] or lo_x >= bb[2] or hi_y <= bb[1] or lo_y >= bb[3]:
             continue
-        cand = ~(
-            (np.maximum(p[:, 0], q[:, 0]) <= bb[0])
-            | (np.minimum(p[:, 0], q[:, 0]) >= bb[2])
-            | (np.maximum(p[:, 1], q[:, 1]) <= bb[1])
-            | (np.minimum(p[:, 1], q[:, 1]) >= bb[3])
-            | blocked
-        )
-        if not cand.any():
-            continue
-        idx = np.flatnonzero(cand)
+        if few:
+            b0, b1, b2, b3 = poly.bbox_floats_m
+            near = [k for k, (x0, x1, y0, y1) in enumerate(seg_box)
+                    if not (x1 <= b0 or x0 >= b2 or y1 <= b1 or y0 >= b3 or blocked[k])]
+            if not near:
+                continue
+            idx = np.array(near)
+        else:
+            cand = ~(
+                (np.maximum(p[:, 0], q[:, 0]) <= bb[0])
+                | (np.minimum(p[:, 0], q[:, 0]) >= bb[2])
+                | (np.maximum(p[:, 1], q[:, 1]) <= bb[1])
+                | (np.minimum(p[:, 1], q[:, 1]) >= bb[3])
+                | blocked
+            )
+            if not cand.any():
+                continue
+            idx = np.flatnonzero(cand)
         blocked[idx] = _blocked_from_margins(outside_margins(p[idx], poly), outside_margins(q[idx], poly))
     return blocked
+
+
+class PolygonSet:
+    """Several convex polygons stacked for one-pass tests of a few segments against all of them.
+
+    :func:`segments_blocked` works polygon by polygon (a dozen array operations
+    each); for a handful of segments against a fixed set (the danger-zone
+    test of every UAV's corridor, every control cycle) this does the same
+    arithmetic for all polygons at once: the margins of every edge, then each
+    polygon's entry/exit parameters reduced over its own edges.
+    """
+
+    __slots__ = ("polygons", "normals_t", "offsets_m", "starts", "counts", "bboxes_m")
+
+    def __init__(self, polygons: Sequence[ConvexPolygon]) -> None:
+        self.polygons = polygons if isinstance(polygons, tuple) else tuple(polygons)
+        if self.polygons:
+            #: Every polygon's edge normals as columns, ``(2, K)``; :attr:`offsets_m` ``(K,)`` beside them.
+            self.normals_t = np.ascontiguousarray(np.vstack([q.normals for q in self.polygons]).T)
+            self.offsets_m = np.concatenate([q.offsets_m for q in self.polygons])
+            #: Each polygon's first column and its number of edges.
+            self.counts = np.array([len(q.offsets_m) for q in self.polygons])
+            self.starts = np.concatenate([[0], np.cumsum(self.counts)[:-1]])
+            #: ``(P, 4)`` bounding boxes ``[min_x, min_y, max_x, max_y]``.
+            self.bboxes_m = np.array([q.bbox_m for q in self.polygons])
+
+    def segments_blocked(self, starts_m: FloatArray, ends_m: FloatArray) -> NDArray[np.bool_]:
+        """``(m,)`` True where segment ``starts_m[i] -> ends_m[i]`` enters a polygon's interior.
+
+        The test of :func:`segments_blocked` (penetration deeper than :data:`INTERIOR_TOL_M`),
+        without its bounding-box pruning, which changes no answer.
+        """
+        p = np.atleast_2d(np.asarray(starts_m, dtype=np.float64))
+        q = np.atleast_2d(np.asarray(ends_m, dtype=np.float64))
+        if not self.polygons or not len(p):
+            return np.zeros(len(p), dtype=bool)
+        # outside margins of every edge, (m, K): outside_margins' arithmetic, in its order
+        s0 = p @ self.normals_t - self.offsets_m + INTERIOR_TOL_M
+        s1 = q @ self.normals_t - self.offsets_m + INTERIOR_TOL_M
+        out0 = s0 >= 0
+        out1 = s1 >= 0
+        cross = out0 != out1
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(cross, s0 / np.where(cross, s0 - s1, 1.0), 0.0)
+        entry = np.where(out0 & ~out1, t, np.where(out0 & out1, np.inf, 0.0))
+        exit_ = np.where(~out0 & out1, t, 1.0)
+        inside = np.maximum.reduceat(entry, self.starts, axis=1) < np.minimum.reduceat(exit_, self.starts, axis=1)
+        return np.asarray(inside.any(axis=1))
 
 
 def segment_intersects_interior(p_m: ArrayLike, q_m: ArrayLike, poly: ConvexPolygon) -> bool:
