@@ -658,6 +658,25 @@ class AutonomyCore:
             if not r.in_map and t_s - r.last_tx_s >= 1.0:
                 self._send_report(r, t_s)
 
+    def _on_neighbour_state(self, msg: Any) -> None:
+        """A relayed ``UAVF_STATE_ENU``: kept if it is a fleet member's, finite, and newer than the one held."""
+        src = int(msg.source_system)
+        if src == self.system_id or src not in self.ids:
+            return
+        t_nb = msg.time_boot_ms / 1000.0
+        old = self.neighbours.get(src)
+        if old is not None and (t_nb < old.t_s or (t_nb == old.t_s and t_nb != 0.0)):
+            # per-neighbour monotonic: an older or equal state (a replay, a reordering) is dropped
+            # (mission time 0: the states before the start and the first flying cycle's replace each other)
+            self.counters.neighbour_states_dropped += 1
+            return
+        v = (msg.x_m, msg.y_m, msg.z_m, msg.vx_m_s, msg.vy_m_s, msg.vz_m_s, msg.ax_m_s2, msg.ay_m_s2, msg.az_m_s2)
+        if not math.isfinite(sum(v)) and not all(math.isfinite(c) for c in v):  # (a finite sum: all finite)
+            return
+        d = self.dim
+        self.neighbours[src] = _Neighbour(t_nb, np.array(v[:d] + v[3 : 3 + d], dtype=float),
+                                          np.array(v[6 : 6 + d], dtype=float))
+
     def on_ground_message(self, msg: Any, t_s: float) -> None:
         """Dispatch one accepted ground-link message."""
         mid = msg.get_msgId()
@@ -667,7 +686,9 @@ class AutonomyCore:
         if self._ground_lost:
             self._ground_lost = False
             self.notice("ground link back", t_s, mavlink.MAV_SEVERITY_NOTICE)
-        if mid in (mavlink.MAVLINK_MSG_ID_UAVF_MAP_ANNOUNCE, mavlink.MAVLINK_MSG_ID_UAVF_MAP_FRAGMENT):
+        if mid == mavlink.MAVLINK_MSG_ID_UAVF_STATE_ENU:  # the most frequent message: first
+            self._on_neighbour_state(msg)
+        elif mid in (mavlink.MAVLINK_MSG_ID_UAVF_MAP_ANNOUNCE, mavlink.MAVLINK_MSG_ID_UAVF_MAP_FRAGMENT):
             if getattr(msg, "target_system", self.system_id) not in (0, self.system_id):
                 return
             for ev in self.maps.on_message(msg, t_s):
@@ -688,20 +709,6 @@ class AutonomyCore:
                     self._apply_gains(g, t_s)
                 except (ValueError, UavfError) as exc:
                     self._statustext(mavlink.MAV_SEVERITY_WARNING, f"gains v{g.version} rejected: {exc}"[:50], t_s)
-        elif mid == mavlink.MAVLINK_MSG_ID_UAVF_STATE_ENU:
-            src = int(msg.source_system)
-            if src != self.system_id and src in self.ids:
-                v = np.array([msg.x_m, msg.y_m, msg.z_m, msg.vx_m_s, msg.vy_m_s, msg.vz_m_s,
-                              msg.ax_m_s2, msg.ay_m_s2, msg.az_m_s2], dtype=float)
-                t_nb = msg.time_boot_ms / 1000.0
-                old = self.neighbours.get(src)
-                if old is not None and (t_nb < old.t_s or (t_nb == old.t_s and t_nb != 0.0)):
-                    # per-neighbour monotonic: an older or equal state (a replay, a reordering) is dropped
-                    # (mission time 0: the states before the start and the first flying cycle's replace each other)
-                    self.counters.neighbour_states_dropped += 1
-                elif np.all(np.isfinite(v)):
-                    state = np.concatenate([v[: self.dim], v[3 : 3 + self.dim]])
-                    self.neighbours[src] = _Neighbour(t_nb, state, v[6 : 6 + self.dim])
         elif mid == mavlink.MAVLINK_MSG_ID_COMMAND_LONG:
             if msg.target_system in (0, self.system_id):
                 result = self.on_command(msg, t_s)
