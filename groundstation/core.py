@@ -54,7 +54,6 @@ from __future__ import annotations
 
 import logging
 import math
-import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -62,7 +61,7 @@ from typing import Any
 from groundstation.authority import GainsSender, MapAuthority, mission_gains
 from groundstation.journal import MapJournal
 from onboard.errors import UavfError
-from onboard.link.codec import MavCodec
+from onboard.link.codec import MavCodec, unix_time_s
 from onboard.link.dialect import uavf_mavlink as mavlink
 from onboard.link.endpoint import LinkEndpoint
 from onboard.link.keys import SigningKey
@@ -259,7 +258,7 @@ class GroundCore:
         self.authority = MapAuthority(mission, journal=journal)
         self._journal = journal
         #: the wall clock of the journalled start (Unix s): the signing clock
-        self._wall_clock: Callable[[], float] = signing_clock if signing_clock is not None else time.time
+        self._wall_clock: Callable[[], float] = signing_clock if signing_clock is not None else unix_time_s
         #: the start time came from the journal (a started UAV's state refines it once)
         self._start_from_journal = False
         #: the safe-mode gains (None for ``formation.shape: none``: every UAV holds its own course)

@@ -57,9 +57,13 @@ __all__ = [
     "NEVER_UNSIGNED",
     "DEFAULT_ALLOW_UNSIGNED",
     "MAVLINK_EPOCH_UNIX_S",
+    "unix_time_s",
 ]
 
 _log = logging.getLogger(__name__)
+
+#: The signing clock a codec reads by default: Unix seconds (the link layer's clock; the cores take theirs from it).
+unix_time_s: Callable[[], float] = time.time
 
 #: 2015-01-01T00:00:00Z, the origin of MAVLink 2 signing timestamps, in Unix seconds.
 MAVLINK_EPOCH_UNIX_S = 1_420_070_400
@@ -145,7 +149,7 @@ class MavCodec:
         key: SigningKey | None = None,
         link_id: int = 0,
         allow_unsigned: Iterable[int] = DEFAULT_ALLOW_UNSIGNED,
-        clock: Callable[[], float] = time.time,
+        clock: Callable[[], float] = unix_time_s,
         tlog: TlogWriter | None = None,
         accept_link_ids: Iterable[int] | None = None,
     ) -> None:
