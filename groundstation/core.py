@@ -35,7 +35,9 @@ scheduler: commands > map/gains > telemetry within 11,520 B/s), a
   mission time elapsed (param2) so the UAV starts in step with the others;
 * **liveness**: the age of the last accepted message per UAV; older than
   ``uav_lost_s``: the UAV is lost (an event, ``status``, STATUSTEXT to the other
-  UAVs), and back when it is heard again;
+  UAVs), and back when it is heard again; a started UAV that still talks but
+  sends no state of its own for ``uav_lost_s`` (its autopilot lost: the onboard
+  failsafe holds and stops its states) is lost too, and back with its next state;
 * **rejoin**: a UAV whose HEARTBEAT goes from ACTIVE back to STANDBY, or whose
   UAVF_LINK_STATUS reports lower map/gains versions than before, has restarted: its gains
   and map are sent again from scratch and, once it reports them, MISSION_START with
@@ -174,8 +176,11 @@ class UavState:
     reports_rx: int = 0
     #: ground time of the last accepted message from it, s
     last_heard_s: float = -math.inf
-    #: nothing heard for ``uav_lost_s``
+    #: nothing heard for ``uav_lost_s`` (or, once it flies, no state of its own: ``lost_why``)
     lost: bool = False
+    lost_why: str = ""
+    #: ground time of its last own UAVF_STATE_ENU, s
+    last_state_s: float = -math.inf
     #: its HEARTBEAT said MAV_STATE_ACTIVE (mission started) since its last (re)start
     reported_active: bool = False
     #: commands by MAV_CMD id (the newest of each)
@@ -449,8 +454,13 @@ class GroundCore:
                 c.t_last_s = t_s
                 self._submit_command(u, c)
             if u.last_heard_s > -math.inf and not u.lost and t_s - u.last_heard_s > st.uav_lost_s:
-                u.lost = True
+                u.lost, u.lost_why = True, "silent"
                 self._event(t_s, u, "uav_lost", f"UAV {u.system_id} lost: silent {t_s - u.last_heard_s:.1f}s",
+                            fleet=True, severity=mavlink.MAV_SEVERITY_CRITICAL)
+            elif (not u.lost and u.started and u.last_state_s > -math.inf and t_s - u.last_state_s > st.uav_lost_s):
+                # it still talks (heartbeats, status) but sends no state: its autopilot is gone, or its loop
+                u.lost, u.lost_why = True, "no_state"
+                self._event(t_s, u, "uav_lost", f"UAV {u.system_id} lost: no state {t_s - u.last_state_s:.1f}s",
                             fleet=True, severity=mavlink.MAV_SEVERITY_CRITICAL)
             if (not u.gains_warned and self.gains is not None and not u.gains.done
                     and t_s - u.gains_set_s > st.gains_timeout_s):
@@ -491,10 +501,13 @@ class GroundCore:
         if msg.get_srcSystem() != uav_id:
             return
         u.last_heard_s = t_s
-        if u.lost:
-            u.lost = False
-            self._event(t_s, u, "uav_back", f"UAV {u.system_id} back", fleet=True, severity=mavlink.MAV_SEVERITY_NOTICE)
         mid = msg.get_msgId()
+        own_state = mid == mavlink.MAVLINK_MSG_ID_UAVF_STATE_ENU and int(msg.source_system) == uav_id
+        if own_state:
+            u.last_state_s = t_s
+        if u.lost and (u.lost_why == "silent" or own_state):
+            u.lost, u.lost_why = False, ""
+            self._event(t_s, u, "uav_back", f"UAV {u.system_id} back", fleet=True, severity=mavlink.MAV_SEVERITY_NOTICE)
         if mid == mavlink.MAVLINK_MSG_ID_UAVF_STATE_ENU:
             u.states_rx += 1
             if (u.reported_active and msg.time_boot_ms > 0

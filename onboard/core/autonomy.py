@@ -156,6 +156,8 @@ class CoreCounters:
     lost_neighbour_cycles: int = 0
     #: cycles spent in the autopilot-telemetry failsafe
     autopilot_stale_cycles: int = 0
+    #: holds the autopilot did not confirm (OnboardNode: the error is reported, the loop goes on)
+    hold_failures: int = 0
     #: flying cycles that came more than LOOP_STALL_S after the previous one
     loop_stalls: int = 0
     fallback_reasons: dict[str, int] = field(default_factory=dict)
@@ -769,6 +771,7 @@ class AutonomyCore:
             "lost_neighbour_cycles": self.counters.lost_neighbour_cycles,
             "autopilot_stale_cycles": self.counters.autopilot_stale_cycles,
             "loop_stalls": self.counters.loop_stalls,
+            "hold_failures": self.counters.hold_failures,
             "link": self.codec.counters.as_dict(),
             "map_receiver": self.maps.counters.as_dict(),
             "gains_rejected": self.gains.rejected,

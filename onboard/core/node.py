@@ -12,6 +12,7 @@ two cannot drift apart (``tests/test_parity.py``).
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from typing import Any
 
@@ -19,7 +20,11 @@ import numpy as np
 
 from onboard.core.autonomy import AutonomyCore, Command
 from onboard.core.sensor import SimulatedSensor
+from onboard.errors import AutopilotError
+from onboard.link.dialect import uavf_mavlink as mavlink
 from onboard.ports import GroundLink, Vehicle
+
+_log = logging.getLogger(__name__)
 
 __all__ = ["OnboardNode", "NodeOptions"]
 
@@ -77,7 +82,15 @@ class OnboardNode:
                 core.on_detection(poly, now_s, oid)
         cmd = core.step(state, now_s)
         if cmd.hold:
-            self.vehicle.hold()
+            # the failsafe's notice leaves first: against a dead autopilot the hold below can take
+            # the adapter's retries (seconds) and fail
+            self.service(now_s)
+            try:
+                self.vehicle.hold()
+            except AutopilotError as exc:  # the autopilot did not confirm: report it and keep the loop alive
+                _log.error("UAV %d: hold not confirmed by the autopilot: %s", core.system_id, exc)
+                core.notice(f"hold failed: {exc}"[:50], now_s, mavlink.MAV_SEVERITY_CRITICAL)
+                core.counters.hold_failures += 1
         if cmd.start and not self.vehicle.streaming:
             self.vehicle.start_offboard()
         if cmd.accel_enu_m_s2 is not None:

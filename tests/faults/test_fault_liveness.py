@@ -229,3 +229,17 @@ def test_neighbour_states_are_monotonic_per_neighbour() -> None:
     assert core.counters.neighbour_states_dropped == 2
     relay(5100, 102.5)
     assert core.neighbours[2].t_s == 5.1 and core.counters.neighbour_states_dropped == 2
+
+
+def test_autopilot_loss_with_the_process_alive_is_announced_by_the_ground() -> None:
+    """Defect 6, ground: UAV 2's autopilot answers nothing 10-20 s; its onboard process keeps talking
+    (heartbeats, status) but holds and sends no state: the ground announces it lost, and back."""
+    r = _fly([Fault("autopilot_loss", 10.0, 10.0, (2,))])
+    _safe_and_started(r)
+    stale = r.first_event_s(2, "autopilot telemetry stale")
+    lost = r.first_ground_event_s("uav_lost", 2)
+    assert stale is not None and lost is not None and 0.0 < lost - stale <= 3.2  # uav_lost_s = 3 s without a state
+    back = r.first_ground_event_s("uav_back", 2)
+    assert back is not None and 20.0 <= back <= 20.3
+    for u in (1, 3, 4):
+        assert r.first_event_s(u, "ground: UAV 2 lost") is not None

@@ -287,10 +287,6 @@ def test_b_onboard_detects_the_stale_autopilot_and_holds(vehicle_killed: dict[st
     assert last < f["t_kill"] + 0.5  # (tlog records reach the file within 0.25 s)
 
 
-@pytest.mark.xfail(strict=True, reason="onboard/core/node.py OnboardNode.cycle calls vehicle.hold() for the stale-autopilot "
-                   "failsafe without catching its error: against a dead autopilot the adapter retries DO_SET_MODE for "
-                   "seconds (the loop is silent, the ground declares the UAV lost) and then raises 'no COMMAND_ACK for "
-                   "MAV_CMD_DO_SET_MODE', which ends uavf onboard with an error; the failsafe's STATUSTEXT never leaves")
 def test_b_onboard_process_survives_its_autopilot_loss(vehicle_killed: dict[str, Any]) -> None:
     f = vehicle_killed
     texts = _texts(f["wd"] / "gcs_link3.tlog", 3)
@@ -320,8 +316,8 @@ def test_b_the_others_announce_it_lost_and_keep_flying(vehicle_killed: dict[str,
 
 
 def test_b_ground_announces_the_uav_lost(vehicle_killed: dict[str, Any]) -> None:
-    # (today because UAV 3's onboard process goes silent and exits, see the xfail above; the ground's rule is
-    # "nothing accepted for uav_lost_s", so a surviving process that only stops its states would not be announced)
+    # UAV 3's onboard process survives (its hold is reported, not fatal) and keeps its heartbeats, but sends no
+    # state of its own: the ground's "no state for uav_lost_s" rule announces it
     f = vehicle_killed
     lost = [e for e in f["gcs"]["events"] if e["kind"] == "uav_lost" and e["uav"] == 3]
     assert len(lost) == 1, f["gcs"]["events"]
@@ -415,9 +411,11 @@ def test_c_restarted_ground_adopts_the_running_mission(ground_restart: dict[str,
     times: dict[str, float | None] = {}
     for sid in IDS:
         texts = _texts(wd / f"gcs_link{sid}.tlog", sid)
-        times[f"UAV {sid}: ground link lost after kill"] = (
-            None if (t := _first(texts, "ground link lost", after=f["t_kill"])) is None else t - f["t_kill"])
-        back = _first(texts, "ground link back", after=f["t_restart"])
+        lost = _first(texts, "ground link lost", after=f["t_kill"])
+        times[f"UAV {sid}: ground link lost after kill"] = None if lost is None else lost - f["t_kill"]
+        if lost is None:  # the ground was back within the UAV's ground-lost time (3 s of mission time): never lost
+            continue
+        back = _first(texts, "ground link back", after=lost)
         assert back is not None, texts
         times[f"UAV {sid}: ground link back after restart"] = back - f["t_restart"]
     _print_times("c: ground restart", times)
