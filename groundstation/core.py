@@ -525,12 +525,14 @@ class GroundCore:
                 return
             if int(msg.source_system) == uav_id:
                 self.authority.note_position(uav_id, float(msg.x_m), float(msg.y_m))
+            # one copy for every other link (each link's codec frames it with its own header and signature)
+            fwd = mavlink.MAVLink_uavf_state_enu_message(
+                msg.time_boot_ms, msg.source_system, msg.x_m, msg.y_m, msg.z_m, msg.vx_m_s, msg.vy_m_s, msg.vz_m_s,
+                msg.ax_m_s2, msg.ay_m_s2, msg.az_m_s2)
+            src = int(msg.source_system)
             for other in self._uavs.values():
                 if other is not u:
-                    fwd = mavlink.MAVLink_uavf_state_enu_message(
-                        msg.time_boot_ms, msg.source_system, msg.x_m, msg.y_m, msg.z_m, msg.vx_m_s, msg.vy_m_s, msg.vz_m_s,
-                        msg.ax_m_s2, msg.ay_m_s2, msg.az_m_s2)
-                    other.link.offer(fwd, source=int(msg.source_system))
+                    other.link.offer(fwd, source=src)
         elif mid == mavlink.MAVLINK_MSG_ID_UAVF_MAP_ACK:
             u.maps.on_ack(msg, t_s)
             if msg.status == APPLIED:

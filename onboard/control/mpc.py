@@ -692,7 +692,7 @@ class MpcTracker:
         x_sol, _fval, flag, info = model.solve()
         iters = int(info["iterations"])
         status = _DAQP_STATUS.get(int(flag), f"daqp exit flag {flag}")
-        finite = x_sol is not None and (math.isfinite(float(np.sum(x_sol))) or bool(np.all(np.isfinite(x_sol))))
+        finite = x_sol is not None and (math.isfinite(float(x_sol.dot(x_sol))) or bool(np.all(np.isfinite(x_sol))))
         if int(flag) not in _DAQP_OPTIMAL or not finite:
             self._du_prev = None
             self._v_pred = None

@@ -263,6 +263,10 @@ def _separating_halfplanes_stacked(
     h = points_m.shape[0]
     if not polys.polygons:
         return np.zeros((h, 2)), np.zeros(h), np.zeros(h, dtype=bool)
+    b0, b1, b2, b3 = polys.bbox_floats_m
+    if (float(points_m[:, 0].max()) < b0 - range_m or float(points_m[:, 0].min()) > b2 + range_m
+            or float(points_m[:, 1].max()) < b1 - range_m or float(points_m[:, 1].min()) > b3 + range_m):
+        return np.zeros((h, 2)), np.zeros(h), np.zeros(h, dtype=bool)  # out of range of every polygon
     bb = polys.bboxes_m
     x, y = points_m[:, :1], points_m[:, 1:2]
     near = ~((x < bb[:, 0] - range_m) | (x > bb[:, 2] + range_m) | (y < bb[:, 1] - range_m) | (y > bb[:, 3] + range_m))

@@ -574,7 +574,7 @@ class PolygonSet:
     polygon's entry/exit parameters reduced over its own edges.
     """
 
-    __slots__ = ("polygons", "normals_t", "offsets_m", "starts", "counts", "bboxes_m")
+    __slots__ = ("polygons", "normals_t", "offsets_m", "starts", "counts", "bboxes_m", "bbox_floats_m")
 
     def __init__(self, polygons: Sequence[ConvexPolygon]) -> None:
         self.polygons = polygons if isinstance(polygons, tuple) else tuple(polygons)
@@ -587,6 +587,9 @@ class PolygonSet:
             self.starts = np.concatenate([[0], np.cumsum(self.counts)[:-1]])
             #: ``(P, 4)`` bounding boxes ``[min_x, min_y, max_x, max_y]``.
             self.bboxes_m = np.array([q.bbox_m for q in self.polygons])
+            #: the bounding box of them all, as floats
+            self.bbox_floats_m = (float(self.bboxes_m[:, 0].min()), float(self.bboxes_m[:, 1].min()),
+                                  float(self.bboxes_m[:, 2].max()), float(self.bboxes_m[:, 3].max()))
 
     def segments_blocked(self, starts_m: FloatArray, ends_m: FloatArray) -> NDArray[np.bool_]:
         """``(m,)`` True where segment ``starts_m[i] -> ends_m[i]`` enters a polygon's interior.
@@ -598,6 +601,13 @@ class PolygonSet:
         q = np.atleast_2d(np.asarray(ends_m, dtype=np.float64))
         if not self.polygons or not len(p):
             return np.zeros(len(p), dtype=bool)
+        if len(p) <= _FEW_SEGMENTS:  # all segments clear of every polygon's box (the cheap, common case)
+            b0, b1, b2, b3 = self.bbox_floats_m
+            pl, ql = p.tolist(), q.tolist()
+            if (max(max(a[0] for a in pl), max(a[0] for a in ql)) <= b0 or min(min(a[0] for a in pl), min(a[0] for a in ql)) >= b2
+                    or max(max(a[1] for a in pl), max(a[1] for a in ql)) <= b1
+                    or min(min(a[1] for a in pl), min(a[1] for a in ql)) >= b3):
+                return np.zeros(len(p), dtype=bool)
         # outside margins of every edge, (m, K): outside_margins' arithmetic, in its order
         s0 = p @ self.normals_t - self.offsets_m + INTERIOR_TOL_M
         s1 = q @ self.normals_t - self.offsets_m + INTERIOR_TOL_M

@@ -119,6 +119,9 @@ class LinkScheduler:
 
     def __init__(self, encode: Callable[[Any], bytes], settings: SchedulerSettings | None = None) -> None:
         self.settings = settings or SchedulerSettings()
+        # the buckets' depths (the same products poll() would compute every call)
+        self._cap = self.settings.rate_b_s * self.settings.burst_s
+        self._reserve_cap = self._cap * self.settings.telemetry_reserve
         self._encode = encode
         self._commands: deque[Any] = deque()
         self._sources: list[tuple[Callable[[float], Any | None], Callable[[], bool] | None]] = []
@@ -165,10 +168,14 @@ class LinkScheduler:
 
         (A full bucket stays exactly full whatever the time between polls, see the module docstring.)
         """
-        s = self.settings
-        cap = s.rate_b_s * s.burst_s
-        return (self._last_s is not None and self._tokens == cap and self._reserve == cap * s.telemetry_reserve
-                and self.idle)
+        if self._commands or self._telemetry or self._last_s is None:
+            return False
+        if self._tokens != self._cap or self._reserve != self._reserve_cap:
+            return False
+        for _, idle in self._sources:
+            if idle is None or not idle():
+                return False
+        return True
 
     def offer(self, msg: Any, source: int | None = None) -> None:
         """Offer telemetry, latest-wins per (source, message type).
@@ -194,14 +201,14 @@ class LinkScheduler:
     def poll(self, now_s: float) -> list[bytes]:
         """Frames to write now, in order, within the byte budget."""
         s = self.settings
-        cap = s.rate_b_s * s.burst_s
+        cap = self._cap
         if self._last_s is None:
             self._last_s = now_s
             self._tokens = cap
         dt = max(0.0, now_s - self._last_s)
         self._last_s = now_s
         self._tokens = min(cap, self._tokens + dt * s.rate_b_s)
-        self._reserve = min(cap * s.telemetry_reserve, self._reserve + dt * s.rate_b_s * s.telemetry_reserve)
+        self._reserve = min(self._reserve_cap, self._reserve + dt * s.rate_b_s * s.telemetry_reserve)
         if self.idle:
             return []  # what the loop below returns (every source would answer None), without asking
         out: list[bytes] = []
