@@ -294,7 +294,11 @@ def main() -> None:
     for prof in PROFILES:
         ov = MPC_PROFILES[prof]
         meas = measured(prof, args.duration)
-        ops = op_counts(ov)
+        # the operation model counts OSQP's iterations: the 486 profile's solver.  The mission profile flies
+        # DAQP (measured above); its operation counts are those of the same QPs solved by OSQP, the reference
+        ops = op_counts({**ov, "solver": "osqp"})
+        ops["solver_counted"] = "osqp"
+        ops["solver_flown"] = ov.get("solver", "daqp")
         trk = tracking(ov)
         out["profiles"][prof] = {
             "mpc_overrides": ov, **meas, "ops": ops, "tracking": trk,
