@@ -48,8 +48,11 @@ pytestmark = pytest.mark.integration
 SHORT = Path(__file__).resolve().parents[1] / "sitl_scenarios" / "paper_obstacles_short.yaml"
 FLIGHT_S = 51.0
 CAPACITY_B_S = 11_520.0
-#: Every process's clock runs this many times faster than the wall clock.
-SPEEDUP = 4.0
+#: Every process's clock runs this many times faster than the wall clock.  At 4, a 0.25 s stall of the
+#: machine (2 cores, the other test worker beside ten processes) made every UAV's neighbours 1 s stale
+#: (a fresh-clone CI run: 2-3 stale cycles on each UAV at once, all loops skipping cycles together); at 2
+#: it takes a 0.5 s stall.
+SPEEDUP = 2.0
 IDS = [1, 2, 3, 4]
 #: formed: shape error below this before the first danger phase (as ``uavf sim``), m
 FORMED_M = 1.0
