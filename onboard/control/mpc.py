@@ -410,7 +410,8 @@ class MpcTracker:
             if flag < 0:
                 raise RuntimeError(f"DAQP could not set up the MPC's QP (exit flag {flag})")
             self._daqp.settings = {"iter_limit": st.max_iter}
-            self._daqp_reset = False
+            #: per DAQP model: its last solve failed, so the next starts from an empty active set
+            self._daqp_reset = {"full": False, "free": False}
             # Steps without an active half-plane (most of a flight) solve the obstacle-free QP: the same
             # optimum (every obstacle row free, so each slack is 0 at the optimum, its cost being
             # w s + w s^2 with s >= 0), at two thirds of the columns and three quarters of the rows.
@@ -424,7 +425,6 @@ class MpcTracker:
                 if flag < 0:
                     raise RuntimeError(f"DAQP could not set up the MPC's obstacle-free QP (exit flag {flag})")
                 self._daqp_free.settings = {"iter_limit": st.max_iter}
-                self._free_reset = False
         else:
             self._setup_osqp(p_full, a_csc)
         self._du_prev: FloatArray | None = None
@@ -661,18 +661,8 @@ class MpcTracker:
         data: dict[str, Any] = {"f": self._q, "bupper": hi, "blower": lo}
         if a_changed:
             data["A"] = self._a_dense
-        if self._daqp_reset:  # after a failure: start again from an empty active set
-            data["sense"] = np.zeros(hi.shape[0], dtype=np.int32)
-            self._daqp_reset = False
-        model.update(**data)
-        x_sol, _fval, flag, info = model.solve()
-        iters = int(info["iterations"])
-        status = _DAQP_STATUS.get(int(flag), f"daqp exit flag {flag}")
-        finite = x_sol is not None and (math.isfinite(float(np.sum(x_sol))) or bool(np.all(np.isfinite(x_sol))))
-        if int(flag) not in _DAQP_OPTIMAL or not finite:
-            self._du_prev = None
-            self._v_pred = None
-            self._daqp_reset = True
+        x_sol, iters, status, info = self._daqp_solve(model, data, "full")
+        if x_sol is None:
             return self._fallback(x, f"QP not solved: {status}", iters)
         #: DAQP's multipliers of the last solved QP, one per row (positive: upper bound active; negative: lower).
         self.last_duals = info["lam"]
@@ -681,13 +671,23 @@ class MpcTracker:
     def _solve_daqp_free(self, x: FloatArray, u_prev: FloatArray, f_v: FloatArray, lower: FloatArray,
                          upper: FloatArray) -> MpcResult:
         """:meth:`_solve_daqp` for a step without an active obstacle row: the obstacle-free QP (slacks 0)."""
-        model, m0, n_du = self._daqp_free, self._free_rows, self._n_du
-        lo = np.maximum(lower[:m0], -_DAQP_INF)
-        hi = np.minimum(upper[:m0], _DAQP_INF)
-        data: dict[str, Any] = {"f": self._q[:n_du], "bupper": hi, "blower": lo}
-        if self._free_reset:
-            data["sense"] = np.zeros(m0, dtype=np.int32)
-            self._free_reset = False
+        m0, n_du = self._free_rows, self._n_du
+        data: dict[str, Any] = {"f": self._q[:n_du], "bupper": np.minimum(upper[:m0], _DAQP_INF),
+                                "blower": np.maximum(lower[:m0], -_DAQP_INF)}
+        x_sol, iters, status, _info = self._daqp_solve(self._daqp_free, data, "free")
+        if x_sol is None:
+            return self._fallback(x, f"QP not solved: {status}", iters)
+        sol = np.zeros(n_du + self._ho)
+        sol[:n_du] = x_sol
+        self.last_duals = None
+        return self._accept(sol, u_prev, f_v, "solved", iters, False)
+
+    def _daqp_solve(self, model: Any, data: dict[str, Any], which: str) -> tuple[Any, int, str, Any]:
+        """Update and solve one DAQP model; ``(solution, iterations, status, info)``, the solution None when
+        the QP was not solved (then the plan is dropped and the model's next solve starts cold)."""
+        if self._daqp_reset[which]:
+            data["sense"] = np.zeros(data["bupper"].shape[0], dtype=np.int32)
+            self._daqp_reset[which] = False
         model.update(**data)
         x_sol, _fval, flag, info = model.solve()
         iters = int(info["iterations"])
@@ -696,12 +696,9 @@ class MpcTracker:
         if int(flag) not in _DAQP_OPTIMAL or not finite:
             self._du_prev = None
             self._v_pred = None
-            self._free_reset = True
-            return self._fallback(x, f"QP not solved: {status}", iters)
-        sol = np.zeros(n_du + self._ho)
-        sol[:n_du] = x_sol
-        self.last_duals = None
-        return self._accept(sol, u_prev, f_v, "solved", iters, False)
+            self._daqp_reset[which] = True
+            return None, iters, status, info
+        return x_sol, iters, status, info
 
     def _accept(self, sol: FloatArray, u_prev: FloatArray, f_v: FloatArray, status: str, iters: int,
                 inexact: bool) -> MpcResult:

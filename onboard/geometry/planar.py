@@ -493,14 +493,19 @@ def _blocked_from_margins(s0: FloatArray, s1: FloatArray) -> FloatArray:
     margin is linear along the segment, so the part of the segment inside the
     (tolerance-shrunk) polygon is ``[max entry t, min exit t]``.
     """
+    entry, exit_ = _entry_exit(s0, s1)
+    return np.asarray(entry.max(axis=1) < exit_.min(axis=1))
+
+
+def _entry_exit(s0: FloatArray, s1: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Per edge, the segment parameter at which it enters / leaves the edge's inner half-plane
+    (``s0``, ``s1``: outside margins of the end points; inf / 1 where it never does)."""
     out0 = s0 >= 0
     out1 = s1 >= 0
     cross = out0 != out1
     with np.errstate(divide="ignore", invalid="ignore"):
         t = np.where(cross, s0 / np.where(cross, s0 - s1, 1.0), 0.0)
-    entry = np.where(out0 & ~out1, t, np.where(out0 & out1, np.inf, 0.0))
-    exit_ = np.where(~out0 & out1, t, 1.0)
-    return np.asarray(entry.max(axis=1) < exit_.min(axis=1))
+    return np.where(out0 & ~out1, t, np.where(out0 & out1, np.inf, 0.0)), np.where(~out0 & out1, t, 1.0)
 
 
 #: Up to this many segments, :func:`segments_blocked` picks each polygon's candidates on floats.
@@ -611,13 +616,7 @@ class PolygonSet:
         # outside margins of every edge, (m, K): outside_margins' arithmetic, in its order
         s0 = p @ self.normals_t - self.offsets_m + INTERIOR_TOL_M
         s1 = q @ self.normals_t - self.offsets_m + INTERIOR_TOL_M
-        out0 = s0 >= 0
-        out1 = s1 >= 0
-        cross = out0 != out1
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.where(cross, s0 / np.where(cross, s0 - s1, 1.0), 0.0)
-        entry = np.where(out0 & ~out1, t, np.where(out0 & out1, np.inf, 0.0))
-        exit_ = np.where(~out0 & out1, t, 1.0)
+        entry, exit_ = _entry_exit(s0, s1)
         inside = np.maximum.reduceat(entry, self.starts, axis=1) < np.minimum.reduceat(exit_, self.starts, axis=1)
         return np.asarray(inside.any(axis=1))
 
