@@ -44,9 +44,9 @@ from sitl_scenarios.process_run import ProcessRun, fleet_track, read_tlog, windo
 
 pytestmark = pytest.mark.integration
 
-#: The 68 s shortened scenario's first 51 s, without its pass criteria (this test checks its own).
+#: The 68 s shortened scenario's first 60 s, without its pass criteria (this test checks its own).
 SHORT = Path(__file__).resolve().parents[1] / "sitl_scenarios" / "paper_obstacles_short.yaml"
-FLIGHT_S = 51.0
+FLIGHT_S = 60.0  # (51 s left the regroup check within about 1 s of the end of the regroup: 2.6 m once on a fresh clone)
 CAPACITY_B_S = 11_520.0
 #: Every process's clock runs this many times faster than the wall clock.  At 4, a 0.25 s stall of the
 #: machine (2 cores, the other test worker beside ten processes) made every UAV's neighbours 1 s stale
