@@ -15,6 +15,7 @@ from onboard.planning.visibility import QueryGraph
 __all__ = [
     "PlanStatus",
     "PlanResult",
+    "READOUT_FAILURES",
     "failure",
     "path_result",
     "trivial_result",
@@ -44,6 +45,18 @@ class PlanStatus(enum.StrEnum):
     #: The greedy activity walk revisited a node (``gnn-paper`` only): a path
     #: exists but the read-out rule of the paper cannot find it.
     CYCLE = "cycle"
+    #: The planner returned a path that fails the independent check of
+    #: :func:`onboard.planning.planners.path_defect` (a segment enters a
+    #: planning obstacle, a non-finite or empty path, endpoints other than the
+    #: query's, a wrong length): a planner bug, never flown.
+    INVALID_PATH = "invalid_path"
+
+
+#: Statuses that say the planner's read-out failed, not that no path exists:
+#: :func:`onboard.planning.planners.plan` then asks the exact planner.
+READOUT_FAILURES: frozenset[PlanStatus] = frozenset(
+    {PlanStatus.NOT_CONVERGED, PlanStatus.CYCLE, PlanStatus.INVALID_PATH}
+)
 
 
 @dataclass(frozen=True, eq=False)
@@ -67,6 +80,15 @@ class PlanResult:
         The network reached steady state (always True for Dijkstra).
     node_path:
         Query-graph node indices of the waypoints (start is ``n``, target ``n+1``).
+    fallback_from:
+        ``None`` if ``planner`` is the planner that was asked for.  Otherwise
+        the name of the planner whose result :func:`~onboard.planning.planners.plan`
+        rejected and replaced by the exact planner's (``planner`` is then
+        ``"dijkstra"``).
+    fallback_reason:
+        Why the rejected result was not used: its status (``"cycle"``,
+        ``"not_converged"``, ``"no_path"``) or, for ``"invalid_path"``, the
+        defect found; ``""`` without a fallback.
     """
 
     status: PlanStatus
@@ -76,6 +98,8 @@ class PlanResult:
     iterations: int = 0
     converged: bool = True
     node_path: tuple[int, ...] = field(default=())
+    fallback_from: str | None = None
+    fallback_reason: str = ""
 
     @property
     def ok(self) -> bool:
