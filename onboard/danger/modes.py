@@ -35,7 +35,16 @@ from onboard.danger.avoidance import (
     corridors_blocked,
     push_out,
 )
-from onboard.geometry.planar import ConvexPolygon, PolygonSet, buffer_polygon, convex_hull, distance_point_polygon
+from onboard.danger.holding import (
+    HoldingReference,
+    HoldingSettings,
+    HoldingSite,
+    PositionHistory,
+    fit_holding_site,
+    free_distance_m,
+    spacing_speeds,
+)
+from onboard.geometry.planar import ConvexPolygon, PolygonSet, buffer_polygon, convex_hull
 from onboard.planning.planners import plan
 from onboard.planning.result import PlanResult
 from onboard.planning.visibility import StaticGraph
@@ -144,6 +153,9 @@ class _UavDanger:
     avoiding: tuple[int, ...] = ()
     clear_since_s: float | None = None
     single_file: bool = False
+    #: no path: "hold" (fitted circle) or "retrace" (own track backwards); sticky until the map or goal changes
+    holding: str | None = None
+    hold_version: int = -1
 
 
 def deconflict(
@@ -239,13 +251,19 @@ class ModeManager:
         plans only its own: the mode decision, collision threats and the speed
         deconfliction stay fleet-wide (they use the relayed states, not the other
         UAVs' paths), so its own path and speed are exactly the fleet-wide ones.
+    speed_min_m_s:
+        ``v_min``: the holding speed when no path exists (default: ``slow_speed_m_s``, else the
+        slowest commanded speed); the circle's radius is ``speed^2 / turn_accel_m_s2``.
+    holding:
+        No-path behaviour (:mod:`onboard.danger.holding`): fitted holding circle or retrace.
     """
 
     def __init__(
         self, n_vehicles: int, course_dirs: FloatArray, speeds_m_s: FloatArray, dt_s: float, horizon_steps: int,
         turn_accel_m_s2: float, settings: DangerSettings, planner: str, *,
         groups: Sequence[int] | None = None, priorities: Sequence[int] | None = None, slow_speed_m_s: float | None = None,
-        planned: Sequence[int] | None = None,
+        planned: Sequence[int] | None = None, speed_min_m_s: float | None = None,
+        holding: HoldingSettings | None = None,
     ) -> None:
         self.n = n_vehicles
         self.course_dirs = np.asarray(course_dirs, dtype=float).reshape(n_vehicles, -1)[:, :2]
@@ -271,6 +289,18 @@ class ModeManager:
         #: (t_s, UAV index) when a UAV joins the single file through a narrow passage.
         self.single_file_log: list[tuple[float, int]] = []
         self._zone_set: PolygonSet | None = None
+        self.holding_settings = holding if holding is not None else HoldingSettings()
+        hs = self.holding_settings
+        if speed_min_m_s is not None:
+            self.holding_speed_m_s = float(speed_min_m_s)
+        else:
+            self.holding_speed_m_s = float(slow_speed_m_s) if slow_speed_m_s is not None else float(self.speeds_m_s.min())
+        self._history = [PositionHistory(hs.history_spacing_m, hs.history_length_m) for _ in range(n_vehicles)]
+        #: each group's positions when it entered danger mode (the holding site's reachable region)
+        self._entry: dict[int, FloatArray] = {}
+        self._sites: dict[int, tuple[int, HoldingSite | None]] = {}
+        #: (t_s, UAV index, "hold" | "retrace" | "release") for every change of the no-path behaviour
+        self.holding_log: list[tuple[float, int, str]] = []
 
     @property
     def mode(self) -> Mode:
@@ -324,6 +354,8 @@ class ModeManager:
             self._zone_set = PolygonSet(world.zone)  # stacked once per map, not every cycle
         blocked = corridors_blocked(p, self.course_dirs, st.lookahead_m, self._zone_set)
         threats = self.threats(p, v)
+        for i in self._planned:
+            self._history[i].add(p[i])
         for i, th in enumerate(threats):
             for j in th:
                 u = self._uav[i]
@@ -332,6 +364,7 @@ class ModeManager:
         for g, members in self._members.items():
             if self.group_mode[g] is Mode.SAFE and any(blocked[i] or threats[i] for i in members):
                 self.group_mode[g] = Mode.DANGER
+                self._entry[g] = p[members].copy()
                 for i in members:
                     goal = self._target(i, p[i], world, self._dynamic(i, threats[i], p, v)) if i in self._planned else p[i].copy()
                     self._uav[i] = _UavDanger(target_m=goal)
@@ -346,16 +379,22 @@ class ModeManager:
                 if i not in self._planned:
                     # not planned here: no goal or path, only what the threat hysteresis reads
                     u.last_plan_s, u.plan_version, u.avoiding = t_s, world.version, threats[i]
-                elif blocked[i] and float(np.dot(u.target_m - p[i], c)) < st.lookahead_m:
+                elif u.holding is None and blocked[i] and float(np.dot(u.target_m - p[i], c)) < st.lookahead_m:
                     # more obstacles come into the danger zone beyond the goal: move the goal past them
                     goal = self._target(i, p[i], world, self._dynamic(i, threats[i], p, v), keep_lateral_of=u.target_m)
                     if float(np.dot(goal - u.target_m, c)) > 1.0:
                         u.target_m = goal
                         u.last_plan_s = -np.inf  # re-plan now; a failed plan keeps the current path
-                if i in self._planned and (u.path is None or world.version != u.plan_version or threats[i] != u.avoiding
-                                           or t_s - u.last_plan_s >= st.replan_period_s - 1e-9):
+                sticky = u.holding is not None and world.version == u.hold_version and threats[i] == u.avoiding
+                if i in self._planned and not sticky and (
+                        u.path is None or world.version != u.plan_version or threats[i] != u.avoiding
+                        or t_s - u.last_plan_s >= st.replan_period_s - 1e-9):
                     self._replan(i, p[i], t_s, world, threats[i], p, v)
-                if not blocked[i] and not threats[i] and clear_of(p[i], world.keep_out, st.regroup_clearance_m):
+                elif i in self._planned and u.holding == "retrace" and self._retrace_done(u.path, p[i]):
+                    self._enter_holding(i, p[i], v[i], t_s, world)  # the track is flown: fit again, or retrace it back
+                if u.holding is not None:
+                    u.clear_since_s = None  # no path: sticky until the map or the goal changes (no chatter)
+                elif not blocked[i] and not threats[i] and clear_of(p[i], world.keep_out, st.regroup_clearance_m):
                     u.clear_since_s = t_s if u.clear_since_s is None else u.clear_since_s
                 else:
                     u.clear_since_s = None
@@ -367,7 +406,85 @@ class ModeManager:
                 log.info("t=%.1f s: group %d danger -> safe", t_s, g)
             else:
                 self._deconflict(members, p, v)
+                self._space_shared_circle(g, members, p)
         return self.mode
+
+    def holding(self) -> list[str | None]:
+        """Each UAV's no-path behaviour: ``"hold"``, ``"retrace"`` or None (a path, or safe mode)."""
+        return [u.holding if u is not None else None for u in self._uav]
+
+    def _site(self, g: int, world: ObstacleMap) -> HoldingSite | None:
+        """Group ``g``'s holding site on this map (computed once per map version, the same for every member)."""
+        cached = self._sites.get(g)
+        if cached is not None and cached[0] == world.version:
+            return cached[1]
+        members = self._members[g]
+        site = fit_holding_site(world.keep_out, self._entry[g], self.holding_speed_m_s, self.turn_accel_m_s2,
+                                len(members), self.holding_settings)
+        self._sites[g] = (world.version, site)
+        return site
+
+    def _enter_holding(self, i: int, pi: FloatArray, vi: FloatArray, t_s: float, world: ObstacleMap) -> None:
+        """No path: fly the group's fitted holding circle (this UAV's ring), else retrace the own track."""
+        u = self._uav[i]
+        assert u is not None
+        hs = self.holding_settings
+        g = self.groups[i]
+        members = self._members[g]
+        site = self._site(g, world)
+        speed = self.holding_speed_m_s
+        kind = "hold"
+        if site is not None:
+            rank = sorted(members, key=lambda j: (self.priorities[j], j)).index(i)
+            approach = None
+            if float(np.linalg.norm(pi - site.centre_m)) > site.free_radius_m:
+                res = plan(world.lanes[i].graph, pi, site.centre_m, self.planner)
+                approach = res.waypoints_m if res.ok else None
+            if site.shared:
+                speed *= 1.0 + 0.5 * hs.phase_speed_fraction
+            u.path = HoldingReference(site.centre_m, site.radii_m[rank], speed, self.dt_s, self.horizon_steps,
+                                      self.turn_accel_m_s2, hs.turn, hs, approach_m=approach)
+        else:
+            w = self._history[i].retrace_waypoints(pi)
+            kind = "retrace"
+            if w is None:  # no track to retrace (a start inside the trap): the tightest circle on the spot
+                d = vi / max(float(np.linalg.norm(vi)), 1e-9)
+                r = speed**2 / self.turn_accel_m_s2
+                c = pi + hs.turn * r * np.array([-d[1], d[0]])
+                u.path = HoldingReference(c, r, speed, self.dt_s, self.horizon_steps, self.turn_accel_m_s2, hs.turn, hs)
+            else:
+                u.path = GuidanceReference(w, speed, self.dt_s, self.horizon_steps, self.turn_accel_m_s2,
+                                           self.settings.guidance_lookahead_m)
+        if u.holding != kind:
+            log.warning("t=%.1f s: UAV %d: no path; %s", t_s, i, "holding pattern" if kind == "hold" else "retracing")
+            self.holding_log.append((t_s, i, kind))
+        u.holding, u.hold_version = kind, world.version
+
+    @staticmethod
+    def _retrace_done(path: object, pi: FloatArray) -> bool:
+        """True once the UAV has passed the end of its retrace path."""
+        if not isinstance(path, GuidanceReference):
+            return False
+        w = path.waypoints_m
+        if path.leg < len(w) - 2:
+            return False
+        end, d = w[-1], w[-1] - w[-2]
+        return bool(np.dot(pi - end, d) >= 0.0 or np.linalg.norm(pi - end) <= path.reach_m)
+
+    def _space_shared_circle(self, g: int, members: list[int], p: FloatArray) -> None:
+        """Members sharing one holding circle: speeds that spread them evenly without overtaking."""
+        cached = self._sites.get(g)
+        site = cached[1] if cached is not None else None
+        if site is None or not site.shared:
+            return
+        hs = self.holding_settings
+        on = [j for j in members if self._uav[j] is not None]
+        speeds = spacing_speeds(p[on], site.centre_m, hs.turn, self.holding_speed_m_s,
+                                (1.0 + hs.phase_speed_fraction) * self.holding_speed_m_s, hs.phase_gain_m_s_rad)
+        for j, s in zip(on, speeds, strict=True):
+            u = self._uav[j]
+            if u is not None and isinstance(u.path, HoldingReference) and u.holding == "hold":
+                u.path.speed_m_s = float(s)
 
     def _dynamic(self, i: int, avoid: tuple[int, ...], p: FloatArray, v: FloatArray) -> list[ConvexPolygon]:
         """Keep-out regions of the UAVs ``i`` must avoid, grown by its planning margin.
@@ -390,7 +507,9 @@ class ModeManager:
         return out
 
     def _deconflict(self, members: list[int], p: FloatArray, v: FloatArray) -> None:
-        deconflict(members, [u.path if u is not None else None for u in self._uav], p, v, self.course_dirs,
+        # a holding UAV's speed is the holding logic's (v_min, or the shared circle's spacing); others still give way to it
+        paths = [u.path if u is not None and u.holding is None else None for u in self._uav]
+        deconflict(members, paths, p, v, self.course_dirs,
                    self.priorities, self.speeds_m_s, self.slow_speed_m_s, self.settings,
                    in_danger=[u is not None for u in self._uav])
 
@@ -415,16 +534,12 @@ class ModeManager:
             t = keep_lateral_of + max(along, 0.0) * course
         return push_out(t, course, polys)
 
-    def _roomier_side(self, pi: FloatArray, vi: FloatArray, world: ObstacleMap) -> int:
-        """+1 (turn left) or -1 (right): the side whose loiter circle has more clearance."""
-        r = float(np.linalg.norm(vi)) ** 2 / self.turn_accel_m_s2
-        d = vi / max(float(np.linalg.norm(vi)), 1e-9)
-        left = np.array([-d[1], d[0]])
-
-        def clearance(c: FloatArray) -> float:
-            return min([distance_point_polygon(c, k) for k in world.keep_out] + [np.inf])
-
-        return 1 if clearance(pi + r * left) >= clearance(pi - r * left) else -1
+    def _still_fits(self, path: object, world: ObstacleMap) -> bool:
+        """True if a holding circle's swept annulus still clears every buffer of ``world``."""
+        if not isinstance(path, HoldingReference):
+            return False
+        free = float(free_distance_m(path.centre_m[None, :], world.keep_out)[0])
+        return free >= path.radius_m + self.holding_settings.tracking_allowance_m
 
     def _plan_on_lane(
         self, lane: int, pi: FloatArray, target: FloatArray, world: ObstacleMap, dynamic: Sequence[ConvexPolygon]
@@ -465,15 +580,22 @@ class ModeManager:
         st = self.settings
         speed = float(self.speeds_m_s[i])
         if res.ok:
+            if u.holding is not None:
+                log.info("t=%.1f s: UAV %d: a path again; holding released", t_s, i)
+                self.holding_log.append((t_s, i, "release"))
+                u.holding = None
             u.path = GuidanceReference(res.waypoints_m, speed, self.dt_s, self.horizon_steps,
                                        self.turn_accel_m_s2, st.guidance_lookahead_m)
-        elif u.path is not None and not isinstance(u.path, LoiterReference) and not map_changed:
+        elif u.path is not None and u.holding is None and not map_changed:
             # e.g. start_blocked while skimming a lane margin: the previous path is still valid
             log.debug("UAV %d: re-plan %s; keeping the previous path", i, res.status)
-        elif not isinstance(u.path, LoiterReference):
-            # No path on a new map (enclosed, blocked): never hold a course into an obstacle; loiter
-            # on the side with more room until a path appears.
-            log.warning("UAV %d: no path (%s); loitering", i, res.status)
-            vi = v[i] if float(np.linalg.norm(v[i])) > 1e-6 else self.course_dirs[i] * speed
-            turn = self._roomier_side(pi, vi, world)
-            u.path = LoiterReference(pi, vi, speed, self.dt_s, self.horizon_steps, self.turn_accel_m_s2, turn)
+        else:
+            # No path (enclosed, goal walled in): never hold a course into an obstacle, never fly a
+            # circle that does not fit: the fitted holding pattern, else retrace (sticky, see step)
+            held = u.holding is not None and isinstance(u.path, HoldingReference)
+            keep = held and self._still_fits(u.path, world)
+            if not keep:
+                vi = v[i] if float(np.linalg.norm(v[i])) > 1e-6 else self.course_dirs[i] * speed
+                self._enter_holding(i, pi, vi, t_s, world)
+            else:
+                u.hold_version = world.version

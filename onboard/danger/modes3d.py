@@ -19,9 +19,21 @@ import numpy as np
 from numpy.typing import NDArray
 
 from onboard.danger.avoidance import DangerSettings, GuidanceReference, Mode
+from onboard.danger.holding import (
+    HoldingReference,
+    HoldingSettings,
+    HoldingSite,
+    PositionHistory,
+    fit_holding_site_3d,
+    footprint_polygons,
+    spacing_speeds,
+)
 from onboard.danger.modes import PlanEvent, deconflict, lane_margin_m
 from onboard.geometry.cuboids import AltitudeLimits, BoxSet, Cuboid, buffer_cuboid, point_in_interior_3d, segments_blocked_3d
+from onboard.geometry.planar import buffer_polygon
 from onboard.planning.planner3d import PlaneOfMotionPlanner, Planner3dSettings
+from onboard.planning.planners import plan
+from onboard.planning.visibility import StaticGraph
 
 __all__ = ["CuboidMap", "build_cuboid_map", "ModeManager3d", "box_distance_m", "box_halfplanes", "goal_past_boxes"]
 
@@ -133,19 +145,34 @@ def goal_past_boxes(
 @dataclass
 class _Uav3d:
     planner: PlaneOfMotionPlanner
-    path: GuidanceReference | None = None
+    path: GuidanceReference | HoldingReference | None = None
     planned_leg: int = 0
     clear_since_s: float | None = None
+    #: no path: "hold" (fitted circle at a level in the band) or "retrace"; sticky until the map changes
+    holding: str | None = None
+    hold_version: int = -1
+
+
+#: Planner statuses after which a UAV holds (a failure that flying on will not mend).
+_HOLD_STATUSES = frozenset({"no_path", "target_blocked", "replan_limit", "below_ground", "above_ceiling"})
 
 
 class ModeManager3d:
-    """Fleet-wide mode decision and per-UAV plane-of-motion paths (one group: a formation)."""
+    """Fleet-wide mode decision and per-UAV plane-of-motion paths (one group: a formation).
+
+    Without a path (the goal walled in, an enclosure) the group holds at a level
+    of the altitude band where a circle fits (:func:`onboard.danger.holding.fit_holding_site_3d`),
+    else retraces its track; sticky until the map changes.  ``speed_min_m_s``
+    is the holding speed (default: ``slow_speed_m_s``, else the slowest
+    commanded speed); the band is the lanes' :class:`AltitudeLimits`.
+    """
 
     def __init__(
         self, n_vehicles: int, course_dirs: FloatArray, speeds_m_s: FloatArray, dt_s: float, horizon_steps: int,
         turn_accel_m_s2: float, settings: DangerSettings, planner3d: Planner3dSettings, *,
         priorities: Sequence[int] | None = None, slow_speed_m_s: float | None = None,
         climb_max_m_s: float = np.inf, descent_max_m_s: float = np.inf,
+        speed_min_m_s: float | None = None, holding: HoldingSettings | None = None,
     ) -> None:
         self.n = n_vehicles
         self.climb_max_m_s = climb_max_m_s
@@ -162,12 +189,27 @@ class ModeManager3d:
         self.mode = Mode.SAFE
         self._uav: list[_Uav3d | None] = [None] * n_vehicles
         self.events: list[PlanEvent] = []
+        self.holding_settings = holding if holding is not None else HoldingSettings()
+        hs = self.holding_settings
+        if speed_min_m_s is not None:
+            self.holding_speed_m_s = float(speed_min_m_s)
+        else:
+            self.holding_speed_m_s = float(slow_speed_m_s) if slow_speed_m_s is not None else float(self.speeds_m_s.min())
+        self._history = [PositionHistory(hs.history_spacing_m, hs.history_length_m) for _ in range(n_vehicles)]
+        self._entry: FloatArray | None = None
+        self._site: tuple[int, HoldingSite | None] | None = None
+        #: (t_s, UAV index, "hold" | "retrace") for every change of the no-path behaviour
+        self.holding_log: list[tuple[float, int, str]] = []
 
     def modes(self) -> list[Mode]:
         """Mode of each UAV."""
         return [self.mode] * self.n
 
-    def paths(self) -> list[GuidanceReference | None]:
+    def holding(self) -> list[str | None]:
+        """Each UAV's no-path behaviour: ``"hold"``, ``"retrace"`` or None."""
+        return [u.holding if u is not None else None for u in self._uav]
+
+    def paths(self) -> list[GuidanceReference | HoldingReference | None]:
         """Current danger-mode path of each UAV (None in safe mode)."""
         return [u.path if u is not None else None for u in self._uav]
 
@@ -178,8 +220,11 @@ class ModeManager3d:
         v = np.asarray(velocities_m_s, dtype=float)
         ends = p + st.lookahead_m * self.course_dirs
         blocked = segments_blocked_3d(p, ends, world.zone) if world.zone else np.zeros(self.n, dtype=bool)
+        for i in range(self.n):
+            self._history[i].add(p[i])
         if self.mode is Mode.SAFE and blocked.any():
             self.mode = Mode.DANGER
+            self._entry = p.copy()
             for i in range(self.n):
                 goal = goal_past_boxes(p[i], self.course_dirs[i], st.lookahead_m, st.target_beyond_m, world.lane_cuboids[i])
                 self._uav[i] = _Uav3d(PlaneOfMotionPlanner(world.lanes[i], goal, settings=self.planner3d))
@@ -191,6 +236,15 @@ class ModeManager3d:
             u = self._uav[i]
             assert u is not None
             c = self.course_dirs[i]
+            if u.holding is not None:
+                if u.hold_version != world.version:
+                    u.holding, u.planned_leg = None, -1  # a new map: plan again
+                    self._plan(i, p[i], v[i], t_s, u, world)
+                elif u.holding == "retrace" and self._retrace_done(u.path, p[i]):
+                    self._enter_holding(i, p[i], v[i], t_s, world)
+                u.clear_since_s = None  # sticky: no chatter between holding and safe mode
+                all_clear = False
+                continue
             if blocked[i] and float(np.dot(u.planner.target_m - p[i], c)) < st.lookahead_m:
                 # more obstacles come into the danger zone beyond the goal: move the goal past them
                 goal = goal_past_boxes(p[i], c, st.lookahead_m, st.target_beyond_m, world.lane_cuboids[i])
@@ -199,7 +253,7 @@ class ModeManager3d:
                     u.planned_leg = -1  # re-plan now; a failed plan keeps the current path
             # the paper regenerates the waypoints each time the UAV reaches one
             if u.path is None or u.path.leg > u.planned_leg:
-                self._plan(i, p[i], v[i], t_s, u)
+                self._plan(i, p[i], v[i], t_s, u, world)
             far = box_distance_m(p[i], world.keep_out_lo, world.keep_out_hi)
             if not blocked[i] and (far.size == 0 or far.min() >= st.regroup_clearance_m):
                 u.clear_since_s = t_s if u.clear_since_s is None else u.clear_since_s
@@ -211,11 +265,93 @@ class ModeManager3d:
             self._uav = [None] * self.n
             log.info("t=%.1f s: danger -> safe (3-D)", t_s)
         else:
-            deconflict(range(self.n), self.paths(), p, v, self.course_dirs, self.priorities, self.speeds_m_s,
-                       self.slow_speed_m_s, st)
+            # a holding UAV's speed is the holding logic's; the others still give way to it
+            paths = [u.path if u is not None and u.holding is None else None for u in self._uav]
+            deconflict(range(self.n), paths, p, v, self.course_dirs, self.priorities, self.speeds_m_s,
+                       self.slow_speed_m_s, st, in_danger=[u is not None for u in self._uav])
+            self._space_shared_circle(p)
         return self.mode
 
-    def _plan(self, i: int, pi: FloatArray, vi: FloatArray, t_s: float, u: _Uav3d) -> None:
+    def _fit(self, world: CuboidMap, i: int) -> HoldingSite | None:
+        """The group's holding site (once per map version; the same for every member)."""
+        if self._site is not None and self._site[0] == world.version:
+            return self._site[1]
+        assert self._entry is not None
+        hs = self.holding_settings
+        limits = world.lanes[i].limits if world.lanes else AltitudeLimits()
+        z_now = float(np.mean(self._entry[:, 2]))
+        top = limits.ceiling_or_inf_m
+        if not np.isfinite(top):  # no ceiling: a level above the highest cuboid always exists
+            high = float(world.keep_out_hi[:, 2].max()) if world.keep_out_hi.shape[0] else z_now
+            top = max(z_now, high) + 2.0 * hs.vertical_allowance_m + hs.altitude_step_m
+        site = fit_holding_site_3d(world.keep_out_lo, world.keep_out_hi, self._entry[:, :2], z_now,
+                                   (limits.ground_z_m, top), self.holding_speed_m_s, self.turn_accel_m_s2, self.n, hs)
+        self._site = (world.version, site)
+        return site
+
+    def _enter_holding(self, i: int, pi: FloatArray, vi: FloatArray, t_s: float, world: CuboidMap) -> None:
+        """No 3-D path: the group's fitted holding circle (this UAV's ring) at its level, else retrace."""
+        u = self._uav[i]
+        assert u is not None
+        hs = self.holding_settings
+        site = self._fit(world, i)
+        speed = self.holding_speed_m_s
+        kind = "hold"
+        if site is not None and site.altitude_m is not None:
+            rank = sorted(range(self.n), key=lambda j: (self.priorities[j], j)).index(i)
+            approach = None
+            if float(np.linalg.norm(pi[:2] - site.centre_m)) > site.free_radius_m:
+                a, b = min(pi[2], site.altitude_m), max(pi[2], site.altitude_m)
+                feet = footprint_polygons(world.keep_out_lo, world.keep_out_hi, a - hs.vertical_allowance_m,
+                                          b + hs.vertical_allowance_m)
+                grown = [buffer_polygon(f, self.settings.path_margin_m) for f in feet]
+                res = plan(StaticGraph.build(grown), pi[:2], site.centre_m)
+                approach = res.waypoints_m if res.ok else None
+            if site.shared:
+                speed *= 1.0 + 0.5 * hs.phase_speed_fraction
+            u.path = HoldingReference(site.centre_m, site.radii_m[rank], speed, self.dt_s, self.horizon_steps,
+                                      self.turn_accel_m_s2, hs.turn, hs, approach_m=approach, altitude_m=site.altitude_m,
+                                      climb_max_m_s=self.climb_max_m_s, descent_max_m_s=self.descent_max_m_s)
+        else:
+            kind = "retrace"
+            w = self._history[i].retrace_waypoints(pi)
+            if w is None:  # nothing to retrace: level off on the tightest circle on the spot
+                d = vi[:2] / max(float(np.linalg.norm(vi[:2])), 1e-9)
+                r = speed**2 / self.turn_accel_m_s2
+                c = pi[:2] + hs.turn * r * np.array([-d[1], d[0]])
+                u.path = HoldingReference(c, r, speed, self.dt_s, self.horizon_steps, self.turn_accel_m_s2, hs.turn, hs,
+                                          altitude_m=float(pi[2]))
+            else:
+                u.path = GuidanceReference(w, speed, self.dt_s, self.horizon_steps, self.turn_accel_m_s2,
+                                           self.settings.guidance_lookahead_m, climb_max_m_s=0.9 * self.climb_max_m_s,
+                                           descent_max_m_s=0.9 * self.descent_max_m_s)
+        if u.holding != kind:
+            log.warning("t=%.1f s: UAV %d: no 3-D path; %s", t_s, i, "holding pattern" if kind == "hold" else "retracing")
+            self.holding_log.append((t_s, i, kind))
+        u.holding, u.hold_version = kind, world.version
+
+    @staticmethod
+    def _retrace_done(path: object, pi: FloatArray) -> bool:
+        if not isinstance(path, GuidanceReference):
+            return False
+        w = path.waypoints_m
+        if path.leg < len(w) - 2:
+            return False
+        end, d = w[-1], w[-1] - w[-2]
+        return bool(np.dot(pi - end, d) >= 0.0 or np.linalg.norm(pi - end) <= path.reach_m)
+
+    def _space_shared_circle(self, p: FloatArray) -> None:
+        site = self._site[1] if self._site is not None else None
+        if site is None or not site.shared:
+            return
+        hs = self.holding_settings
+        speeds = spacing_speeds(p, site.centre_m, hs.turn, self.holding_speed_m_s,
+                                (1.0 + hs.phase_speed_fraction) * self.holding_speed_m_s, hs.phase_gain_m_s_rad)
+        for u, s in zip(self._uav, speeds, strict=True):
+            if u is not None and u.holding == "hold" and isinstance(u.path, HoldingReference):
+                u.path.speed_m_s = float(s)
+
+    def _plan(self, i: int, pi: FloatArray, vi: FloatArray, t_s: float, u: _Uav3d, world: CuboidMap) -> None:
         step = u.planner.next_waypoints(pi)
         self.events.append(PlanEvent(t_s, i, str(step.status), step.waypoints_m.copy(), 0, float(step.length_m)))
         speed = float(self.speeds_m_s[i])
@@ -224,11 +360,8 @@ class ModeManager3d:
                                        self.turn_accel_m_s2, self.settings.guidance_lookahead_m,
                                        climb_max_m_s=0.9 * self.climb_max_m_s, descent_max_m_s=0.9 * self.descent_max_m_s)
             u.planned_leg = 0
-        elif u.path is None:
-            log.warning("UAV %d: no 3-D path (%s); levelling off on course", i, step.status)
-            level = np.array([self.course_dirs[i][0], self.course_dirs[i][1], 0.0])
-            u.path = GuidanceReference(np.vstack([pi, pi + level * 1e4]), speed, self.dt_s, self.horizon_steps,
-                                       self.turn_accel_m_s2, self.settings.guidance_lookahead_m)
-            u.planned_leg = 0
+        elif u.path is None or str(step.status) in _HOLD_STATUSES:
+            # never level off on course into a wall: hold where a circle fits, else retrace (sticky)
+            self._enter_holding(i, pi, vi, t_s, world)
         else:
             u.planned_leg = u.path.leg  # keep flying the previous path; try again at its next waypoint
