@@ -376,6 +376,198 @@ def _rotate_towards_f(u: list[float], w: list[float], max_angle_rad: float) -> l
     return [cs * x + sn * y for x, y in zip(u, perp, strict=True)]
 
 
+#: Fillet mode: the pure-pursuit carrot lies this long ahead (at the current speed) on the fillet path, seconds.
+CARROT_S = 1.0
+#: Fillet mode: the fillets are sized for this fraction of ``corridor_m`` (the rest is left for the virtual UAV's
+#: pursuit error and the MPC's tracking error).
+CORRIDOR_USE = 0.8
+
+
+class FilletPath:
+    """A planned polyline with a tangent arc (*fillet*) of bounded radius at every interior vertex.
+
+    The fly-by transition of Beard & McLain, *Small Unmanned Aircraft* (2012), Sec. 11.2.2: at a vertex
+    where the path turns by ``theta`` the arc of radius ``R`` is tangent to both legs, ``R tan(theta/2)``
+    before and after the vertex, and lies inside the corner, at most ``R (1 - cos(theta/2))`` from the
+    polyline.  Every point within ``corridor_m`` of a path planned on obstacles grown by ``corridor_m``
+    beyond their buffers is outside the buffers (:func:`onboard.geometry.planar.buffer_polygon` moves
+    every edge line by the width), so a fillet with ``R (1 - cos(theta/2)) <= corridor_m`` never enters a
+    buffer, and neither does a straight part.  The radius at each vertex is the largest of
+    ``v_cruise^2 / a_turn`` and what the corridor and the two legs admit (neighbouring fillets share a
+    leg); the speed on a fillet is ``sqrt(a_turn R)`` (``>= speed_min_m_s`` where ``feasible``), reached by
+    braking at ``decel_m_s2`` before it.  The first fillet may begin behind the first waypoint (the UAV's
+    position at planning time: it is already turning), the last may end past the goal (the path goes on
+    straight).
+
+    Parameters
+    ----------
+    waypoints_m:
+        ``(n, dim)`` distinct consecutive waypoints, metres (2-D or 3-D; a 3-D fillet lies in the plane of its legs).
+    speed_m_s, speed_min_m_s:
+        Cruise speed and the lowest speed the reference may slow to, m/s.
+    turn_accel_m_s2:
+        Lateral acceleration of a turn (``R = v^2 / turn_accel_m_s2``), m/s^2.
+    corridor_m:
+        Half-width of the free corridor around the polyline (the lane's planning margin), metres.
+    decel_m_s2:
+        Braking rate assumed before a fillet, m/s^2 (default ``0.4 turn_accel_m_s2``: the virtual UAV
+        changes speed at ``0.5 turn_accel_m_s2``).
+    """
+
+    def __init__(
+        self, waypoints_m: FloatArray, speed_m_s: float, speed_min_m_s: float, turn_accel_m_s2: float,
+        corridor_m: float, decel_m_s2: float | None = None,
+    ) -> None:
+        w = np.asarray(waypoints_m, dtype=float)
+        seg = np.diff(w, axis=0)
+        length = np.linalg.norm(seg, axis=1)
+        u = seg / length[:, None]
+        cos_t = np.clip(np.einsum("ij,ij->i", u[:-1], u[1:]), -1.0, 1.0)
+        half = np.minimum(0.5 * np.arccos(cos_t), 0.5 * math.pi - 1e-6)  # half the turn angle at each vertex
+        tan_h = np.tan(half)
+        dev = 1.0 - np.cos(half)  # a fillet's largest distance from the polyline, per metre of radius
+        usable = CORRIDOR_USE * corridor_m
+        room = np.where(dev > 1e-12, usable / np.maximum(dev, 1e-12), np.inf)
+        self.turn_accel_m_s2 = turn_accel_m_s2
+        self.speed_min_m_s = speed_min_m_s
+        r_min = speed_min_m_s**2 / turn_accel_m_s2
+        r_cruise = speed_m_s**2 / turn_accel_m_s2
+        #: Fillet radius at each interior vertex, metres.
+        self.radius_m = self._fit_legs(np.minimum(room, r_cruise), tan_h, length)
+        #: Largest radius (up to the cruise speed's) the corridor and the legs admit at each interior vertex, metres.
+        self.room_radius_m = self.radius_m
+        #: False if some vertex admits no turn at ``speed_min_m_s``: its corridor or its legs are too short
+        #: for the radius ``speed_min_m_s^2 / turn_accel_m_s2`` (the fillet there is tighter than that).
+        self.feasible = bool(np.all(self._fit_legs(np.minimum(room, r_min), tan_h, length) >= r_min * (1.0 - 1e-9)))
+        #: Speed on each fillet, m/s (inf: no limit below the cruise speed).
+        self.vertex_speed_m_s = np.where(
+            self.radius_m >= r_cruise * (1.0 - 1e-9), np.inf, np.sqrt(turn_accel_m_s2 * self.radius_m)
+        )
+        self.decel_m_s2 = 0.4 * turn_accel_m_s2 if decel_m_s2 is None else decel_m_s2
+        # elements, on lists of floats: (0, s0, length, a, u) lines; (1, s0, length, centre, -n, u_in, r, theta) arcs
+        elems: list[tuple[object, ...]] = []
+        mids: list[float] = []
+        arcs: list[tuple[float, float, float]] = []  # (s0, s1, v^2) of each speed-limited fillet
+        cursor = w[0]
+        s = 0.0
+        for k in range(len(w) - 2):
+            v_k, r, t = w[k + 1], float(self.radius_m[k]), float(tan_h[k])
+            d = r * t
+            t1, t2 = v_k - d * u[k], v_k + d * u[k + 1]
+            if k == 0 and d > length[0]:
+                cursor = t1  # the fillet starts behind the first waypoint
+            run = float((t1 - cursor) @ u[k])
+            if run > 1e-9:
+                elems.append((0, s, run, cursor.tolist(), u[k].tolist()))
+                s += run
+            theta = 2.0 * float(half[k])
+            if theta > 1e-9 and r > 0.0:
+                normal = u[k + 1] - cos_t[k] * u[k]
+                normal = normal / np.linalg.norm(normal)
+                centre = t1 + r * normal
+                elems.append((1, s, r * theta, centre.tolist(), (-normal).tolist(), u[k].tolist(), r, theta))
+                if np.isfinite(self.vertex_speed_m_s[k]):
+                    arcs.append((s, s + r * theta, float(self.vertex_speed_m_s[k]) ** 2))
+                mids.append(s + 0.5 * r * theta)
+                s += r * theta
+            else:
+                mids.append(s)
+            cursor = t2
+        run = max(float((w[-1] - cursor) @ u[-1]), 0.0)
+        elems.append((0, s, run, cursor.tolist(), u[-1].tolist()))  # the last leg, and straight on past the goal
+        self.elements = elems
+        self.vertex_s_m = mids  # where each vertex's leg change happens (the fillet's middle), metres
+        self.speed_limits = arcs
+        #: Where the fillet path begins (the first waypoint, or behind it if the first fillet starts there), metres.
+        self.start_m = np.asarray(self.point(0, 0.0)[1])
+
+    @staticmethod
+    def _fit_legs(radius_m: FloatArray, tan_h: FloatArray, length_m: FloatArray) -> FloatArray:
+        """``radius_m`` shrunk until neighbouring fillets share each inner leg (the first and last legs
+        are free: the path may start behind the first waypoint and goes on past the goal)."""
+        r = radius_m.astype(float).copy()
+        for _ in range(len(r) + 1):
+            changed = False
+            for j in range(1, len(r)):  # leg j + 0 between fillet j - 1 and fillet j
+                need = r[j - 1] * tan_h[j - 1] + r[j] * tan_h[j]
+                if need > length_m[j] * (1.0 + 1e-12):
+                    scale = length_m[j] / need
+                    r[j - 1] *= scale
+                    r[j] *= scale
+                    changed = True
+            if not changed:
+                break
+        return r
+
+    def point(self, e: int, s_m: float) -> tuple[int, list[float], list[float]]:
+        """Element index, position and unit tangent at arc length ``s_m`` (searched forward from element ``e``)."""
+        elems = self.elements
+        last = len(elems) - 1
+        while e < last and s_m > elems[e][1] + elems[e][2]:  # type: ignore[operator]
+            e += 1
+        el = elems[e]
+        t = s_m - el[1]  # type: ignore[operator]
+        if el[0] == 0:
+            a, u = cast(list[float], el[3]), cast(list[float], el[4])
+            t = max(t, 0.0)
+            return e, [x + t * y for x, y in zip(a, u, strict=True)], u
+        c, m, ui = cast(list[float], el[3]), cast(list[float], el[4]), cast(list[float], el[5])
+        r, theta = cast(float, el[6]), cast(float, el[7])
+        phi = min(max(t / r, 0.0), theta)
+        cp, sp = math.cos(phi), math.sin(phi)
+        return e, [x + r * (cp * y + sp * z) for x, y, z in zip(c, m, ui, strict=True)], \
+            [sp * y * -1.0 + cp * z for y, z in zip(m, ui, strict=True)]
+
+    def project(self, e: int, p: list[float]) -> tuple[int, float]:
+        """The nearest point of elements ``e .. e + 2`` to ``p``: its element and arc length."""
+        elems = self.elements
+        best_e, best_s, best_d = e, 0.0, math.inf
+        for k in range(e, min(e + 3, len(elems))):
+            el = elems[k]
+            s0, ln = cast(float, el[1]), cast(float, el[2])
+            if el[0] == 0:
+                a, u = cast(list[float], el[3]), cast(list[float], el[4])
+                rel = _sub(p, a)
+                t = max(_dot(rel, u), 0.0)
+                if k < len(elems) - 1:
+                    t = min(t, ln)
+                q = [x - t * y for x, y in zip(rel, u, strict=True)]
+            else:
+                c, m, ui = cast(list[float], el[3]), cast(list[float], el[4]), cast(list[float], el[5])
+                r, theta = cast(float, el[6]), cast(float, el[7])
+                rel = _sub(p, c)
+                phi = min(max(math.atan2(_dot(rel, ui), _dot(rel, m)), 0.0), theta)
+                cp, sp = math.cos(phi), math.sin(phi)
+                q = [x - r * (cp * y + sp * z) for x, y, z in zip(rel, m, ui, strict=True)]
+                t = r * phi
+            d = _dot(q, q)
+            if d < best_d - 1e-9:
+                best_e, best_s, best_d = k, s0 + t, d
+        return best_e, best_s
+
+    def speed_limit(self, s_m: float, cruise_m_s: float) -> float:
+        """The highest speed at arc length ``s_m`` from which every fillet ahead is reached at its speed, m/s."""
+        lim2 = cruise_m_s * cruise_m_s
+        two_a = 2.0 * self.decel_m_s2
+        for s0, s1, v2 in self.speed_limits:
+            if s1 < s_m:
+                continue
+            ahead = s0 - s_m
+            if two_a * ahead >= cruise_m_s * cruise_m_s:
+                break  # this fillet and every one beyond it are out of braking range
+            lim2 = min(lim2, v2 + two_a * max(ahead, 0.0))
+        return math.sqrt(lim2)
+
+    def leg(self, s_m: float) -> int:
+        """The polyline leg flown at arc length ``s_m`` (a vertex is passed at its fillet's middle)."""
+        k = 0
+        for mid in self.vertex_s_m:
+            if s_m < mid:
+                break
+            k += 1
+        return k
+
+
 class GuidanceReference:
     """Dynamically feasible MPC references along a planned path (danger mode).
 
@@ -397,6 +589,7 @@ class GuidanceReference:
         self, waypoints_m: FloatArray, speed_m_s: float, dt_s: float, horizon_steps: int,
         turn_accel_m_s2: float, lookahead_m: float, reach_m: float = 5.0,
         climb_max_m_s: float = np.inf, descent_max_m_s: float = np.inf,
+        corridor_m: float | None = None, speed_min_m_s: float | None = None,
     ) -> None:
         w = np.asarray(waypoints_m, dtype=float)
         keep = np.concatenate([[True], np.linalg.norm(np.diff(w, axis=0), axis=1) > 1e-9])
@@ -416,15 +609,90 @@ class GuidanceReference:
         # the per-step loop on Python floats (the same arithmetic as the numpy form, without its per-call cost)
         self._w: list[list[float]] = w.tolist()
         self._legs2: list[tuple[float, ...]] | None = None  # the 2-D form's per-leg constants, built on first use
+        self.corridor_m = corridor_m
+        self.speed_min_m_s = speed_m_s if speed_min_m_s is None else min(speed_min_m_s, speed_m_s)
+        #: Turn radius at ``speed_min_m_s``, the tightest the reference may fly, metres.
+        self.min_turn_radius_m = self.speed_min_m_s**2 / turn_accel_m_s2
+        self._fillet: FilletPath | None = None
+        if corridor_m is not None:
+            if corridor_m <= 0.0:
+                raise ValueError(f"corridor_m must be > 0, got {corridor_m}")
+            self._fillet = FilletPath(w, speed_m_s, self.speed_min_m_s, turn_accel_m_s2, corridor_m)
+            self._elem = 0  # the fillet element of the UAV's projection (monotone over calls)
+
+    @property
+    def feasible(self) -> bool:
+        """False if some vertex's corridor is too narrow for a turn at ``speed_min_m_s`` (fillet mode only;
+        the legacy fly-over mode makes no such promise and reports True)."""
+        return True if self._fillet is None else self._fillet.feasible
+
+    @property
+    def turn_radii_m(self) -> FloatArray:
+        """Fillet radius at each interior vertex, metres (empty in the legacy fly-over mode)."""
+        return np.zeros(0) if self._fillet is None else self._fillet.radius_m.copy()
+
+    @property
+    def room_radii_m(self) -> FloatArray:
+        """Largest fillet radius each interior vertex's corridor and legs admit, metres (empty in legacy mode)."""
+        return np.zeros(0) if self._fillet is None else self._fillet.room_radius_m.copy()
 
     def step(self, position_m: FloatArray, velocity_m_s: FloatArray) -> FloatArray:
         """``(H_z, 2 dim)`` references ``[p, v]`` predicted from the UAV's state (2-D or 3-D)."""
         p = [float(x) for x in np.asarray(position_m, dtype=float)]
         v = [float(x) for x in np.asarray(velocity_m_s, dtype=float)]
         dim = len(p)
+        if self._fillet is not None:
+            return self._step_fillet(p, v)
         if dim == 2:
             return self._step_2d(p[0], p[1], v[0], v[1])
         return self._step_general(p, v)
+
+    def _step_fillet(self, p: list[float], v: list[float]) -> FloatArray:
+        """:meth:`step` in fillet mode (any dimension): the virtual UAV pursues a carrot ``CARROT_S`` ahead
+        on the :class:`FilletPath` with the pure-pursuit curvature ``2 sin(eta) / distance`` (exact on an
+        arc it is on), its turn rate still limited to ``turn_accel_m_s2 / speed``, its speed to the
+        fillets' speed limits ahead."""
+        path = self._fillet
+        assert path is not None
+        dim = len(p)
+        e, s = path.project(self._elem, p)
+        self._elem = e
+        self.leg = min(max(self.leg, path.leg(s)), len(self._w) - 2)
+        speed = math.sqrt(_dot(v, v))
+        if speed > 1e-6:
+            heading = [x / speed for x in v]
+        else:
+            heading = path.point(e, s)[2]
+        out = np.empty((self.horizon_steps, 2 * dim))
+        dt = self.dt_s
+        turn = self.turn_accel_m_s2
+        half = 0.5 * turn * dt
+        cruise = self.speed_m_s
+        for i in range(self.horizon_steps):
+            target = path.speed_limit(s, cruise) if path.speed_limits else cruise
+            speed += min(max(min(target, cruise) - speed, -half), half)
+            look = max(CARROT_S * speed, 2.0 * speed * dt, 1.0)
+            _, carrot, _ = path.point(e, s + look)
+            aim = _sub(carrot, p)
+            dist = math.sqrt(_dot(aim, aim))
+            if dist > 1e-9:
+                wdir = [x / dist for x in aim]
+                eta = math.acos(min(max(_dot(heading, wdir), -1.0), 1.0))
+                kappa = 2.0 * math.sin(min(eta, 0.5 * math.pi)) / dist
+                heading = _rotate_towards_f(heading, wdir, min(kappa, turn / max(speed * speed, 1e-6)) * speed * dt)
+            vel = [speed * x for x in heading]
+            if dim == 3 and not -self.descent_max_m_s <= vel[2] <= self.climb_max_m_s:
+                vz = min(max(vel[2], -self.descent_max_m_s), self.climb_max_m_s)
+                h = math.sqrt(vel[0] * vel[0] + vel[1] * vel[1])
+                hs = math.sqrt(max(speed * speed - vz * vz, 0.0))
+                vel = [vel[0] * hs / max(h, 1e-9), vel[1] * hs / max(h, 1e-9), vz]
+                nv = max(math.sqrt(_dot(vel, vel)), 1e-9)
+                heading = [x / nv for x in vel]
+            p = [a + b * dt for a, b in zip(p, vel, strict=True)]
+            e, s = path.project(e, p)
+            out[i, :dim] = p
+            out[i, dim:] = vel
+        return out
 
     def _step_general(self, p: list[float], v: list[float]) -> FloatArray:
         """:meth:`step` in any dimension, on lists of floats."""
