@@ -60,6 +60,7 @@ __all__ = [
     "fit_holding_site_3d",
     "footprint_polygons",
     "holding_radius_m",
+    "ring_ranks",
     "spacing_speeds",
 ]
 
@@ -359,8 +360,8 @@ def fit_holding_site_3d(
     """3-D holding site: a level inside ``band_m`` where a circle fits, nearest to ``altitude_now_m``.
 
     A level counts the buffered cuboids (``lo_m``, ``hi_m`` corners) that reach
-    into the span between the current altitude and that level, grown by
-    ``vertical_allowance_m``, so the climb or descent to it is clear too.
+    into the span from the current altitude to that level +- ``vertical_allowance_m``,
+    so the climb or descent to it (made on the circle) is clear too.
     """
     st = settings
     z_lo, z_hi = band_m[0] + st.vertical_allowance_m, band_m[1] - st.vertical_allowance_m
@@ -375,12 +376,29 @@ def fit_holding_site_3d(
         if zr in tried:
             continue
         tried.add(zr)
-        a, b = min(altitude_now_m, zr), max(altitude_now_m, zr)
-        polys = footprint_polygons(lo_m, hi_m, a - st.vertical_allowance_m, b + st.vertical_allowance_m)
+        # the level's own allowance, and the climb or descent from the current altitude (clear now)
+        a, b = min(altitude_now_m, zr - st.vertical_allowance_m), max(altitude_now_m, zr + st.vertical_allowance_m)
+        polys = footprint_polygons(lo_m, hi_m, a, b)
         site = fit_holding_site(polys, entry_positions_m, speed_m_s, turn_accel_m_s2, n_members, st)
         if site is not None:
             return HoldingSite(site.centre_m, site.free_radius_m, site.radii_m, site.shared, zr)
     return None
+
+
+def ring_ranks(entry_positions_m: FloatArray, centre_m: FloatArray, priorities: Sequence[int]) -> list[int]:
+    """Each member's circle rank (0: the innermost): by distance of its entry position from the centre.
+
+    The member that entered danger mode nearest the centre flies the innermost
+    circle, so the members' approaches do not cross each other's circles
+    radially; ties go by priority, then index (the same in every process).
+    """
+    e = np.atleast_2d(np.asarray(entry_positions_m, dtype=float))[:, :2]
+    d = np.linalg.norm(e - np.asarray(centre_m, dtype=float)[:2], axis=1)
+    order = sorted(range(len(d)), key=lambda j: (round(float(d[j]), 3), priorities[j], j))
+    ranks = [0] * len(d)
+    for r, j in enumerate(order):
+        ranks[j] = r
+    return ranks
 
 
 def spacing_speeds(

@@ -42,6 +42,7 @@ from onboard.danger.holding import (
     PositionHistory,
     fit_holding_site,
     free_distance_m,
+    ring_ranks,
     spacing_speeds,
 )
 from onboard.geometry.planar import ConvexPolygon, PolygonSet, buffer_polygon, convex_hull
@@ -435,7 +436,7 @@ class ModeManager:
         speed = self.holding_speed_m_s
         kind = "hold"
         if site is not None:
-            rank = sorted(members, key=lambda j: (self.priorities[j], j)).index(i)
+            rank = ring_ranks(self._entry[g], site.centre_m, [self.priorities[j] for j in members])[members.index(i)]
             approach = None
             if float(np.linalg.norm(pi - site.centre_m)) > site.free_radius_m:
                 res = plan(world.lanes[i].graph, pi, site.centre_m, self.planner)

@@ -26,6 +26,7 @@ from onboard.danger.holding import (
     PositionHistory,
     fit_holding_site_3d,
     footprint_polygons,
+    ring_ranks,
     spacing_speeds,
 )
 from onboard.danger.modes import PlanEvent, deconflict, lane_margin_m
@@ -298,12 +299,13 @@ class ModeManager3d:
         speed = self.holding_speed_m_s
         kind = "hold"
         if site is not None and site.altitude_m is not None:
-            rank = sorted(range(self.n), key=lambda j: (self.priorities[j], j)).index(i)
+            assert self._entry is not None
+            rank = ring_ranks(self._entry[:, :2], site.centre_m, self.priorities)[i]
             approach = None
             if float(np.linalg.norm(pi[:2] - site.centre_m)) > site.free_radius_m:
-                a, b = min(pi[2], site.altitude_m), max(pi[2], site.altitude_m)
-                feet = footprint_polygons(world.keep_out_lo, world.keep_out_hi, a - hs.vertical_allowance_m,
-                                          b + hs.vertical_allowance_m)
+                va = hs.vertical_allowance_m
+                a, b = min(float(pi[2]), site.altitude_m - va), max(float(pi[2]), site.altitude_m + va)
+                feet = footprint_polygons(world.keep_out_lo, world.keep_out_hi, a, b)
                 grown = [buffer_polygon(f, self.settings.path_margin_m) for f in feet]
                 res = plan(StaticGraph.build(grown), pi[:2], site.centre_m)
                 approach = res.waypoints_m if res.ok else None
