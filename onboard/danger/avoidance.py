@@ -441,7 +441,8 @@ class FilletPath:
         self.feasible = bool(np.all(self._fit_legs(np.minimum(room, r_min), tan_h, length) >= r_min * (1.0 - 1e-9)))
         #: Speed on each fillet, m/s (inf: no limit below the cruise speed).
         self.vertex_speed_m_s = np.where(
-            self.radius_m >= r_cruise * (1.0 - 1e-9), np.inf, np.sqrt(turn_accel_m_s2 * self.radius_m)
+            self.radius_m >= r_cruise * (1.0 - 1e-9), np.inf,
+            np.maximum(np.sqrt(turn_accel_m_s2 * self.radius_m), speed_min_m_s),  # never below speed_min_m_s
         )
         self.decel_m_s2 = 0.4 * turn_accel_m_s2 if decel_m_s2 is None else decel_m_s2
         # elements, on lists of floats: (0, s0, length, a, u) lines; (1, s0, length, centre, -n, u_in, r, theta) arcs
