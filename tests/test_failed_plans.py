@@ -250,8 +250,8 @@ def test_gnn_paper_flight_flies_no_failed_plan(monkeypatch: pytest.MonkeyPatch) 
     references: list[np.ndarray] = []
     real_plan, real_reference = modes.plan, modes.GuidanceReference
 
-    def spy_plan(graph: StaticGraph, start_m: Any, target_m: Any, planner: str) -> PlanResult:
-        r = real_plan(graph, start_m, target_m, planner)
+    def spy_plan(graph: StaticGraph, start_m: Any, target_m: Any, *args: Any, **kwargs: Any) -> PlanResult:
+        r = real_plan(graph, start_m, target_m, *args, **kwargs)
         planned.append((graph.with_endpoints(start_m, target_m), r))
         return r
 
