@@ -188,12 +188,17 @@ def separation_figure(
     colors = uav_colors(len(ids))
     if pairs:
         order = np.argsort(np.min(sep, axis=0), kind="stable")[: max(0, n_closest)]
+        minimum = sep.min(axis=1)
         if len(pairs) > 1:
-            ax.plot(t_s, sep.min(axis=1), color="k", lw=2.2, label=f"minimum over all {len(pairs)} pairs")
+            ax.plot(t_s, minimum, color="k", lw=2.2, zorder=3, label=f"minimum over all {len(pairs)} pairs")
         for k in order.tolist():
             i, j = pairs[k]
             ax.plot(t_s, sep[:, k], lw=1.0, color=colors[i], ls=("-", "--", ":", "-.")[j % 4],
                     label=f"UAV {ids[i]}-{ids[j]} (min {float(sep[:, k].min()):.1f} m)")
+        # the close range is what matters: diverging pairs do not squash the minimum to the axis
+        top = max(2.5 * float(np.max(minimum)), 2.0 * (separation_min_m or 0.0))
+        if len(pairs) > 1 and np.isfinite(top) and top > 0.0:
+            ax.set_ylim(0.0, min(top, 1.05 * float(np.max(sep[:, order]))) if len(order) else top)
     if separation_min_m is not None:
         ax.axhline(separation_min_m, color="r", ls="--", lw=1, label=f"criterion {separation_min_m:g} m")
     ax.set_ylabel("separation [m]")
