@@ -274,3 +274,18 @@ def test_fillet_3d_level_path_equals_2d_and_climbs_stay_in_the_corridor() -> Non
     vz = np.concatenate([r[:, 5] for r in refs])
     assert g.feasible and float(_distance_to_polyline_m(pts, w).max()) < 25.0
     assert vz.max() <= 3.0 + 1e-9 and vz.min() >= -2.0 - 1e-9
+
+
+def test_fillet_planar_fast_path_equals_the_general_loop_exactly() -> None:
+    # The 2-D scalar form is the general loop's arithmetic in the same order: bit-identical references and legs.
+    rng = np.random.default_rng(17)
+    for trial in range(60):
+        w = np.cumsum(rng.normal(0, 250, (int(rng.integers(2, 7)), 2)), axis=0)
+        corridor = float(rng.uniform(2, 50))
+        fast, general = _guidance(w, corridor), _guidance(w, corridor)
+        p, v = w[0] + rng.normal(0, 20, 2), rng.normal(0, 15, 2) if trial % 13 else np.zeros(2)
+        for _ in range(40):
+            a = fast.step(p, v)
+            b = general._step_fillet([float(x) for x in p], [float(x) for x in v])
+            assert fast.leg == general.leg and np.array_equal(a, b)
+            p, v = a[1, :2], a[1, 2:]

@@ -477,6 +477,14 @@ class FilletPath:
         run = max(float((w[-1] - cursor) @ u[-1]), 0.0)
         elems.append((0, s, run, cursor.tolist(), u[-1].tolist()))  # the last leg, and straight on past the goal
         self.elements = elems
+        #: 2-D: the same elements flattened to floats (kind, s0, length, then the coordinates), for the scalar loop.
+        self.elements2: list[tuple[float, ...]] = []
+        if w.shape[1] == 2:
+            for el in elems:
+                flat: list[float] = [float(cast(int, el[0])), cast(float, el[1]), cast(float, el[2])]
+                for part in el[3:]:
+                    flat.extend(cast(list[float], part) if isinstance(part, list) else [cast(float, part)])
+                self.elements2.append(tuple(flat))
         self.vertex_s_m = mids  # where each vertex's leg change happens (the fillet's middle), metres
         self.speed_limits = arcs
         #: Where the fillet path begins (the first waypoint, or behind it if the first fillet starts there), metres.
@@ -643,6 +651,8 @@ class GuidanceReference:
         v = [float(x) for x in np.asarray(velocity_m_s, dtype=float)]
         dim = len(p)
         if self._fillet is not None:
+            if dim == 2:
+                return self._step_fillet_2d(p[0], p[1], v[0], v[1])
             return self._step_fillet(p, v)
         if dim == 2:
             return self._step_2d(p[0], p[1], v[0], v[1])
@@ -693,6 +703,100 @@ class GuidanceReference:
             e, s = path.project(e, p)
             out[i, :dim] = p
             out[i, dim:] = vel
+        return out
+
+    def _step_fillet_2d(self, px: float, py: float, vx: float, vy: float) -> FloatArray:
+        """:meth:`_step_fillet` in the plane, on scalars: the same arithmetic in the same order (tested
+        bit-identical against it), without the per-call cost of the vector helpers."""
+        path = self._fillet
+        assert path is not None
+        elems = path.elements2
+        last = len(elems) - 1
+        acos, sqrt, sin, cos, atan2 = math.acos, math.sqrt, math.sin, math.cos, math.atan2
+
+        def project(e: int, x: float, y: float) -> tuple[int, float]:
+            best_e, best_s, best_d = e, 0.0, math.inf
+            for k in range(e, min(e + 3, last + 1)):
+                el = elems[k]
+                if el[0] == 0.0:
+                    rx, ry = x - el[3], y - el[4]
+                    t = rx * el[5] + ry * el[6]
+                    if t < 0.0:
+                        t = 0.0
+                    elif k < last and t > el[2]:
+                        t = el[2]
+                    qx, qy = rx - t * el[5], ry - t * el[6]
+                else:
+                    rx, ry = x - el[3], y - el[4]
+                    mx, my, ux, uy, r = el[5], el[6], el[7], el[8], el[9]
+                    phi = atan2(rx * ux + ry * uy, rx * mx + ry * my)
+                    phi = 0.0 if phi < 0.0 else (el[10] if phi > el[10] else phi)
+                    cp, sp = cos(phi), sin(phi)
+                    qx, qy = rx - r * (cp * mx + sp * ux), ry - r * (cp * my + sp * uy)
+                    t = r * phi
+                d = qx * qx + qy * qy
+                if d < best_d - 1e-9:
+                    best_e, best_s, best_d = k, el[1] + t, d
+            return best_e, best_s
+
+        def point(e: int, s_m: float) -> tuple[float, float]:
+            while e < last and s_m > elems[e][1] + elems[e][2]:
+                e += 1
+            el = elems[e]
+            t = s_m - el[1]
+            if el[0] == 0.0:
+                t = max(t, 0.0)
+                return el[3] + t * el[5], el[4] + t * el[6]
+            r = el[9]
+            phi = min(max(t / r, 0.0), el[10])
+            cp, sp = cos(phi), sin(phi)
+            return el[3] + r * (cp * el[5] + sp * el[7]), el[4] + r * (cp * el[6] + sp * el[8])
+
+        e, s = project(self._elem, px, py)
+        self._elem = e
+        self.leg = min(max(self.leg, path.leg(s)), len(self._w) - 2)
+        speed = sqrt(vx * vx + vy * vy)
+        if speed > 1e-6:
+            hx, hy = vx / speed, vy / speed
+        else:
+            hx, hy = path.point(e, s)[2]
+        out = np.empty((self.horizon_steps, 4))
+        dt = self.dt_s
+        turn = self.turn_accel_m_s2
+        half = 0.5 * turn * dt
+        cruise = self.speed_m_s
+        limited = bool(path.speed_limits)
+        half_pi = 0.5 * math.pi
+        for i in range(self.horizon_steps):
+            target = path.speed_limit(s, cruise) if limited else cruise
+            dv = (target if target < cruise else cruise) - speed
+            speed += -half if dv < -half else (half if dv > half else dv)
+            look = max(CARROT_S * speed, 2.0 * speed * dt, 1.0)
+            cx, cy = point(e, s + look)
+            aimx, aimy = cx - px, cy - py
+            dist = sqrt(aimx * aimx + aimy * aimy)
+            if dist > 1e-9:
+                wx, wy = aimx / dist, aimy / dist
+                c = hx * wx + hy * wy
+                c = -1.0 if c < -1.0 else (1.0 if c > 1.0 else c)
+                eta = acos(c)
+                kappa = 2.0 * sin(min(eta, half_pi)) / dist
+                max_angle = min(kappa, turn / max(speed * speed, 1e-6)) * speed * dt
+                if eta <= max_angle:
+                    hx, hy = wx, wy
+                else:
+                    qx, qy = wx - c * hx, wy - c * hy
+                    n = sqrt(qx * qx + qy * qy)
+                    if n < 1e-12:
+                        qx, qy = -hy, hx
+                        n = sqrt(qx * qx + qy * qy) or 1.0
+                    qx, qy = qx / n, qy / n
+                    cs, sn = cos(max_angle), sin(max_angle)
+                    hx, hy = cs * hx + sn * qx, cs * hy + sn * qy
+            velx, vely = speed * hx, speed * hy
+            px, py = px + velx * dt, py + vely * dt
+            e, s = project(e, px, py)
+            out[i, 0], out[i, 1], out[i, 2], out[i, 3] = px, py, velx, vely
         return out
 
     def _step_general(self, p: list[float], v: list[float]) -> FloatArray:
