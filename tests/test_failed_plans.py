@@ -241,11 +241,27 @@ def test_every_ok_plan_is_clear_and_ends_where_asked(seed: int, n: int, anywhere
 
 
 # ------------------------------------------------------- fast-time flight
-def test_gnn_paper_flight_flies_no_failed_plan(monkeypatch: pytest.MonkeyPatch) -> None:
+@pytest.mark.parametrize("corrupt", [False, True], ids=["gnn-paper", "gnn-paper-corrupted"])
+def test_gnn_paper_flight_flies_no_failed_plan(monkeypatch: pytest.MonkeyPatch, corrupt: bool) -> None:
+    """``corrupt``: every other successful gnn-paper read-out is replaced by the straight start-target
+    line (through the obstacles), a planner bug the check must catch in flight."""
     from sitl_scenarios.fasttime.simulator import simulate
 
     s = load_scenario(ROOT / "sitl_scenarios" / "paper_obstacles_short.yaml")
     s = dataclasses.replace(s, danger=dataclasses.replace(s.danger, planner="gnn-paper"))
+    if corrupt:
+        settings_type, real_gnn_paper = planners._REGISTRY["gnn-paper"]
+        calls = [0]
+
+        def buggy(query: QueryGraph, cfg: Any) -> PlanResult:
+            r = real_gnn_paper(query, cfg)
+            calls[0] += 1
+            if not r.ok or query.direct_visible or calls[0] % 2:
+                return r
+            w = np.array([query.start_m, query.target_m])
+            return dataclasses.replace(r, waypoints_m=w, length_m=float(np.hypot(*(w[1] - w[0]))))
+
+        monkeypatch.setitem(planners._REGISTRY, "gnn-paper", (settings_type, buggy))
     planned: list[tuple[QueryGraph, PlanResult]] = []
     references: list[np.ndarray] = []
     real_plan, real_reference = modes.plan, modes.GuidanceReference
@@ -267,6 +283,8 @@ def test_gnn_paper_flight_flies_no_failed_plan(monkeypatch: pytest.MonkeyPatch) 
     # the paper's read-out cycled in flight (27 of 187 plans before the fallback) and was replaced
     fallbacks = [r for _, r in planned if r.fallback_from == "gnn-paper"]
     assert any(r.fallback_reason == "cycle" for r in fallbacks)
+    if corrupt:
+        assert any(r.fallback_reason.startswith("invalid_path: segment") for r in fallbacks)
     assert all(r.ok for r in fallbacks)
     ok = [(q, r) for q, r in planned if r.ok]
     for q, r in ok:
