@@ -53,7 +53,7 @@ def main() -> None:
     cpu: dict[str, list[float]] = {f: [r["cpu_s"] for r in records if r["family"] == f] for f in fams}
     if args.out is not None:
         write_campaign(args.out, summary, records, plots=True, timing={"wall_time_s": wall_s})
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+    commit = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
     out: dict[str, Any] = {
         "commit": commit,
         "machine": {"python": platform.python_version(), "cpu": platform.processor() or platform.machine()},

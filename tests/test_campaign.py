@@ -74,7 +74,7 @@ def _independent_verdict(doc: dict[str, Any], result: SimResult) -> tuple[str, f
     n = pos.shape[1]
     sep = min(float(np.linalg.norm(pos[:, i] - pos[:, j], axis=1).min()) for i in range(n) for j in range(i + 1, n))
     margin = min(clear) - buffer_m if clear else None
-    entered = margin is not None and margin < -1e-6
+    entered = margin is not None and margin < 0.0
     verdict = "fail" if entered or sep < doc["criteria"]["separation_min_m"] else "pass"
     return verdict, margin, sep
 

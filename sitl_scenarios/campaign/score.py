@@ -8,7 +8,8 @@ clearance
     (:func:`sitl_scenarios.metrics.compute_metrics`).  ``clearance_minus_buffer_m`` is the smallest
     ``clearance - danger.buffer_m`` over the obstacles.
 obstacle entered
-    ``clearance < buffer_m - 1e-6 m``: a sample inside the buffer zone (the metrics' ``inside_buffer``).
+    ``clearance < buffer_m``: a sample inside the buffer zone.  The scene's criterion
+    ``obstacle_clearance_min_m = buffer_m`` makes ``uavf sim`` fail the same scenes.
 separation
     The smallest distance between two UAVs at the same sample, m; a pair is *below the minimum* when its smallest
     distance is below the scene's ``criteria.separation_min_m``.
@@ -60,7 +61,7 @@ def score(spec: SceneSpec, scenario: Scenario, result: SimResult) -> dict[str, A
     verdicts = {v.name: v for v in evaluate_criteria(scenario, m)}
     buffer_m = scenario.danger.buffer_m
     obstacles = m["obstacles"]
-    entered = [o["id"] for o in obstacles if o["inside_buffer"]]
+    entered = [o["id"] for o in obstacles if o["min_distance_m"] < buffer_m]  # = uavf sim's obstacle_clearance_min_m
     sep_req = scenario.criteria.separation_min_m
     pairs = m["separation"]["pairs_min_m"]
     below = sorted(k for k, d in pairs.items() if sep_req is not None and d < sep_req)
