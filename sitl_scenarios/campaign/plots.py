@@ -11,8 +11,9 @@ __all__ = ["histograms"]
 def histograms(out_dir: Path, summary: dict[str, Any]) -> list[Path]:
     """Write ``clearance_<family>.png`` and ``separation_<family>.png`` into ``out_dir``; return their paths.
 
-    Clearance is ``clearance - buffer_m`` (m; < 0: the buffer was entered), separation the scene's minimum
-    distance between two UAVs (m) with the criterion marked.  Scenes without a value (no obstacles) are left out.
+    Clearance is ``clearance - buffer_m`` (m; < 0: the buffer was entered; clipped at 50 m), separation the scene's
+    minimum distance between two UAVs (m, clipped at 100 m) with the criterion marked.  Scenes without a value
+    (no obstacles) are left out.
     """
     import matplotlib
 
@@ -22,12 +23,13 @@ def histograms(out_dir: Path, summary: dict[str, Any]) -> list[Path]:
     written = []
     for fam in summary["families"]:
         recs = [r for r in summary["scenes"] if r["family"] == fam]
-        for key, stem, label, mark in (
-            ("clearance_minus_buffer_m", "clearance", "clearance - buffer (m); < 0: buffer entered", 0.0),
-            ("separation_min_m", "separation", "minimum separation (m)", None),
+        for key, stem, label, mark, top in (
+            ("clearance_minus_buffer_m", "clearance", "clearance - buffer (m); < 0: buffer entered", 0.0, 50.0),
+            ("separation_min_m", "separation", "minimum separation (m)", None, 100.0),
         ):
-            solv = [r[key] for r in recs if r.get(key) is not None and r["solvable"]]
-            unsolv = [r[key] for r in recs if r.get(key) is not None and not r["solvable"]]
+            solv = [min(r[key], top) for r in recs if r.get(key) is not None and r["solvable"]]
+            unsolv = [min(r[key], top) for r in recs if r.get(key) is not None and not r["solvable"]]
+            label += f"; values above {top:.0f} m in the last bin"
             if not solv and not unsolv:
                 continue
             fig, ax = plt.subplots(figsize=(6.4, 3.6))
