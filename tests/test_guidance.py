@@ -289,3 +289,37 @@ def test_fillet_planar_fast_path_equals_the_general_loop_exactly() -> None:
             b = general._step_fillet([float(x) for x in p], [float(x) for x in v])
             assert fast.leg == general.leg and np.array_equal(a, b)
             p, v = a[1, :2], a[1, 2:]
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_references_stay_out_with_a_replan_every_second_as_the_mode_manager_does(seed: int) -> None:
+    # The mode manager re-plans every 1 s from the UAV's position (its heading unknown to the planner) and
+    # keeps the previous path when the plan fails (e.g. start_blocked inside the lane margin): no reference
+    # sample enters a keep-out polygon, feasible re-plan or not.
+    rng = np.random.default_rng(500 + seed)
+    flown, worst = 0, -np.inf
+    for _ in range(8):
+        obstacles = _random_field(rng)
+        keep = [buffer_polygon(o, BUFFER_M) for o in obstacles]
+        margin = float(rng.choice([6.0, 18.0, 30.0]))
+        graph = StaticGraph.build([buffer_polygon(o, BUFFER_M + margin) for o in obstacles])
+        start, goal = np.array([0.0, rng.uniform(-200, 200)]), np.array([1900.0, rng.uniform(-200, 200)])
+        res = plan(graph, start, goal, "dijkstra")
+        if not res.ok:
+            continue
+        flown += 1
+        w = res.waypoints_m
+        g = _guidance(w, margin)
+        p, v = w[0].copy(), SPEED_M_S * (w[1] - w[0]) / np.linalg.norm(w[1] - w[0])
+        for k in range(1200):
+            if k and k % 10 == 0:
+                again = plan(graph, p, goal, "dijkstra")
+                if again.ok:
+                    g = _guidance(again.waypoints_m, margin)
+            ref = g.step(p, v)
+            worst = max(worst, _deepest_entry_m(ref[:, :2], keep))
+            p, v = ref[0, :2].copy(), ref[0, 2:].copy()
+            if p[0] > goal[0]:
+                break
+    assert flown >= 5
+    assert worst < 0.0
