@@ -91,7 +91,7 @@ def bench_timing(
             for name, planner, cfg in VARIANTS:
 
                 def replan(planner: str = planner, cfg: Any = cfg, g: StaticGraph = g, sc: Any = sc) -> None:
-                    plan(g.with_endpoints(sc.start_m, sc.target_m), planner=planner, settings=cfg)
+                    plan(g.with_endpoints(sc.start_m, sc.target_m), planner=planner, settings=cfg, exact_fallback=False)
 
                 plan_t[name].append(_median_time_s(replan, reps))
         row: dict[str, Any] = {
@@ -143,7 +143,7 @@ def bench_ratios(counts: list[int], scenes: int, seed: int) -> dict[str, Any]:
                 continue
             solvable += 1
             for name, planner, cfg in VARIANTS:
-                r = plan(q, planner=planner, settings=cfg)
+                r = plan(q, planner=planner, settings=cfg, exact_fallback=False)
                 if r.ok:
                     ratios[name].append(r.length_m / ref.length_m if ref.length_m > 0 else 1.0)
                 else:

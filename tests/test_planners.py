@@ -116,7 +116,7 @@ def test_touching_wall_forces_detour() -> None:
         assert r.length_m == pytest.approx(expected)
     # The paper's greedy read-out is drawn to the vertices nearest the line
     # ((40, 0) and (45, 0), both 10 m off it) and oscillates between them.
-    assert plan(g, s, t, planner="gnn-paper").status is PlanStatus.CYCLE
+    assert plan(g, s, t, planner="gnn-paper", exact_fallback=False).status is PlanStatus.CYCLE
     r = plan(g, s, t, planner="gnn-paper", settings=GnnPaperSettings(skip_visited=True))
     if r.ok:
         assert_valid_path(r, s, t, polys)
@@ -177,9 +177,9 @@ def test_exact_potentials_are_graph_distances() -> None:
 def test_not_converged_status() -> None:
     q, _ = _scene_query(11, 7)
     assert not q.direct_visible
-    r = plan(q, planner="gnn-paper", settings=GnnPaperSettings(max_iterations=1))
+    r = plan(q, planner="gnn-paper", settings=GnnPaperSettings(max_iterations=1), exact_fallback=False)
     assert r.status is PlanStatus.NOT_CONVERGED and not r.converged and r.iterations == 1
-    r = plan(q, planner="gnn", settings=GnnExactSettings(max_iterations=1))
+    r = plan(q, planner="gnn", settings=GnnExactSettings(max_iterations=1), exact_fallback=False)
     assert r.status is PlanStatus.NOT_CONVERGED
 
 
@@ -193,7 +193,7 @@ def _first_seed(pred: object, n: int, seeds: range) -> int:
 
 def test_paper_gnn_cycle_is_a_status_not_a_hang() -> None:
     def cycles(q: QueryGraph) -> bool:
-        return plan(q, planner="gnn-paper").status is PlanStatus.CYCLE
+        return plan(q, planner="gnn-paper", exact_fallback=False).status is PlanStatus.CYCLE
 
     seed = _first_seed(cycles, 15, range(200))
     q, polys = _scene_query(seed, 15)
