@@ -58,6 +58,9 @@ __all__ = [
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
 
+#: Plan statuses that mean the goal cannot be reached on this map: the hold is sticky.
+UNREACHABLE = frozenset({"no_path", "target_blocked"})
+
 
 class SpeedControlledPath(Protocol):
     """A danger-mode path whose flying speed :func:`deconflict` sets (GuidanceReference, LoiterReference)."""
@@ -157,6 +160,9 @@ class _UavDanger:
     #: no path: "hold" (fitted circle) or "retrace" (own track backwards); sticky until the map or goal changes
     holding: str | None = None
     hold_version: int = -1
+    #: the goal is unreachable (no_path, target_blocked): no re-plan until the map or goal changes;
+    #: else (start_blocked: skimming a lane margin) the UAV holds but re-plans every period
+    hold_sticky: bool = False
 
 
 def deconflict(
@@ -386,7 +392,8 @@ class ModeManager:
                     if float(np.dot(goal - u.target_m, c)) > 1.0:
                         u.target_m = goal
                         u.last_plan_s = -np.inf  # re-plan now; a failed plan keeps the current path
-                sticky = u.holding is not None and world.version == u.hold_version and threats[i] == u.avoiding
+                sticky = (u.holding is not None and u.hold_sticky and world.version == u.hold_version
+                          and threats[i] == u.avoiding)
                 if i in self._planned and not sticky and (
                         u.path is None or world.version != u.plan_version or threats[i] != u.avoiding
                         or t_s - u.last_plan_s >= st.replan_period_s - 1e-9):
@@ -587,7 +594,7 @@ class ModeManager:
                 u.holding = None
             u.path = GuidanceReference(res.waypoints_m, speed, self.dt_s, self.horizon_steps,
                                        self.turn_accel_m_s2, st.guidance_lookahead_m)
-        elif u.path is not None and u.holding is None and not map_changed:
+        elif u.path is not None and u.holding is None and not map_changed and str(res.status) not in UNREACHABLE:
             # e.g. start_blocked while skimming a lane margin: the previous path is still valid
             log.debug("UAV %d: re-plan %s; keeping the previous path", i, res.status)
         else:
@@ -600,3 +607,4 @@ class ModeManager:
                 self._enter_holding(i, pi, vi, t_s, world)
             else:
                 u.hold_version = world.version
+            u.hold_sticky = str(res.status) in UNREACHABLE

@@ -152,6 +152,9 @@ class _Uav3d:
     #: no path: "hold" (fitted circle at a level in the band) or "retrace"; sticky until the map changes
     holding: str | None = None
     hold_version: int = -1
+    #: unreachable (sticky until the map changes); else (start_blocked) re-planned every replan period
+    hold_sticky: bool = False
+    hold_tried_s: float = -np.inf
 
 
 #: Planner statuses after which a UAV holds (a failure that flying on will not mend).
@@ -199,7 +202,7 @@ class ModeManager3d:
         self._history = [PositionHistory(hs.history_spacing_m, hs.history_length_m) for _ in range(n_vehicles)]
         self._entry: FloatArray | None = None
         self._site: tuple[int, HoldingSite | None] | None = None
-        #: (t_s, UAV index, "hold" | "retrace") for every change of the no-path behaviour
+        #: (t_s, UAV index, "hold" | "retrace" | "release") for every change of the no-path behaviour
         self.holding_log: list[tuple[float, int, str]] = []
 
     def modes(self) -> list[Mode]:
@@ -238,9 +241,9 @@ class ModeManager3d:
             assert u is not None
             c = self.course_dirs[i]
             if u.holding is not None:
-                if u.hold_version != world.version:
-                    u.holding, u.planned_leg = None, -1  # a new map: plan again
-                    self._plan(i, p[i], v[i], t_s, u, world)
+                if u.hold_version != world.version or (
+                        not u.hold_sticky and t_s - u.hold_tried_s >= st.replan_period_s - 1e-9):
+                    self._plan(i, p[i], v[i], t_s, u, world)  # a new map (or a transient failure): plan again
                 elif u.holding == "retrace" and self._retrace_done(u.path, p[i]):
                     self._enter_holding(i, p[i], v[i], t_s, world)
                 u.clear_since_s = None  # sticky: no chatter between holding and safe mode
@@ -362,8 +365,15 @@ class ModeManager3d:
                                        self.turn_accel_m_s2, self.settings.guidance_lookahead_m,
                                        climb_max_m_s=0.9 * self.climb_max_m_s, descent_max_m_s=0.9 * self.descent_max_m_s)
             u.planned_leg = 0
-        elif u.path is None or str(step.status) in _HOLD_STATUSES:
-            # never level off on course into a wall: hold where a circle fits, else retrace (sticky)
-            self._enter_holding(i, pi, vi, t_s, world)
+            if u.holding is not None:
+                log.info("t=%.1f s: UAV %d: a 3-D path again; holding released", t_s, i)
+                self.holding_log.append((t_s, i, "release"))
+                u.holding = None
+        elif u.path is None or u.holding is not None or str(step.status) in _HOLD_STATUSES:
+            # never level off on course into a wall: hold where a circle fits, else retrace (sticky if unreachable)
+            if not (u.holding == "hold" and u.hold_version == world.version):
+                self._enter_holding(i, pi, vi, t_s, world)
+            u.hold_sticky = str(step.status) in _HOLD_STATUSES
+            u.hold_tried_s = t_s
         else:
             u.planned_leg = u.path.leg  # keep flying the previous path; try again at its next waypoint
