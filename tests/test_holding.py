@@ -107,6 +107,11 @@ def test_unreachable_room_is_not_chosen() -> None:
     assert fit_holding_site(keep, np.array([[75.0, 75.0]]), V_MIN, A_TURN, 1, HoldingSettings()) is None
     site = fit_holding_site(keep, np.array([[800.0, 0.0]]), V_MIN, A_TURN, 1, HoldingSettings())
     assert site is not None and point_in_interior(site.centre_m, ConvexPolygon.from_rectangle([300, -500], [1300, 500]))
+    # a UAV shut in the small room cannot reach its group's site in the big one
+    hs = HoldingSettings()
+    assert fit_holding_site(keep, np.array([[800.0, 0.0]]), V_MIN, A_TURN, 1, hs, reach_from_m=np.array([75.0, 75.0])) is None
+    same = fit_holding_site(keep, np.array([[800.0, 0.0]]), V_MIN, A_TURN, 1, hs, reach_from_m=np.array([400.0, 300.0]))
+    assert same is not None and np.allclose(same.centre_m, site.centre_m)
 
 
 def test_3d_level_change_clears_a_low_block() -> None:

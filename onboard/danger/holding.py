@@ -77,7 +77,10 @@ class HoldingSettings:
         Spacing of the candidate-centre grid (world-aligned), metres.
     search_radius_m:
         Candidate centres lie within this distance of the group's entry positions
-        (bounding box grown by it), metres.
+        (bounding box grown by it, then out to multiples of ``window_block_m``), metres.
+    window_block_m:
+        The search window's edges lie on multiples of this, metres, so processes whose
+        positions differ by a little search the same window.
     max_grid_cells:
         Upper bound on grid cells; a larger window coarsens the grid.
     tracking_allowance_m:
@@ -112,6 +115,7 @@ class HoldingSettings:
 
     grid_step_m: float = 20.0
     search_radius_m: float = 1200.0
+    window_block_m: float = 200.0
     max_grid_cells: int = 40000
     tracking_allowance_m: float = 8.0
     separation_min_m: float = 8.0
@@ -128,7 +132,7 @@ class HoldingSettings:
     vertical_gain_1_s: float = 0.2
 
     def __post_init__(self) -> None:
-        require_positive(self, "grid_step_m", "search_radius_m", "separation_min_m", "vector_field_gain",
+        require_positive(self, "grid_step_m", "search_radius_m", "window_block_m", "separation_min_m", "vector_field_gain",
                          "lookahead_m", "history_spacing_m", "history_length_m", "altitude_step_m",
                          "vertical_gain_1_s", "phase_gain_m_s_rad")
         require_nonnegative(self, "tracking_allowance_m", "phase_speed_fraction", "vertical_allowance_m")
@@ -178,14 +182,23 @@ def free_distance_m(points_m: FloatArray, polygons: Sequence[ConvexPolygon]) -> 
     """
     p = np.atleast_2d(np.asarray(points_m, dtype=float))
     out = np.full(p.shape[0], np.inf)
+    px, py = p[:, 0], p[:, 1]
     for poly in polygons:
+        b0, b1, b2, b3 = poly.bbox_floats_m
+        # the distance to the bounding box is a lower bound: only nearer points need the exact one
+        lower = np.hypot(np.maximum(np.maximum(b0 - px, px - b2), 0.0), np.maximum(np.maximum(b1 - py, py - b3), 0.0))
+        idx = np.flatnonzero(lower < out)
+        if idx.size == 0:
+            continue
+        q = p[idx]
         v = poly.vertices_m
         e = np.roll(v, -1, axis=0) - v  # (k, 2) edges
-        rel = p[:, None, :] - v[None, :, :]  # (M, k, 2)
-        t = np.clip(np.einsum("mkd,kd->mk", rel, e) / np.einsum("kd,kd->k", e, e), 0.0, 1.0)
-        d = np.linalg.norm(rel - t[..., None] * e[None], axis=2).min(axis=1)
-        inside = np.all(p @ poly.normals.T - poly.offsets_m <= 0.0, axis=1)
-        out = np.minimum(out, np.where(inside, 0.0, d))
+        rx = q[:, :1] - v[:, 0]  # (m, k)
+        ry = q[:, 1:] - v[:, 1]
+        t = np.clip((rx * e[:, 0] + ry * e[:, 1]) / (e[:, 0] ** 2 + e[:, 1] ** 2), 0.0, 1.0)
+        d = np.sqrt(np.min((rx - t * e[:, 0]) ** 2 + (ry - t * e[:, 1]) ** 2, axis=1))
+        inside = np.all(q @ poly.normals.T - poly.offsets_m <= 0.0, axis=1)
+        out[idx] = np.minimum(out[idx], np.where(inside, 0.0, d))
     return out
 
 
@@ -258,7 +271,7 @@ def _radii(free_m: float, r_min_m: float, r_shared_m: float, n_members: int,
 
 def fit_holding_site(
     keep_out: Sequence[ConvexPolygon], entry_positions_m: FloatArray, speed_m_s: float, turn_accel_m_s2: float,
-    n_members: int, settings: HoldingSettings,
+    n_members: int, settings: HoldingSettings, reach_from_m: FloatArray | None = None,
 ) -> HoldingSite | None:
     """The holding site of a group: the largest reachable free disc, with the members' circles.
 
@@ -278,6 +291,9 @@ def fit_holding_site(
         Group size (one circle each, or one shared).
     settings:
         Grid, allowances and spacing.
+    reach_from_m:
+        Optional ``(2,)`` position that must reach the site too (a UAV that a pop-up
+        has shut off from its group finds nothing here: None).
 
     Returns
     -------
@@ -289,21 +305,24 @@ def fit_holding_site(
     starts = np.atleast_2d(np.asarray(entry_positions_m, dtype=float))[:, :2]
     r_min = holding_radius_m(speed_m_s, turn_accel_m_s2)
     r_shared = holding_radius_m((1.0 + st.phase_speed_fraction) * speed_m_s, turn_accel_m_s2) if n_members > 1 else r_min
-    lo, hi = starts.min(axis=0) - st.search_radius_m, starts.max(axis=0) + st.search_radius_m
+    extra = starts if reach_from_m is None else np.vstack([starts, np.asarray(reach_from_m, dtype=float)[None, :2]])
+    b = st.window_block_m
+    lo = np.floor((extra.min(axis=0) - st.search_radius_m) / b) * b
+    hi = np.ceil((extra.max(axis=0) + st.search_radius_m) / b) * b
     x, y, step = _grid(lo, hi, st)
     gx, gy = np.meshgrid(x, y, indexing="ij")
     pts = np.column_stack([gx.ravel(), gy.ravel()])
     free = free_distance_m(pts, keep_out).reshape(gx.shape)
     free = np.minimum(free, _window_distance(pts, lo, hi).reshape(gx.shape))  # the window bounds the search
     passable = free >= max(st.tracking_allowance_m, 1e-6)
-    seeds = []
-    for s in starts:
-        i = int(np.clip(round((s[0] - x[0]) / step), 0, x.size - 1))
-        j = int(np.clip(round((s[1] - y[0]) / step), 0, y.size - 1))
-        if passable[i, j]:
-            seeds.append((i, j))
-            break
+    def cell(q: FloatArray) -> tuple[int, int]:
+        return (int(np.clip(round((q[0] - x[0]) / step), 0, x.size - 1)),
+                int(np.clip(round((q[1] - y[0]) / step), 0, y.size - 1)))
+
+    seeds = [c for c in (cell(q) for q in starts) if passable[c]][:1]
     comp = _component(passable, seeds)
+    if reach_from_m is not None:
+        comp &= _component(passable, [cell(np.asarray(reach_from_m, dtype=float))])
     need = min(r_min, r_shared) + st.tracking_allowance_m
     score = np.where(comp & (free >= need), free, -np.inf)
     if not np.isfinite(score).any():

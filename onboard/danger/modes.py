@@ -304,7 +304,7 @@ class ModeManager:
             self.holding_speed_m_s = float(slow_speed_m_s) if slow_speed_m_s is not None else float(self.speeds_m_s.min())
         self._history = [PositionHistory(hs.history_spacing_m, hs.history_length_m) for _ in range(n_vehicles)]
         #: each group's positions when it entered danger mode (the holding site's reachable region)
-        self._entry: dict[int, FloatArray] = {}
+        self._entry: dict[int, tuple[int, FloatArray]] = {}
         self._sites: dict[int, tuple[int, HoldingSite | None]] = {}
         #: (t_s, UAV index, "hold" | "retrace" | "release") for every change of the no-path behaviour
         self.holding_log: list[tuple[float, int, str]] = []
@@ -371,7 +371,7 @@ class ModeManager:
         for g, members in self._members.items():
             if self.group_mode[g] is Mode.SAFE and any(blocked[i] or threats[i] for i in members):
                 self.group_mode[g] = Mode.DANGER
-                self._entry[g] = p[members].copy()
+                self._entry[g] = (world.version, p[members].copy())
                 for i in members:
                     goal = self._target(i, p[i], world, self._dynamic(i, threats[i], p, v)) if i in self._planned else p[i].copy()
                     self._uav[i] = _UavDanger(target_m=goal)
@@ -399,7 +399,7 @@ class ModeManager:
                         or t_s - u.last_plan_s >= st.replan_period_s - 1e-9):
                     self._replan(i, p[i], t_s, world, threats[i], p, v)
                 elif i in self._planned and u.holding == "retrace" and self._retrace_done(u.path, p[i]):
-                    self._enter_holding(i, p[i], v[i], t_s, world)  # the track is flown: fit again, or retrace it back
+                    self._enter_holding(i, p[i], v[i], t_s, world, p)  # the track is flown: fit again, or retrace it back
                 if u.holding is not None:
                     u.clear_since_s = None  # no path: sticky until the map or the goal changes (no chatter)
                 elif not blocked[i] and not threats[i] and clear_of(p[i], world.keep_out, st.regroup_clearance_m):
@@ -421,29 +421,44 @@ class ModeManager:
         """Each UAV's no-path behaviour: ``"hold"``, ``"retrace"`` or None (a path, or safe mode)."""
         return [u.holding if u is not None else None for u in self._uav]
 
-    def _site(self, g: int, world: ObstacleMap) -> HoldingSite | None:
-        """Group ``g``'s holding site on this map (computed once per map version, the same for every member)."""
+    def _site(self, g: int, world: ObstacleMap, p: FloatArray) -> HoldingSite | None:
+        """Group ``g``'s holding site on this map (computed once per map version, the same for every member).
+
+        The reachable region is seeded by the group's positions at its danger-mode entry (the
+        same instant for every process) on the map of that entry; on a later map, by the
+        positions now.
+        """
         cached = self._sites.get(g)
         if cached is not None and cached[0] == world.version:
             return cached[1]
         members = self._members[g]
-        site = fit_holding_site(world.keep_out, self._entry[g], self.holding_speed_m_s, self.turn_accel_m_s2,
+        version, entry = self._entry[g]
+        seeds = entry if version == world.version else p[members]
+        site = fit_holding_site(world.keep_out, seeds, self.holding_speed_m_s, self.turn_accel_m_s2,
                                 len(members), self.holding_settings)
         self._sites[g] = (world.version, site)
         return site
 
-    def _enter_holding(self, i: int, pi: FloatArray, vi: FloatArray, t_s: float, world: ObstacleMap) -> None:
+    def _enter_holding(
+        self, i: int, pi: FloatArray, vi: FloatArray, t_s: float, world: ObstacleMap, p: FloatArray
+    ) -> None:
         """No path: fly the group's fitted holding circle (this UAV's ring), else retrace the own track."""
         u = self._uav[i]
         assert u is not None
         hs = self.holding_settings
         g = self.groups[i]
         members = self._members[g]
-        site = self._site(g, world)
+        site = self._site(g, world, p)
         speed = self.holding_speed_m_s
         kind = "hold"
+        rank = 0
+        if site is not None and fit_holding_site(world.keep_out, site.centre_m[None], speed, self.turn_accel_m_s2, 1,
+                                                 hs, reach_from_m=pi) is None:
+            # shut off from the group's site (a pop-up between them): a circle of its own, if one fits
+            site = fit_holding_site(world.keep_out, pi[None], speed, self.turn_accel_m_s2, 1, hs)
+        elif site is not None:
+            rank = ring_ranks(self._entry[g][1], site.centre_m, [self.priorities[j] for j in members])[members.index(i)]
         if site is not None:
-            rank = ring_ranks(self._entry[g], site.centre_m, [self.priorities[j] for j in members])[members.index(i)]
             approach = None
             if float(np.linalg.norm(pi - site.centre_m)) > site.free_radius_m:
                 res = plan(world.lanes[i].graph, pi, site.centre_m, self.planner)
@@ -604,7 +619,7 @@ class ModeManager:
             keep = held and self._still_fits(u.path, world)
             if not keep:
                 vi = v[i] if float(np.linalg.norm(v[i])) > 1e-6 else self.course_dirs[i] * speed
-                self._enter_holding(i, pi, vi, t_s, world)
+                self._enter_holding(i, pi, vi, t_s, world, p)
             else:
                 u.hold_version = world.version
             u.hold_sticky = str(res.status) in UNREACHABLE
