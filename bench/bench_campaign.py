@@ -44,6 +44,8 @@ def main() -> None:
     args = ap.parse_args()
     fams = args.family or list(FAMILIES)
     job_list = jobs(fams, args.scenes, args.seed)
+    commit = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=ROOT, capture_output=True,
+                            text=True).stdout.strip()  # the code the scenes fly, taken before they fly
     t0 = time.monotonic()
     records = run_campaign(job_list, workers=args.workers, scheduler=args.scheduler, ideal_link=args.ideal_link)
     wall_s = time.monotonic() - t0
@@ -53,7 +55,6 @@ def main() -> None:
     cpu: dict[str, list[float]] = {f: [r["cpu_s"] for r in records if r["family"] == f] for f in fams}
     if args.out is not None:
         write_campaign(args.out, summary, records, plots=True, timing={"wall_time_s": wall_s})
-    commit = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
     out: dict[str, Any] = {
         "commit": commit,
         "machine": {"python": platform.python_version(), "cpu": platform.processor() or platform.machine()},

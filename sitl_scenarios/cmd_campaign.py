@@ -71,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
         from tqdm import tqdm
 
         bar = tqdm(total=len(job_list), unit="scene", desc=f"campaign {args.family}", file=sys.stderr, leave=False)
+    commit = _commit()  # the code the scenes fly (before: other work may commit meanwhile)
     t0 = time.monotonic()
     try:
         records = run_campaign(job_list, workers=args.workers, scheduler=args.scheduler, ideal_link=args.ideal_link,
@@ -85,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
     cpu = [r["cpu_s"] for r in records]
     timing = {"wall_time_s": round(wall_s, 3), "cpu_s_total": round(sum(cpu), 3), "scenes": len(records),
               "workers": "dask " + args.scheduler if args.scheduler else (args.workers or "all cores"),
-              "commit": _commit(), "cpu_s": {r["name"]: r["cpu_s"] for r in records}}
+              "commit": commit, "cpu_s": {r["name"]: r["cpu_s"] for r in records}}
     write_campaign(args.out, summary, records, plots=not args.no_plots, timing=timing)
     if not args.quiet:
         print(f"{'family':<10} {'scenes':>6} {'pass':>6} {'solvable':>8} {'pass|sol':>8} {'entered':>7} {'sep<min':>7} "
