@@ -188,6 +188,24 @@ def test_the_dask_path_and_the_process_pool_give_the_local_records(campaign: lis
         assert [{k: v for k, v in r.items() if k != "cpu_s"} for r in other] == strip
 
 
+def test_a_stack_exception_is_a_recorded_finding(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    import sitl_scenarios.campaign.score as score_mod
+
+    def boom(*_a: Any, **_k: Any) -> SimResult:
+        raise RuntimeError("the stack fell over")
+
+    monkeypatch.setattr(score_mod, "simulate", boom)
+    spec = make_scene("encounter", 5, duration_s=DURATION_S, index=0)  # as COMMAND says
+    rec = run_scene(spec)
+    assert rec["verdict"] == "error" and rec["failures"] == ["error"] and "the stack fell over" in rec["error"]
+    summary = summarize([rec], COMMAND)
+    assert summary["families"]["encounter"]["failures_by_kind"]["error"] == 1
+    assert summary["families"]["encounter"]["failing"] == ["encounter-5"]
+    write_campaign(tmp_path / "c", summary, [rec], plots=False, timing={})
+    text = (tmp_path / "c" / "failing" / "encounter-5.yaml").read_text()
+    assert "# error: RuntimeError: the stack fell over" in text and yaml.safe_load(text) == spec.document
+
+
 # -- scene families -------------------------------------------------------------------------------------------
 
 @settings(max_examples=12, deadline=None)
