@@ -307,3 +307,27 @@ def test_3d_walls_across_the_course_hold_inside_the_band(monkeypatch: pytest.Mon
     assert mm.holding() == ["hold", "hold"]
     d = r.danger[:, 0].astype(int)
     assert int(np.sum(np.diff(d) == 1)) == 1 and int(np.sum(np.diff(d) == -1)) == 0
+
+
+def test_narrow_room_shares_one_phase_spaced_circle(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Four UAVs flying on their own (four groups) in a room with room for one circle only:
+    the same circle, spread evenly in phase, never closer than the separation minimum."""
+    doc = _ring(600.0, 4)
+    walls = _walls(-600, -150, 600, 150)
+    doc["obstacles"] = [{"id": f"w{k}", "rectangle_m": [float(x) for x in w.bbox_m]} for k, w in enumerate(walls)]
+    for k, veh in enumerate(doc["vehicles"]):
+        veh["position_m"] = [-360.0, (k - 1.5) * 40.0]
+    s, r, m, made = _fly(doc, monkeypatch)
+    assert not any(o["inside_buffer"] for o in m["obstacles"])
+    sites = [mm._sites[k][1] for k, mm in enumerate(made)]
+    assert all(site is not None and site.shared for site in sites)
+    centre = sites[0].centre_m  # type: ignore[union-attr]
+    assert all(np.allclose(site.centre_m, centre) for site in sites)  # type: ignore[union-attr]
+    t_hold = max(e[0] for k, mm in enumerate(made) for e in mm.holding_log if e[1] == k)
+    k0 = int(np.searchsorted(r.t_s, t_hold))
+    pos = r.position_m[k0:]
+    dmin = min(float(np.min(np.linalg.norm(pos[:, i] - pos[:, j], axis=1))) for i in range(4) for j in range(i + 1, 4))
+    assert dmin >= HoldingSettings().separation_min_m
+    rel = r.position_m[-1] - centre
+    gaps = np.diff(np.sort(np.arctan2(rel[:, 1], rel[:, 0])))
+    assert np.all(gaps > 0.5 * math.pi / 2)  # spread round the circle (even spacing: pi / 2)

@@ -121,7 +121,7 @@ class HoldingSettings:
     separation_min_m: float = 8.0
     ring_spacing_m: float | None = None
     phase_speed_fraction: float = 0.1
-    phase_gain_m_s_rad: float = 2.0
+    phase_gain_m_s_rad: float = 8.0
     vector_field_gain: float = 2.0
     lookahead_m: float = 80.0
     history_spacing_m: float = 10.0

@@ -414,50 +414,53 @@ class ModeManager:
                 log.info("t=%.1f s: group %d danger -> safe", t_s, g)
             else:
                 self._deconflict(members, p, v)
-                self._space_shared_circle(g, members, p)
+        self._space_shared_circles(p)
         return self.mode
 
     def holding(self) -> list[str | None]:
         """Each UAV's no-path behaviour: ``"hold"``, ``"retrace"`` or None (a path, or safe mode)."""
         return [u.holding if u is not None else None for u in self._uav]
 
-    def _site(self, g: int, world: ObstacleMap, p: FloatArray) -> HoldingSite | None:
-        """Group ``g``'s holding site on this map (computed once per map version, the same for every member).
+    def _site(self, i: int, world: ObstacleMap, p: FloatArray) -> HoldingSite | None:
+        """The holding site UAV ``i`` reaches on this map, with a circle for every UAV of the fleet.
 
-        The reachable region is seeded by the group's positions at its danger-mode entry (the
-        same instant for every process) on the map of that entry; on a later map, by the
-        positions now.
+        Fleet-wide, so that groups (``formation.shape: none``: every UAV) holding in one
+        enclosure fly distinct circles too.  Seeded by the UAV's own position; the window
+        covers the fleet's positions (on block edges), so UAVs in one enclosure find the
+        same site.  Computed once per map version.
         """
-        cached = self._sites.get(g)
+        cached = self._sites.get(i)
         if cached is not None and cached[0] == world.version:
             return cached[1]
-        members = self._members[g]
-        version, entry = self._entry[g]
-        seeds = entry if version == world.version else p[members]
-        site = fit_holding_site(world.keep_out, seeds, self.holding_speed_m_s, self.turn_accel_m_s2,
-                                len(members), self.holding_settings)
-        self._sites[g] = (world.version, site)
+        order = [i] + [j for j in range(self.n) if j != i]
+        site = fit_holding_site(world.keep_out, p[order], self.holding_speed_m_s, self.turn_accel_m_s2, self.n,
+                                self.holding_settings, reach_from_m=p[i])
+        self._sites[i] = (world.version, site)
         return site
+
+    def _ring_rank(self, i: int, centre_m: FloatArray) -> int:
+        """UAV ``i``'s circle (0: innermost): groups in order of their best priority; inside a group,
+        the member that entered danger mode nearest the centre first (their approaches do not cross)."""
+        order: list[int] = []
+        for g in sorted(self._members, key=lambda g: min((self.priorities[j], j) for j in self._members[g])):
+            members = self._members[g]
+            if g in self._entry:
+                r = ring_ranks(self._entry[g][1], centre_m, [self.priorities[j] for j in members])
+                members = [m for _, m in sorted(zip(r, members, strict=True))]
+            order.extend(members)
+        return order.index(i)
 
     def _enter_holding(
         self, i: int, pi: FloatArray, vi: FloatArray, t_s: float, world: ObstacleMap, p: FloatArray
     ) -> None:
-        """No path: fly the group's fitted holding circle (this UAV's ring), else retrace the own track."""
+        """No path: fly the fitted holding circle (this UAV's ring), else retrace the own track."""
         u = self._uav[i]
         assert u is not None
         hs = self.holding_settings
-        g = self.groups[i]
-        members = self._members[g]
-        site = self._site(g, world, p)
+        site = self._site(i, world, p)
         speed = self.holding_speed_m_s
         kind = "hold"
-        rank = 0
-        if site is not None and fit_holding_site(world.keep_out, site.centre_m[None], speed, self.turn_accel_m_s2, 1,
-                                                 hs, reach_from_m=pi) is None:
-            # shut off from the group's site (a pop-up between them): a circle of its own, if one fits
-            site = fit_holding_site(world.keep_out, pi[None], speed, self.turn_accel_m_s2, 1, hs)
-        elif site is not None:
-            rank = ring_ranks(self._entry[g][1], site.centre_m, [self.priorities[j] for j in members])[members.index(i)]
+        rank = 0 if site is None else self._ring_rank(i, site.centre_m)
         if site is not None:
             approach = None
             if float(np.linalg.norm(pi - site.centre_m)) > site.free_radius_m:
@@ -494,20 +497,25 @@ class ModeManager:
         end, d = w[-1], w[-1] - w[-2]
         return bool(np.dot(pi - end, d) >= 0.0 or np.linalg.norm(pi - end) <= path.reach_m)
 
-    def _space_shared_circle(self, g: int, members: list[int], p: FloatArray) -> None:
-        """Members sharing one holding circle: speeds that spread them evenly without overtaking."""
-        cached = self._sites.get(g)
-        site = cached[1] if cached is not None else None
-        if site is None or not site.shared:
-            return
+    def _space_shared_circles(self, p: FloatArray) -> None:
+        """UAVs sharing one holding circle: speeds that spread them evenly without overtaking.
+
+        The circle's UAVs are every UAV inside its free disc (relayed states, so every process
+        computes the same speeds; not their modes: a process infers the others' modes and
+        cannot see that they hold).
+        """
         hs = self.holding_settings
-        on = [j for j in members if self._uav[j] is not None]
-        speeds = spacing_speeds(p[on], site.centre_m, hs.turn, self.holding_speed_m_s,
-                                (1.0 + hs.phase_speed_fraction) * self.holding_speed_m_s, hs.phase_gain_m_s_rad)
-        for j, s in zip(on, speeds, strict=True):
-            u = self._uav[j]
-            if u is not None and isinstance(u.path, HoldingReference) and u.holding == "hold":
-                u.path.speed_m_s = float(s)
+        for i in self._planned:
+            u = self._uav[i]
+            cached = self._sites.get(i)
+            site = cached[1] if cached is not None else None
+            if u is None or u.holding != "hold" or site is None or not site.shared or not isinstance(u.path, HoldingReference):
+                continue
+            near = np.linalg.norm(p - site.centre_m, axis=1) <= site.free_radius_m
+            on = [j for j in range(self.n) if near[j] or j == i]
+            speeds = spacing_speeds(p[on], site.centre_m, hs.turn, self.holding_speed_m_s,
+                                    (1.0 + hs.phase_speed_fraction) * self.holding_speed_m_s, hs.phase_gain_m_s_rad)
+            u.path.speed_m_s = float(speeds[on.index(i)])
 
     def _dynamic(self, i: int, avoid: tuple[int, ...], p: FloatArray, v: FloatArray) -> list[ConvexPolygon]:
         """Keep-out regions of the UAVs ``i`` must avoid, grown by its planning margin.
