@@ -234,8 +234,9 @@ def failing_yaml(rec: Record, duration_s: float | None, ideal_link: bool, *, spe
     if spec is None:
         spec = make_scene(rec["family"], rec["seed"], duration_s=duration_s, index=rec["index"])
     why = ", ".join(rec["failures"]) or "-"
-    detail = (f"clearance - buffer {rec.get('clearance_minus_buffer_m')} m, "
-              f"min separation {rec.get('separation_min_m')} m (required {rec.get('separation_required_m')} m)")
+    margin = rec.get("clearance_minus_buffer_m")
+    detail = ("no obstacles" if margin is None else f"clearance - buffer {margin} m") + (
+        f", min separation {rec.get('separation_min_m')} m (required {rec.get('separation_required_m')} m)")
     head = [
         f"# uavf campaign: {rec['family']} scene seed {rec['seed']} (index {rec['index']}): {rec['verdict']} ({why})",
         f"# {detail}" if rec["verdict"] != "error" else f"# error: {rec.get('error', '')}",
