@@ -20,7 +20,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from onboard.program.cli import main
-from sitl_scenarios.campaign.families import BUFFER_M, FAMILIES, SEPARATION_MIN_M, SceneSpec, make_scene, scene_seed
+from sitl_scenarios.campaign.families import (
+    BUFFER_M,
+    FAMILIES,
+    SEPARATION_MIN_M,
+    SceneSpec,
+    make_scene,
+    pair_escapable,
+    scene_seed,
+)
 from sitl_scenarios.campaign.runner import (
     CampaignError,
     failing_yaml,
@@ -230,6 +238,30 @@ def test_scenes_are_valid_pure_functions_of_their_seed(fam: str, seed: int) -> N
         assert not a.solvable
     elif fam == "cuboids3d":
         assert s.dimension == 3 and (a.solvable or a.params["kind"] == "box")
+
+
+def test_pair_escape_oracle_on_hand_built_encounters() -> None:
+    a = 4.9
+    v = np.array([-50.0, 0.0])  # head-on, 25 m/s each
+    assert not pair_escapable(np.array([15.0, 0.0]), v, a, 8.0)  # 0.3 s to impact: 0.44 m of turn-away
+    assert pair_escapable(np.array([1500.0, 0.0]), v, a, 8.0)  # 30 s: plenty
+    assert pair_escapable(np.array([10.0, 0.0]), np.zeros(2), a, 8.0)  # same velocity, 10 m apart
+    assert not pair_escapable(np.array([5.0, 0.0]), np.array([1.0, 0.0]), a, 8.0)  # diverging, but 5 m apart
+    # crossing at a right angle: closest approach 0 at 2 s, turn-away a t^2 = 19.6 m
+    assert pair_escapable(np.array([50.0, -50.0]), np.array([-25.0, 25.0]), a, 8.0)
+
+
+@settings(max_examples=50, deadline=None)
+@given(p=st.tuples(st.floats(-300, 300), st.floats(-300, 300)), v=st.tuples(st.floats(-60, 60), st.floats(-60, 60)))
+def test_pair_escape_oracle_is_implied_by_a_constant_velocity_miss(p: tuple[float, float], v: tuple[float, float]) -> None:
+    """Pairs that keep 8 m apart without turning are escapable; with no turn rate only those are."""
+    pa, va = np.array(p), np.array(v)
+    ts = np.linspace(0.0, 60.0, 6001)
+    miss = float(np.min(np.linalg.norm(pa[None] + ts[:, None] * va[None], axis=1)))
+    if miss >= 8.0 + 1e-6:
+        assert pair_escapable(pa, va, 4.9, 8.0)
+    if abs(miss - 8.0) > 0.05 and np.linalg.norm(va) * 60.0 > np.linalg.norm(pa) + 100.0:
+        assert pair_escapable(pa, va, 0.0, 8.0) == (miss >= 8.0)
 
 
 def test_enclosure_oracle_agrees_with_the_exact_planner() -> None:

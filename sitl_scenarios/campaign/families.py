@@ -32,6 +32,7 @@ __all__ = [
     "scene_seed",
     "make_scene",
     "min_turn_radius_m",
+    "pair_escapable",
 ]
 
 #: Family names, in the order a campaign of ``all`` runs them.
@@ -211,6 +212,36 @@ def _exact_path_2d(obstacles: list[list[list[float]]], start_m: FloatArray, goal
     return bool(res.ok), float(res.length_m)
 
 
+def pair_escapable(p_m: FloatArray, v_m_s: FloatArray, accel_m_s2: float, separation_m: float) -> bool:
+    """First-order escape test of two UAVs (open sky): can they keep ``separation_m`` apart?
+
+    Under constant velocity the pair's closest approach is ``d_cpa`` at ``t_cpa`` (relative position ``p_m`` and
+    velocity ``v_m_s``).  Turning away from each other, each at ``accel_m_s2`` across its track, adds about
+    ``0.5 * (2 a) * t_cpa^2`` of miss distance by then.  Escapable when the pair is diverging and apart already,
+    or ``d_cpa + a t_cpa^2 >= separation_m``.  An approximation (straight-line relative motion, no speed floor),
+    documented in docs/campaign.md.
+    """
+    d0 = float(np.linalg.norm(p_m))
+    vv = float(v_m_s @ v_m_s)
+    t_cpa = -float(p_m @ v_m_s) / vv if vv > 0 else 0.0
+    if t_cpa <= 0.0:
+        return d0 >= separation_m
+    d_cpa = float(np.linalg.norm(p_m + v_m_s * t_cpa))
+    return d_cpa + accel_m_s2 * t_cpa**2 >= separation_m
+
+
+def _escapable_pairs(vehicles: list[dict[str, Any]], accel_m_s2: float) -> tuple[int, int]:
+    """(pairs that fail :func:`pair_escapable`, pairs) of a fleet's initial states."""
+    p = np.array([v["position_m"] for v in vehicles], dtype=float)
+    v = np.array([v["velocity_m_s"] for v in vehicles], dtype=float)
+    bad = total = 0
+    for i in range(len(p)):
+        for j in range(i + 1, len(p)):
+            total += 1
+            bad += not pair_escapable(p[j] - p[i], v[j] - v[i], accel_m_s2, SEPARATION_MIN_M)
+    return bad, total
+
+
 def _rect_corners(r: list[float]) -> list[list[float]]:
     return [[r[0], r[1]], [r[2], r[1]], [r[2], r[3]], [r[0], r[3]]]
 
@@ -249,10 +280,10 @@ def _assembly(rng: np.random.Generator) -> Generated:
     sep0 = min(math.dist(a["position_m"], b["position_m"]) for k, a in enumerate(vehicles) for b in vehicles[k + 1:])
     doc = {"duration_s": 60.0, "vehicles": vehicles, "formation": formation, "limits": dict(LIMITS_2D),
            "danger": {"buffer_m": BUFFER_M}, "criteria": _criteria(False)}
-    solvable = sep0 >= SEPARATION_MIN_M
-    return doc, solvable, "open sky, no obstacles: solvable when the starts are >= separation_min_m apart", {
+    bad, pairs = _escapable_pairs(vehicles, LIMITS_2D["accel_max_m_s2"])
+    return doc, bad == 0, "open sky: every pair of starts passes the first-order escape test (pair_escapable)", {
         "what": f"{n} UAVs assemble a {shape} from scattered starts", "n_uav": n, "shape": shape,
-        "scatter_radius_m": radius, "start_separation_m": _r(sep0, 3)}
+        "scatter_radius_m": radius, "start_separation_m": _r(sep0, 3), "pairs_not_escapable": bad, "pairs": pairs}
 
 
 def _random_convex(rng: np.random.Generator, centre: FloatArray, size_m: float) -> list[list[float]]:
@@ -405,13 +436,13 @@ def _encounter(rng: np.random.Generator) -> Generated:
         miss = float(rng.uniform(-15.0, 15.0))
         p = -d * v * t_meet + np.array([-d[1], d[0]]) * miss
         vehicles.append({"id": i + 1, "position_m": _pt(p), "velocity_m_s": _pt(d * v), "priority": prio[i]})
-    t_escape = math.sqrt(2 * SEPARATION_MIN_M / lim["accel_max_m_s2"])  # one UAV turning away alone
     yielding = str(rng.choice(["higher_index", "lower_index"]))
     doc = {"duration_s": _r(math.ceil(t_meet + 25.0), 0), "vehicles": vehicles, "formation": {"shape": "none"},
            "limits": dict(lim), "danger": {"yielding": yielding}, "criteria": _criteria(False)}
-    return doc, t_meet >= t_escape, "open sky: solvable when the conflict is later than the escape time sqrt(2 s_min / a_max)", {
+    bad, pairs = _escapable_pairs(vehicles, lim["accel_max_m_s2"])
+    return doc, bad == 0, "open sky: every pair passes the first-order escape test (pair_escapable)", {
         "what": f"{n} UAVs converge at t = {t_meet:.0f} s", "n_uav": n, "t_meet_s": _r(t_meet, 2),
-        "headings_deg": [_r(h, 1) for h in headings], "yielding": yielding, "t_escape_s": _r(t_escape, 2)}
+        "headings_deg": [_r(h, 1) for h in headings], "yielding": yielding, "pairs_not_escapable": bad, "pairs": pairs}
 
 
 def _cuboids3d(rng: np.random.Generator) -> Generated:
