@@ -270,8 +270,12 @@ def test_enclosure_holding_is_sticky_deconflicted_and_clear(n: int, monkeypatch:
     assert m["mpc"]["fallbacks"] == 0
 
 
-def test_3d_walls_across_the_course_hold_inside_the_band(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Goal unreachable in 3-D (walls from the ground to above the ceiling): a fitted circle, never a wall."""
+@pytest.mark.parametrize("low_block", [False, True])
+def test_3d_walls_across_the_course_hold_inside_the_band(low_block: bool, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Goal unreachable in 3-D (walls from the ground to above the ceiling): a fitted circle, never a wall.
+
+    With a block filling the room up to 35 m (buffered 39 m) under UAVs at 42 m, no circle fits at
+    42 m (the block is inside the vertical allowance): the UAVs climb on the circle to the next level."""
     made: list[autonomy.ModeManager3d] = []
 
     class Capture(autonomy.ModeManager3d):
@@ -283,9 +287,13 @@ def test_3d_walls_across_the_course_hold_inside_the_band(monkeypatch: pytest.Mon
     h, t = 400.0, 20.0
     mat = [[h, h + t, -h - t, h + t, 0, 200], [-h - t, -h, -h - t, h + t, 0, 200],
            [-h - t, h + t, h, h + t, 0, 200], [-h - t, h + t, -h - t, -h, 0, 200]]
+    z0 = 60.0
+    if low_block:
+        mat.append([-h, h, -h, h, 0, 35])
+        z0 = 42.0
     doc = {"name": "box3d", "dimension": 3, "duration_s": 100.0,
-           "vehicles": [{"id": 1, "position_m": [-280.0, 20.0, 60.0], "velocity_m_s": [20.0, 0.0, 0.0]},
-                        {"id": 2, "position_m": [-280.0, -20.0, 60.0], "velocity_m_s": [20.0, 0.0, 0.0]}],
+           "vehicles": [{"id": 1, "position_m": [-280.0, 20.0, z0], "velocity_m_s": [20.0, 0.0, 0.0]},
+                        {"id": 2, "position_m": [-280.0, -20.0, z0], "velocity_m_s": [20.0, 0.0, 0.0]}],
            "formation": {"shape": "line_abreast", "spacing_m": 40.0, "course_deg": 90.0, "speed_m_s": 20.0},
            "limits": {"speed_min_m_s": 12.0, "speed_max_m_s": 30.0, "accel_max_m_s2": 4.9, "climb_max_m_s": 5.0,
                       "descent_max_m_s": 4.0, "altitude_min_m": 5.0, "altitude_max_m": 150.0},
@@ -305,8 +313,16 @@ def test_3d_walls_across_the_course_hold_inside_the_band(monkeypatch: pytest.Mon
     mm = made[0]
     assert [e[2] for e in mm.holding_log] == ["hold", "hold"]
     assert mm.holding() == ["hold", "hold"]
-    d = r.danger[:, 0].astype(int)
-    assert int(np.sum(np.diff(d) == 1)) == 1 and int(np.sum(np.diff(d) == -1)) == 0
+    site = mm._site[1] if mm._site is not None else None
+    assert site is not None and site.altitude_m is not None
+    if low_block:
+        hs = HoldingSettings()
+        assert site.altitude_m >= 35.0 + BUFFER + hs.vertical_allowance_m  # clear of the block's allowance
+        np.testing.assert_allclose(r.position_m[-1, :, 2], site.altitude_m, atol=2.0)  # climbed there
+    else:
+        assert site.altitude_m == pytest.approx(z0)
+    d = r.danger[:, 0].astype(int)  # one entry into danger mode (at t = 0 over the block), none out
+    assert int(np.sum(np.diff(d) == 1)) + int(d[0]) == 1 and int(np.sum(np.diff(d) == -1)) == 0
 
 
 def test_narrow_room_shares_one_phase_spaced_circle(monkeypatch: pytest.MonkeyPatch) -> None:
