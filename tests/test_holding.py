@@ -347,3 +347,24 @@ def test_narrow_room_shares_one_phase_spaced_circle(monkeypatch: pytest.MonkeyPa
     rel = r.position_m[-1] - centre
     gaps = np.diff(np.sort(np.arctan2(rel[:, 1], rel[:, 0])))
     assert np.all(gaps > 0.5 * math.pi / 2)  # spread round the circle (even spacing: pi / 2)
+
+
+def test_holding_reference_follows_the_approach_round_an_obstacle() -> None:
+    """Centre behind a wall: the planned approach leads round it, then the circle; the wall's buffer is never
+    entered by a point mass flying the references' first velocity."""
+    from onboard.planning.planners import plan
+    from onboard.planning.visibility import StaticGraph
+
+    wall = buffer_polygon(ConvexPolygon.from_rectangle([200.0, -300.0], [220.0, 300.0]), BUFFER)
+    planning = buffer_polygon(wall, 30.0)
+    centre = np.array([600.0, 0.0])
+    res = plan(StaticGraph.build([planning]), np.zeros(2), centre, "dijkstra")
+    assert res.ok and len(res.waypoints_m) >= 3
+    ref = HoldingReference(centre, R_MIN, V_MIN, 0.1, 20, A_TURN, 1, HoldingSettings(), approach_m=res.waypoints_m)
+    p, v = np.zeros(2), np.array([V_MIN, 0.0])
+    for _ in range(2500):
+        v = ref.step(p, v)[0, 2:]
+        p = p + v * 0.1
+        assert not point_in_interior(p, wall)
+    assert ref.on_circle_phase
+    assert abs(float(np.linalg.norm(p - centre)) - R_MIN) < 2.0
