@@ -12,6 +12,7 @@ controller:
   dt_s: 0.1
   safe_mode: {q_position: 0.01, q_velocity: 0.05, q_reference_velocity: 0.05, r_relative: 1.0, r_reference: 1.0}
   mpc: {horizon_steps: 20}
+safety: {separation_min_m: 2.0}  # the 5 m square: slots 5 m apart
 criteria: {form_by_s: 20.0, rms_formation_error_max_m: 0.4, separation_min_m: 1.5}
 runner:
   airframe: multicopter

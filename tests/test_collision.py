@@ -51,9 +51,20 @@ def test_without_avoidance_they_would_collide() -> None:
     doc = yaml.safe_load(open("sitl_scenarios/head_on.yaml"))
     doc["danger"]["collision_distance_m"] = 0.1
     doc["vehicles"][1]["position_m"] = [1500.0, 0.5]  # closest approach 0.5 m > 0.1 m: no threat seen
+    doc["safety"] = {"enabled": False}  # and no safety filter (onboard/control/safety.py) behind it
     s = parse_scenario(doc, "<t>")
     m = compute_metrics(s, simulate(s))
     assert m["separation"]["min_m"] < 5.0 and m["collision_avoidance"] == []
+
+
+def test_the_safety_filter_catches_what_the_priority_box_missed() -> None:
+    """The same blind head-on pass with the safety filter on: both turn right, 8 m kept."""
+    doc = yaml.safe_load(open("sitl_scenarios/head_on.yaml"))
+    doc["danger"]["collision_distance_m"] = 0.1
+    doc["vehicles"][1]["position_m"] = [1500.0, 0.5]
+    s = parse_scenario(doc, "<t>")
+    m = compute_metrics(s, simulate(s))
+    assert m["collision_avoidance"] == [] and m["separation"]["min_m"] >= s.safety.separation_min_m
 
 
 def test_bad_yielding_value() -> None:

@@ -94,6 +94,11 @@ class FlightController:
             self._ref = CourseHoldReference(start, self._hold, self.dt_s, h, self.index, self._turn_accel)
         self._mpc.setup()
 
+    def flown(self, accel_m_s2: FloatArray) -> None:
+        """The command actually sent (the safety filter's, when it changed the MPC's): the next step's
+        previous input, from which the MPC's rate penalty counts."""
+        self._u_prev = np.asarray(accel_m_s2, dtype=float)
+
     @property
     def fallbacks(self) -> int:
         """How many steps used the MPC's safe fallback command."""

@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 from onboard.control.controller import FlightController
 from onboard.control.lqr import SafeModeGains
 from onboard.control.mpc import MpcSettings
+from onboard.control.safety import SafetyFilter
 from onboard.core.identity import holds_obstacle
 from onboard.danger.avoidance import GuidanceReference, LoiterReference, Mode
 from onboard.danger.modes import ModeManager, ObstacleMap, PlanEvent
@@ -160,6 +161,11 @@ class CoreCounters:
     hold_failures: int = 0
     #: flying cycles that came more than LOOP_STALL_S after the previous one
     loop_stalls: int = 0
+    #: re-entries of a stream the watchdog or the autopilot's offboard-loss failsafe stopped (OnboardNode)
+    stream_reengagements: int = 0
+    #: cycles whose MPC command the safety filter changed / in which no command kept every barrier
+    safety_interventions: int = 0
+    safety_slack_steps: int = 0
     fallback_reasons: dict[str, int] = field(default_factory=dict)
 
 
@@ -197,6 +203,7 @@ def make_mode_manager(mission: Scenario, mpc: MpcSettings, planned: list[int] | 
         mission.n_vehicles, courses[:, :2], speeds, mission.controller.dt_s, mpc.horizon_steps,
         dz.turn_accel_fraction * lim.accel_max_m_s2, dz, dz.planner, groups=groups,
         priorities=priorities(mission), slow_speed_m_s=slow_speed(mission, speeds), planned=planned,
+        speed_min_m_s=lim.speed_min_m_s,
     )
 
 
@@ -271,6 +278,11 @@ class AutonomyCore:
         self.trajectory: list[list[float]] = []
         self.events: list[dict[str, Any]] = []
         self.counters = CoreCounters()
+        #: the last step of every cycle, every mode: separation and clearance (onboard/control/safety.py)
+        self.safety = SafetyFilter(self.index, self.dim, self.dt_s, mission.limits, mission.safety,
+                                   polygon_sides=self.mpc_settings.polygon_sides)
+        #: per fleet row: a real (relayed) state, not a lost neighbour's virtual slot member
+        self._real_rows = [True] * self.n
         #: ENU slot offsets of the formation (None: no formation), for lost neighbours' virtual members
         self._slots_m: FloatArray | None = (
             mission.formation_model().positions_enu_m(np.zeros(self.dim)) if mission.in_formation else None)
@@ -436,7 +448,16 @@ class AutonomyCore:
             self.counters.mpc_fallbacks += 1
             self.counters.fallback_reasons[out.mpc.status] = self.counters.fallback_reasons.get(out.mpc.status, 0) + 1
         self.counters.mpc_inexact += int(out.mpc.inexact)
-        return np.asarray(out.accel_m_s2, dtype=float), solved, int(out.mpc.iterations), danger
+        safe = self.safety.step(fleet, out.accel_m_s2, keep_out=keep_out, keep_out_boxes=boxes, active=self._real_rows)
+        if safe.slack:
+            self.counters.safety_slack_steps += 1
+            if self.counters.safety_slack_steps == 1 or self.counters.safety_slack_steps % 100 == 0:
+                self.notice(f"safety filter: no command keeps every barrier ({self.counters.safety_slack_steps})"[:50],
+                            t, mavlink.MAV_SEVERITY_WARNING)
+        self.counters.safety_interventions += int(safe.changed)
+        if safe.changed:
+            self.controller.flown(safe.accel_m_s2)
+        return np.asarray(safe.accel_m_s2, dtype=float), solved, int(out.mpc.iterations), danger
 
     def _set_mode_name(self, mode: str, t: float) -> None:
         if mode != self.mode_name:
@@ -448,6 +469,8 @@ class AutonomyCore:
         fleet = np.empty((self.n, 2 * self.dim))
         d = self.dim
         stale = lost = False
+        real = self._real_rows
+        real[:] = [True] * self.n
         for j, sid in enumerate(self.ids):
             if j == self.index:
                 fleet[j] = own
@@ -463,6 +486,7 @@ class AutonomyCore:
                         # slot relative to this UAV, at this UAV's velocity, pulls on no one)
                         fleet[j, :d] = own[:d] + self._slots_m[j] - self._slots_m[self.index]
                         fleet[j, d:] = own[d:]
+                        real[j] = False  # not where it is: no separation constraint from it
                     else:  # danger mode (formation broken): dead reckoning at its last velocity, for separation
                         fleet[j, :d] = nb.state[:d] + nb.state[d:] * age
                         fleet[j, d:] = nb.state[d:]
@@ -505,7 +529,7 @@ class AutonomyCore:
                 dz.turn_accel_fraction * lim.accel_max_m_s2, dz,
                 Planner3dSettings(variant=dz.planner3d_variant, planner2d=dz.planner),
                 priorities=priorities(m), slow_speed_m_s=slow_speed(m, speeds),
-                climb_max_m_s=lim.climb_max_m_s, descent_max_m_s=lim.descent_max_m_s,
+                climb_max_m_s=lim.climb_max_m_s, descent_max_m_s=lim.descent_max_m_s, speed_min_m_s=lim.speed_min_m_s,
             )
         return self.modes3d
 
@@ -772,6 +796,10 @@ class AutonomyCore:
             "autopilot_stale_cycles": self.counters.autopilot_stale_cycles,
             "loop_stalls": self.counters.loop_stalls,
             "hold_failures": self.counters.hold_failures,
+            "stream_reengagements": self.counters.stream_reengagements,
+            "safety_interventions": self.counters.safety_interventions,
+            "safety_slack_steps": self.counters.safety_slack_steps,
+            "safety_min_barrier": (self.safety.min_barrier if math.isfinite(self.safety.min_barrier) else None),
             "link": self.codec.counters.as_dict(),
             "map_receiver": self.maps.counters.as_dict(),
             "gains_rejected": self.gains.rejected,

@@ -112,6 +112,9 @@ class PlanEvent:
     waypoints_m: FloatArray
     map_version: int
     length_m: float
+    #: the planner whose failed read-out the exact planner replaced (onboard.planning.planners.plan), and why
+    fallback_from: str | None = None
+    fallback_reason: str = ""
 
 
 def lane_margin_m(settings: DangerSettings, lane: int) -> float:
@@ -298,6 +301,8 @@ class ModeManager:
         self._zone_set: PolygonSet | None = None
         self.holding_settings = holding if holding is not None else HoldingSettings()
         hs = self.holding_settings
+        #: the airframe's speed floor: the holding speed, and the slowest the fillet guidance flies a tight corner
+        self.speed_min_m_s = speed_min_m_s
         if speed_min_m_s is not None:
             self.holding_speed_m_s = float(speed_min_m_s)
         else:
@@ -607,7 +612,8 @@ class ModeManager:
                 u.single_file = True
                 res = res0
         u.last_plan_s, u.plan_version, u.avoiding = t_s, world.version, avoid
-        self.events.append(PlanEvent(t_s, i, str(res.status), res.waypoints_m.copy(), world.version, float(res.length_m)))
+        self.events.append(PlanEvent(t_s, i, str(res.status), res.waypoints_m.copy(), world.version, float(res.length_m),
+                                     res.fallback_from, res.fallback_reason))
         st = self.settings
         speed = float(self.speeds_m_s[i])
         if res.ok:
@@ -615,8 +621,11 @@ class ModeManager:
                 log.info("t=%.1f s: UAV %d: a path again; holding released", t_s, i)
                 self.holding_log.append((t_s, i, "release"))
                 u.holding = None
+            # curvature-limited (fillet) guidance inside the lane's corridor (docs/danger_mode.md)
+            lane = 0 if res is res0 else i
             u.path = GuidanceReference(res.waypoints_m, speed, self.dt_s, self.horizon_steps,
-                                       self.turn_accel_m_s2, st.guidance_lookahead_m)
+                                       self.turn_accel_m_s2, st.guidance_lookahead_m,
+                                       corridor_m=world.lanes[lane].margin_m, speed_min_m_s=self.speed_min_m_s)
         elif u.path is not None and u.holding is None and not map_changed and str(res.status) not in UNREACHABLE:
             # e.g. start_blocked while skimming a lane margin: the previous path is still valid
             log.debug("UAV %d: re-plan %s; keeping the previous path", i, res.status)

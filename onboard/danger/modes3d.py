@@ -195,6 +195,7 @@ class ModeManager3d:
         self.events: list[PlanEvent] = []
         self.holding_settings = holding if holding is not None else HoldingSettings()
         hs = self.holding_settings
+        self.speed_min_m_s = speed_min_m_s
         if speed_min_m_s is not None:
             self.holding_speed_m_s = float(speed_min_m_s)
         else:
@@ -363,7 +364,8 @@ class ModeManager3d:
         if str(step.status) == "ok" and len(step.waypoints_m) >= 2:
             u.path = GuidanceReference(step.waypoints_m, speed, self.dt_s, self.horizon_steps,
                                        self.turn_accel_m_s2, self.settings.guidance_lookahead_m,
-                                       climb_max_m_s=0.9 * self.climb_max_m_s, descent_max_m_s=0.9 * self.descent_max_m_s)
+                                       climb_max_m_s=0.9 * self.climb_max_m_s, descent_max_m_s=0.9 * self.descent_max_m_s,
+                                       corridor_m=lane_margin_m(self.settings, i), speed_min_m_s=self.speed_min_m_s)
             u.planned_leg = 0
             if u.holding is not None:
                 log.info("t=%.1f s: UAV %d: a 3-D path again; holding released", t_s, i)

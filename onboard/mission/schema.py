@@ -17,6 +17,7 @@ import yaml
 
 from onboard.control.lqr import LqrWeights
 from onboard.control.mpc import MpcSettings, VehicleLimits
+from onboard.control.safety import SafetySettings
 from onboard.danger.avoidance import DangerSettings
 from onboard.errors import ConfigError, GeometryError
 from onboard.geometry.cuboids import AltitudeLimits, Cuboid, parse_space_matrix
@@ -231,6 +232,7 @@ class Scenario:
     danger: DangerConfig = field(default_factory=DangerConfig)
     criteria: CriteriaConfig = field(default_factory=CriteriaConfig)
     link: LinkConfig = field(default_factory=LinkConfig)
+    safety: SafetySettings = field(default_factory=SafetySettings)
     source: str = field(default="<memory>", compare=False)
 
     def __post_init__(self) -> None:
@@ -348,6 +350,7 @@ def _check_semantics(s: Scenario, source: str) -> None:
     elif f.offsets_m is not None:
         raise ConfigError(source, "formation.offsets_m", "only allowed with shape: custom")
     _check_formation_extent(s, source)
+    _check_slots_separated(s, source)
     if f.shape != "none" and not s.limits.speed_min_m_s <= f.speed_m_s <= s.limits.speed_max_m_s:
         raise ConfigError(source, "formation.speed_m_s", f"{f.speed_m_s} m/s outside the speed limits")
     oids = [ob.id for ob in s.obstacles]
@@ -438,6 +441,23 @@ def _check_formation_extent(s: Scenario, source: str) -> None:
     if not math.isfinite(span) or span > carry.MAX_EXTENT_M:
         raise ConfigError(source, key, f"the formation spans {span:.3g} m; at most {carry.MAX_EXTENT_M:.3g} m "
                                        "(the extent a flight may cover)")
+
+
+def _check_slots_separated(s: Scenario, source: str) -> None:
+    """The formation itself must keep the safety filter's separation (slots closer would be fought over forever)."""
+    f, st = s.formation, s.safety
+    if f.shape == "none" or not st.enabled:
+        return
+    off = np.asarray(shape_offsets(f.shape, s.n_vehicles, f.spacing_m, wedge_half_angle_deg=f.wedge_half_angle_deg,
+                                   offsets_m=f.offsets_m), dtype=float)
+    d = np.linalg.norm(off[:, None, :] - off[None, :, :], axis=2)
+    np.fill_diagonal(d, np.inf)
+    closest = float(d.min())
+    need = st.separation_min_m + st.margin_m
+    if closest < need:
+        key = "formation.offsets_m" if f.shape == "custom" else "formation.spacing_m"
+        raise ConfigError(source, key, f"two formation slots are {closest:.3g} m apart, below safety.separation_min_m "
+                                       f"+ safety.margin_m = {need:.3g} m: widen the formation or lower the separation")
 
 
 def _check_obstacles_carried(s: Scenario, source: str) -> None:

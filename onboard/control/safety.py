@@ -1,0 +1,621 @@
+"""Safety filter between the MPC and the autopilot: separation and clearance as constraints, every mode.
+
+The MPC (:mod:`onboard.control.mpc`) plans against *soft* obstacle half-planes and knows no
+other UAV; the paper's priority box (Section IV-C) acts only in danger mode.  This filter
+is the last step of every control cycle, in every mode (assembly, safe, danger, single
+file, loiter, 2-D and 3-D): it returns the command closest to the MPC's that keeps a set of
+*control barrier functions* (CBFs) non-decreasing fast enough, and the MPC's command itself
+whenever that already does (then it is bit-identical, and the filter costs a few vector
+operations).
+
+Method: discrete-time CBFs (Agrawal and Sreenath, RSS 2017) on the barrier functions below,
+in a QP (Ames et al., "Control barrier function based quadratic programs", 2017)::
+
+    min |u - u_mpc|^2   s.t.  h(x_{k+1}(u)) >= (1 - gamma) h(x_k)   for every barrier h,
+                              |u| <= a_max (the MPC's inscribed polygon),
+                              speed band at x_{k+1} (the MPC's linearised rows),
+
+with ``x_{k+1}(u)`` the double integrator over one control period, each barrier linearised
+about the current candidate and the QP re-solved (at most :attr:`SafetySettings.iterations`
+times) until the true barriers hold.  If they cannot all hold (the limits leave no
+command), slacks with a weight of 1e6 give the least violation, and the step is counted
+(:attr:`SafetyFilter.slack_steps`): the last resort is recorded, never silent.
+
+Barriers: *backup* barriers (Gurriet et al., "Scalable safety-critical control of robotic
+systems", 2020; Chen et al., "Backup control barrier functions", 2021): the barrier is the
+clearance left if the UAV flew a fixed backup manoeuvre from the state, maximised over a few
+backups; ``m`` is :attr:`SafetySettings.margin_m`, a tracking allowance.
+
+* **Separation** from each neighbour: the pair's smallest distance over
+  :attr:`SafetySettings.backup_horizon_s` if *both* fly the same backup, minus
+  ``separation_min_m + m``.  Backups: both brake to a stop (multicopters, braking at
+  ``a_turn``), else both turn right at ``a_turn`` at constant speed (the rules of the air) or
+  both hold course (exact over all future time).  The first is preferred near a tie
+  (:data:`_OPTION_BIAS_M`) so that both members of a pair pick the same.  Decentralised as in
+  Wang, Ames and Egerstedt ("Safety barrier certificates for collisions in multirobot systems",
+  IEEE T-RO 2017): each UAV takes its share of the constraint, assuming the neighbour does the
+  same (every UAV runs this filter); the shares sum to :attr:`SafetySettings.share_sum` (> 1: a
+  margin for neighbour states extrapolated over the link).  A fixed-wing UAV is never asked to
+  slow below ``speed_min_m_s``: its backups turn.
+* **Clearance**, one joint barrier for all keep-out polygons (2-D; in 3-D the cuboids at the
+  UAV's height, as prisms): the best of a full circle to the right, one to the left (radius
+  ``|v|^2 / a_turn``: flown forever, it never meets an obstacle), holding course over the range
+  a circle at ``v_max`` spans, and (multicopters) braking to a stop: its clearance from the
+  nearest buffer, minus ``m``.  One barrier for all obstacles, so a gap between two walls is not
+  left by turning away from one into the other.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from onboard.control.constraints import ball_normals
+from onboard.control.mpc import VehicleLimits
+from onboard.geometry.planar import ConvexPolygon
+from onboard.settings import SettingError, require_int_range, require_nonnegative, require_positive
+
+__all__ = [
+    "SafetySettings", "SafetyFilter", "SafetyStep", "separation_barrier", "backup_positions", "min_distance_along",
+    "backup_options", "closest_approach", "polygon_gap", "segment_gap", "circle_gap",
+]
+
+FloatArray = NDArray[np.float64]
+
+#: weights of the barriers' slacks: a wall outranks the separation margin (a lexicographic order in practice)
+_SLACK_WEIGHT = 1.0e4
+_OBSTACLE_WEIGHT = 1.0e8
+#: handicap of every joint backup but the first (right turn), m: a tie goes the same way for both UAVs
+_OPTION_BIAS_M = 2.0
+_BIG = 1.0e9
+
+
+@dataclass(frozen=True)
+class SafetySettings:
+    """The safety filter's settings (scenario key ``safety:``).
+
+    Attributes
+    ----------
+    enabled:
+        Off: the MPC's command goes to the autopilot unfiltered (for comparisons only).
+    separation_min_m:
+        No two UAVs closer than this, m (default 8 m: the paper's fixed-wing UAVs).
+    margin_m:
+        Tracking allowance added to the separation and to every keep-out buffer, m.
+    decay:
+        Discrete-time CBF rate ``gamma`` in (0, 1]: how fast a barrier may fall towards 0
+        per control period (smaller: earlier and gentler).
+    share_sum:
+        Sum of the two UAVs' shares of a separation constraint (>= 1; above 1 each does more
+        than half, a margin for extrapolated neighbour states).
+    neighbour_range_m, obstacle_range_m:
+        Neighbours and obstacles farther than this get no constraint, m.
+    turn_accel_fraction:
+        ``a_turn`` of the turn-away barrier as a fraction of ``accel_max_m_s2``.
+    brake_speed_fraction:
+        An airframe whose ``speed_min_m_s`` is at most this fraction of ``speed_max_m_s`` can
+        brake (multicopter) and also uses the braking barrier.
+    iterations:
+        Re-linearisations of the barriers per step (each one small QP).
+    backup_horizon_s, backup_samples:
+        How long the pair backup manoeuvre is checked, s, and at how many instants (the
+        distance between instants is the exact closest approach of the linear interpolation).
+    obstacle_decay:
+        ``gamma`` of the clearance barrier (1: the filter acts only where the MPC's command would leave no
+        escape; the MPC's own obstacle constraints and the curvature-limited guidance keep the clearance
+        before that).
+    ray_turn_radii:
+        The obstacle backup "hold course" needs this many turn radii (at the current speed) of
+        clear course ahead: a turn away started at its end still clears what lies beyond it.
+    """
+
+    enabled: bool = True
+    separation_min_m: float = 8.0
+    margin_m: float = 0.5
+    decay: float = 0.5
+    share_sum: float = 1.2
+    neighbour_range_m: float = 400.0
+    obstacle_range_m: float = 200.0
+    turn_accel_fraction: float = 0.8
+    brake_speed_fraction: float = 0.15
+    iterations: int = 3
+    backup_horizon_s: float = 5.0
+    backup_samples: int = 20
+    ray_turn_radii: float = 1.0
+    obstacle_decay: float = 1.0
+
+    def __post_init__(self) -> None:
+        require_nonnegative(self, "separation_min_m", "margin_m")
+        require_positive(self, "neighbour_range_m", "obstacle_range_m", "backup_horizon_s", "ray_turn_radii")
+        require_int_range(self, "backup_samples", 4, 400)
+        if not 0.0 < self.decay <= 1.0:
+            raise SettingError("decay", f"expected 0 < decay <= 1, got {self.decay}")
+        if not 0.0 < self.obstacle_decay <= 1.0:
+            raise SettingError("obstacle_decay", f"expected 0 < obstacle_decay <= 1, got {self.obstacle_decay}")
+        if not 1.0 <= self.share_sum <= 2.0:
+            raise SettingError("share_sum", f"expected 1 <= share_sum <= 2, got {self.share_sum}")
+        if not 0.0 < self.turn_accel_fraction <= 1.0:
+            raise SettingError("turn_accel_fraction", f"expected (0, 1], got {self.turn_accel_fraction}")
+        if not 0.0 <= self.brake_speed_fraction < 1.0:
+            raise SettingError("brake_speed_fraction", f"expected [0, 1), got {self.brake_speed_fraction}")
+        if not (isinstance(self.iterations, int) and 1 <= self.iterations <= 10):
+            raise SettingError("iterations", f"expected an integer 1..10, got {self.iterations}")
+
+
+@dataclass(frozen=True)
+class SafetyStep:
+    """What one filter step did.
+
+    Attributes
+    ----------
+    accel_m_s2:
+        The command to fly.
+    changed:
+        The MPC's command was modified.
+    slack:
+        The barriers could not all hold (least violation flown).
+    min_barrier:
+        The smallest barrier value after the step (m for clearance, m/s for separation; < 0: violated).
+    """
+
+    accel_m_s2: FloatArray
+    changed: bool
+    slack: bool
+    min_barrier: float
+
+
+def backup_positions(p: FloatArray, v: FloatArray, times_s: FloatArray, turn_accel_m_s2: float,
+                     brake_accel_m_s2: float | None, turn: int = -1) -> FloatArray:
+    """Positions of UAVs flying a backup manoeuvre from ``p``, ``v`` (K, dim) at ``times_s`` (T,): (T, K, dim).
+
+    Backups: brake to a stop at ``brake_accel_m_s2`` (when given: multicopters); else a level turn at
+    ``turn_accel_m_s2`` and constant speed, to the right (``turn=-1``), to the left (``+1``), or
+    straight on (``0``).  In 3-D the vertical speed brakes to zero at half the turn acceleration.
+    """
+    t = times_s[:, None, None]
+    dim = p.shape[1]
+    if brake_accel_m_s2 is not None:
+        speed = np.linalg.norm(v, axis=1)
+        t_stop = speed / brake_accel_m_s2
+        tt = np.minimum(t, t_stop[None, :, None])
+        unit = v / np.maximum(speed, 1e-9)[:, None]
+        out: FloatArray = p[None] + v[None] * tt - 0.5 * brake_accel_m_s2 * unit[None] * tt * tt
+        return out
+    if turn == 0:
+        out = p[None] + v[None] * t
+        if dim == 3:
+            out[:, :, 2] = _vertical_brake(p[:, 2], v[:, 2], times_s, 0.5 * turn_accel_m_s2)
+        return out
+    vh = v[:, :2]
+    speed = np.linalg.norm(vh, axis=1)
+    omega = turn_accel_m_s2 / np.maximum(speed, 1e-3)  # rad/s
+    wt = omega[None, :] * times_s[:, None]  # (T, K)
+    sin_t, one_cos = np.sin(wt), (1.0 - np.cos(wt)) * turn
+    inv = 1.0 / omega[None, :]
+    # the integral of the rotation by turn * wt applied to the horizontal velocity
+    dx = inv * (sin_t * vh[None, :, 0] - one_cos * vh[None, :, 1])
+    dy = inv * (one_cos * vh[None, :, 0] + sin_t * vh[None, :, 1])
+    out = np.repeat(p[None], len(times_s), axis=0)
+    out[:, :, 0] += dx
+    out[:, :, 1] += dy
+    if dim == 3:
+        out[:, :, 2] = _vertical_brake(p[:, 2], v[:, 2], times_s, 0.5 * turn_accel_m_s2)
+    return out
+
+
+def _vertical_brake(z: FloatArray, vz: FloatArray, times_s: FloatArray, a_z: float) -> FloatArray:
+    tz = np.minimum(times_s[:, None], (np.abs(vz) / a_z)[None, :])
+    out: FloatArray = z[None, :] + vz[None, :] * tz - 0.5 * np.sign(vz)[None, :] * a_z * tz * tz
+    return out
+
+
+def min_distance_along(rel_m: FloatArray) -> FloatArray:
+    """Smallest distance from the origin of the piecewise-linear relative tracks ``rel_m`` (T, ..., dim): (...)."""
+    a, b = rel_m[:-1], rel_m[1:]
+    e = b - a
+    ee = np.einsum("...d,...d->...", e, e)
+    s = np.clip(-np.einsum("...d,...d->...", a, e) / np.maximum(ee, 1e-12), 0.0, 1.0)
+    q = a + s[..., None] * e
+    out: FloatArray = np.sqrt(np.einsum("...d,...d->...", q, q)).min(axis=0)
+    return out
+
+
+def backup_options(brake_accel_m_s2: float | None) -> tuple[int, ...]:
+    """The joint backups of a pair: both brake (multicopters), else both turn right (the rules of the air) or both
+    hold course (checked over all future time, :func:`closest_approach`).
+
+    A left turn is not offered: a UAV with two neighbours would be asked to turn right for one pair
+    and left for the other (measured: the 3- and 5-UAV swaps of tests/test_safety_filter.py then pass
+    within 5-8 m).
+    """
+    return (0,) if brake_accel_m_s2 is not None else (-1, 0)
+
+
+def closest_approach(dp: FloatArray, dv: FloatArray) -> FloatArray:
+    """Closest approach over all future time of pairs holding their velocities, m: (..., dim) -> (...)."""
+    vv = np.einsum("...d,...d->...", dv, dv)
+    t = np.maximum(0.0, -np.einsum("...d,...d->...", dp, dv) / np.maximum(vv, 1e-12))
+    q = dp + dv * t[..., None]
+    out: FloatArray = np.sqrt(np.einsum("...d,...d->...", q, q))
+    return out
+
+
+def separation_barrier(
+    p: FloatArray, v: FloatArray, others_p: FloatArray, others_v: FloatArray, d_min_m: float, times_s: FloatArray,
+    turn_accel_m_s2: float, brake_accel_m_s2: float | None,
+) -> FloatArray:
+    """Backup barrier of pairs, m: the best joint backup's smallest distance over ``times_s``, minus ``d_min_m``.
+
+    ``p``, ``v`` (dim,): this UAV; ``others_p``, ``others_v`` (K, dim): the neighbours.  The joint
+    backups (:func:`backup_options`) are the same manoeuvre for both UAVs, so both members of a pair
+    compute the same barrier from the same states.
+    """
+    best = np.full(others_p.shape[0], -np.inf)
+    for turn in backup_options(brake_accel_m_s2):
+        if turn == 0 and brake_accel_m_s2 is None:
+            best = np.maximum(best, closest_approach(p[None, :] - others_p, v[None, :] - others_v))
+            continue
+        own = backup_positions(p[None, :], v[None, :], times_s, turn_accel_m_s2, brake_accel_m_s2, turn)
+        nb = backup_positions(others_p, others_v, times_s, turn_accel_m_s2, brake_accel_m_s2, turn)
+        best = np.maximum(best, min_distance_along(own - nb))
+    out: FloatArray = best - d_min_m
+    return out
+
+
+def polygon_gap(point_m: FloatArray, vertices_m: FloatArray) -> float:
+    """Signed distance from a point to a convex polygon (counter-clockwise vertices), m: < 0 inside."""
+    w = np.roll(vertices_m, -1, axis=0)
+    e = w - vertices_m
+    rel = point_m - vertices_m
+    t = np.clip(np.einsum("ij,ij->i", rel, e) / np.maximum(np.einsum("ij,ij->i", e, e), 1e-12), 0.0, 1.0)
+    q = vertices_m + t[:, None] * e
+    d = float(np.sqrt(np.min(np.einsum("ij,ij->i", point_m - q, point_m - q))))
+    inside = bool(np.all(e[:, 0] * rel[:, 1] - e[:, 1] * rel[:, 0] >= 0.0))
+    return -d if inside else d
+
+
+def segment_gap(a_m: FloatArray, b_m: FloatArray, vertices_m: FloatArray) -> float:
+    """Signed distance from the segment a-b to a convex polygon, m (< 0: it crosses; minus the deepest point's depth)."""
+    w = np.roll(vertices_m, -1, axis=0)
+    e = w - vertices_m
+    # Cyrus-Beck: the part of the segment inside every edge's half-plane (left of each CCW edge)
+    d = b_m - a_m
+    num = e[:, 0] * (a_m[1] - vertices_m[:, 1]) - e[:, 1] * (a_m[0] - vertices_m[:, 0])  # >= 0: a inside edge k
+    den = e[:, 0] * d[1] - e[:, 1] * d[0]
+    t_in, t_out = 0.0, 1.0
+    crosses = True
+    for k in range(len(e)):
+        if abs(den[k]) < 1e-12:
+            if num[k] < 0.0:
+                crosses = False
+                break
+            continue
+        t = -num[k] / den[k]
+        if den[k] > 0.0:
+            t_in = max(t_in, t)
+        else:
+            t_out = min(t_out, t)
+        if t_in > t_out:
+            crosses = False
+            break
+    if crosses:
+        mid = a_m + 0.5 * (t_in + t_out) * d
+        return polygon_gap(mid, vertices_m)  # < 0: the chord's middle, about its deepest point
+    best = min(polygon_gap(a_m, vertices_m), polygon_gap(b_m, vertices_m))
+    rel = vertices_m - a_m
+    dd = max(float(d @ d), 1e-12)
+    t = np.clip(rel @ d / dd, 0.0, 1.0)
+    q = a_m + t[:, None] * d
+    return min(best, float(np.sqrt(np.min(np.einsum("ij,ij->i", vertices_m - q, vertices_m - q)))))
+
+
+def circle_gap(centre_m: FloatArray, radius_m: float, vertices_m: FloatArray) -> float:
+    """Clearance of a full circle from a convex polygon, m (< 0: they intersect)."""
+    dc = polygon_gap(centre_m, vertices_m)
+    if dc >= 0.0:
+        return dc - radius_m
+    far = float(np.sqrt(np.max(np.einsum("ij,ij->i", vertices_m - centre_m, vertices_m - centre_m))))
+    return radius_m - far  # the circle around the whole polygon: clear if it encloses it
+
+
+class SafetyFilter:
+    """One UAV's safety filter (lifecycle: construct, then :meth:`step` every control period).
+
+    Parameters
+    ----------
+    index:
+        This UAV's row in the fleet state.
+    dim:
+        2 or 3.
+    dt_s:
+        Control period, s.
+    limits:
+        The vehicle limits (the MPC's).
+    settings:
+        :class:`SafetySettings`.
+    polygon_sides:
+        Sides of the acceleration/speed polygons (the MPC's, so the filter never asks for more).
+    """
+
+    def __init__(self, index: int, dim: int, dt_s: float, limits: VehicleLimits, settings: SafetySettings,
+                 polygon_sides: int = 16) -> None:
+        self.index, self.dim, self.dt_s = index, dim, float(dt_s)
+        self.limits, self.settings = limits, settings
+        self._normals, kf = ball_normals(dim, polygon_sides if dim == 2 else 32)
+        self._a_in = limits.accel_max_m_s2 * kf
+        self._v_in = limits.speed_max_m_s * kf
+        self._turn = settings.turn_accel_fraction * limits.accel_max_m_s2
+        can_brake = limits.speed_min_m_s <= settings.brake_speed_fraction * limits.speed_max_m_s
+        self._brake = self._turn if can_brake else None
+        self._d_min = settings.separation_min_m + settings.margin_m
+        self._times = np.linspace(0.0, settings.backup_horizon_s, settings.backup_samples + 1)
+        # obstacle backups: turn right, left, hold course (and brake): a full circle at v_max spans 2 R_max
+        self._obs_opts: tuple[str, ...] = ("right", "left", "straight") + (("brake",) if self._brake is not None else ())
+        # obstacles within reach of any backup: a full circle at v_max spans 2 R_max
+        self._obs_range = max(settings.obstacle_range_m, 2.0 * limits.speed_max_m_s**2 / self._turn + 2.0 * settings.margin_m)
+        #: steps whose command was modified / that needed the slack (no command kept every barrier)
+        self.interventions = 0
+        self.slack_steps = 0
+        #: smallest barrier value seen (after the step)
+        self.min_barrier = math.inf
+        self.last_detail: dict[str, FloatArray] = {}
+
+    # ------------------------------------------------------------------ barriers
+    def _next(self, p: FloatArray, v: FloatArray, u: FloatArray) -> tuple[FloatArray, FloatArray]:
+        dt = self.dt_s
+        return p + v * dt + 0.5 * dt * dt * u, v + u * dt
+
+    def _sep_batch(self, own: FloatArray, nb_now: FloatArray, nb_next: FloatArray, with_now: bool) -> FloatArray:
+        """Pair barriers of own states ``own`` (B, 2 dim) against the neighbours (K, 2 dim), per joint backup: (O, B, K).
+
+        With ``with_now`` the first own row is the state now (against ``nb_now``), the rest are next
+        states (against ``nb_next``); else all rows are next states.  Every backup but the first (the
+        right turn, or braking) is handicapped by :data:`_OPTION_BIAS_M`, so that near a tie both members
+        of a pair take the same one.
+        """
+        d = self.dim
+        opts = backup_options(self._brake)
+        out = np.empty((len(opts), own.shape[0], nb_now.shape[0]))
+        if nb_now.shape[0] == 0:
+            return out
+        t = self._times
+        for o, turn in enumerate(opts):
+            if turn == 0 and self._brake is None:  # holding course: exact, over all future time
+                dp = own[:, None, :d] - nb_next[None, :, :d]
+                dv = own[:, None, d:] - nb_next[None, :, d:]
+                if with_now:
+                    dp[0] = own[0, :d] - nb_now[:, :d]
+                    dv[0] = own[0, d:] - nb_now[:, d:]
+                out[o] = closest_approach(dp, dv)
+            else:
+                mine = backup_positions(own[:, :d], own[:, d:], t, self._turn, self._brake, turn)  # (T, B, d)
+                theirs = backup_positions(nb_next[:, :d], nb_next[:, d:], t, self._turn, self._brake, turn)
+                rel = mine[:, :, None, :] - theirs[:, None, :, :]  # (T, B, K, d)
+                if with_now:
+                    rel[:, 0] = mine[:, 0, None, :] - backup_positions(nb_now[:, :d], nb_now[:, d:], t, self._turn,
+                                                                       self._brake, turn)
+                out[o] = min_distance_along(rel)
+            out[o] -= self._d_min + (_OPTION_BIAS_M if o else 0.0)
+        return out
+
+    def _obstacle_options(self, p: FloatArray, v: FloatArray, footprints: Sequence[FloatArray]) -> FloatArray:
+        """Clearance of each backup from the nearest obstacle, m: (O,) (turn right, turn left, hold course[, brake]).
+
+        The turns are full circles at the current speed (flown forever, they never meet an obstacle); holding
+        course is checked over :attr:`SafetySettings.ray_turn_radii` turn radii at the current speed (room to
+        turn away from what lies beyond); braking (multicopters) to the stop point.
+        """
+        vh = v[:2]
+        sp = float(np.linalg.norm(vh))
+        ph = p[:2]
+        if sp < 1e-3:
+            gaps = [min((polygon_gap(ph, f) for f in footprints), default=math.inf)] * len(self._obs_opts)
+            return np.asarray(gaps) - self.settings.margin_m
+        r = sp * sp / self._turn
+        left = np.array([-vh[1], vh[0]]) / sp
+        out = []
+        for opt in self._obs_opts:
+            if opt == "brake":
+                assert self._brake is not None
+                end = ph + vh * (sp / (2.0 * self._brake))
+                out.append(min((segment_gap(ph, end, f) for f in footprints), default=math.inf))
+            elif opt == "straight":
+                end = ph + vh / sp * (self.settings.ray_turn_radii * r + self.settings.margin_m)
+                out.append(min((segment_gap(ph, end, f) for f in footprints), default=math.inf))
+            else:
+                c = ph + (left if opt == "left" else -left) * r
+                out.append(min((circle_gap(c, r, f) for f in footprints), default=math.inf))
+        return np.asarray(out) - self.settings.margin_m
+
+    # ------------------------------------------------------------------ the step
+    def step(
+        self,
+        fleet_state: FloatArray,
+        accel_m_s2: FloatArray,
+        *,
+        keep_out: Sequence[ConvexPolygon] = (),
+        keep_out_boxes: tuple[FloatArray, FloatArray] | None = None,
+        active: Sequence[bool] | None = None,
+    ) -> SafetyStep:
+        """Filter this UAV's command ``accel_m_s2`` (ENU, m/s^2).
+
+        Parameters
+        ----------
+        fleet_state:
+            Every UAV's ``[p, v]`` (N, 2 dim), this one's at :attr:`index`.
+        keep_out:
+            Buffered obstacles (2-D polygons; in 3-D vertical prisms of unbounded height).
+        keep_out_boxes:
+            3-D: buffered cuboids ``(lo (K, 3), hi (K, 3))``.
+        active:
+            Per UAV: False for a row to ignore (no state known yet).
+        """
+        u0 = np.asarray(accel_m_s2, dtype=float)
+        if not self.settings.enabled:
+            return SafetyStep(u0, False, False, math.inf)
+        d, st = self.dim, self.settings
+        fleet = np.asarray(fleet_state, dtype=float)
+        p, v = fleet[self.index, :d], fleet[self.index, d:]
+        others = [j for j in range(fleet.shape[0]) if j != self.index and (active is None or active[j])]
+        if others:
+            nb = fleet[others]
+            near = np.linalg.norm(nb[:, :d] - p, axis=1) <= st.neighbour_range_m
+            nb = nb[near]
+        else:
+            nb = np.zeros((0, 2 * d))
+        footprints = [poly.vertices_m for poly in keep_out if _poly_distance(p[:2], poly) <= self._obs_range]
+        if keep_out_boxes is not None and keep_out_boxes[0].shape[0]:
+            # 3-D: the cuboids at this UAV's height, as prisms (their footprints); the backups are level
+            lo, hi = keep_out_boxes
+            m = st.margin_m
+            for bl, bh in zip(lo, hi, strict=True):
+                if bl[2] - m <= p[2] <= bh[2] + m and _box_distance(p[:2], bl, bh) <= self._obs_range:
+                    footprints.append(np.array([[bl[0], bl[1]], [bh[0], bl[1]], [bh[0], bh[1]], [bl[0], bh[1]]]))
+        if nb.shape[0] == 0 and not footprints:
+            return SafetyStep(u0, False, False, math.inf)
+
+        # Decentralised split (Wang, Ames and Egerstedt 2017): with both UAVs at zero acceleration over the
+        # step the pair's barrier would be h_bar; each UAV's own command must raise it by its share of
+        # (1 - gamma) h_now - h_bar, measured with the neighbour at zero acceleration.  The two shares sum
+        # to share_sum >= 1 where the pair must act, to exactly 1 where it has room.
+        dt = self.dt_s
+        nb1 = np.concatenate([nb[:, :d] + nb[:, d:] * dt, nb[:, d:]], axis=1)
+        x0 = np.concatenate([p, v])
+
+        def values(us: FloatArray, with_now: bool = False,
+                   option: NDArray[np.intp] | None = None) -> tuple[FloatArray, FloatArray, NDArray[np.intp]]:
+            """Barriers after one step under each command of ``us`` (B, dim): (B, K) and (B, M) (+ the row of now).
+
+            The pair barrier is the best joint backup of the first row (``option``: that backup, per neighbour).
+            """
+            x1 = np.concatenate([p + v * dt + 0.5 * dt * dt * us, v + us * dt], axis=1)
+            own = np.vstack([x0[None, :], x1]) if with_now else x1
+            per = self._sep_batch(own, nb, nb1, with_now)  # (O, B, K)
+            if footprints:  # one joint barrier: the best backup against every obstacle at once
+                opts = np.array([self._obstacle_options(x[:d], x[d:], footprints) for x in own])  # (B, O)
+                obs_per = opts.T[:, :, None]  # (O_obs, B, 1)
+            else:
+                obs_per = np.zeros((1, len(own), 0))
+            if option is None:
+                option = np.concatenate([np.argmax(per[:, 0, :], axis=0), np.argmax(obs_per[:, 0, :], axis=0)])
+                return per.max(axis=0), obs_per.max(axis=0), option
+            k = per.shape[2]
+            sep = np.take_along_axis(per, option[None, None, :k], axis=0)[0]
+            obs = np.take_along_axis(obs_per, option[None, None, k:], axis=0)[0]
+            return sep, obs, option
+
+        per_now = values(np.stack([np.zeros(d), u0]), with_now=True)
+        sep, obs = per_now[0], per_now[1]
+        h_sep0, h_bar, s0 = sep
+        h_obs0, o0 = obs[0], obs[2]
+        # obstacles: the last resort only (obstacle_decay 1: no step may take away the last escape), and where
+        # no backup is clear any more, no step may make it worse
+        target_obs = np.where(h_obs0 >= 0.0, (1.0 - st.obstacle_decay) * h_obs0, h_obs0)
+        need = (1.0 - st.decay) * h_sep0 - h_bar
+        target_sep = h_bar + np.where(need > 0.0, 0.5 * st.share_sum, 0.5) * need
+        if np.all(s0 >= target_sep - 1e-12) and np.all(o0 >= target_obs):
+            self._note(float(min(np.min(s0, initial=math.inf), np.min(o0, initial=math.inf))))
+            return SafetyStep(u0, False, False, self.min_barrier)
+
+        #: why the last intervention happened (diagnostics): barrier values now, coasting, under the MPC's command
+        self.last_detail = {"sep_now": h_sep0, "sep_coast": h_bar, "sep_mpc": s0, "sep_target": target_sep,
+                            "obs_now": h_obs0, "obs_mpc": o0, "obs_target": target_obs}
+        u = u0.copy()
+        slack = True
+        eps = 1e-4
+        probes = np.vstack([np.zeros((1, d)), eps * np.eye(d)])
+        for _ in range(st.iterations):
+            _, _, option = values(u[None, :] + probes[:1])
+            sep, obs, _ = values(u[None, :] + probes, option=option)
+            g_s = (sep[1:] - sep[0]).T / eps  # (K, dim)
+            g_o = (obs[1:] - obs[0]).T / eps
+            g = np.vstack([g_s, g_o])
+            h = np.concatenate([sep[0], obs[0]])
+            tgt = np.concatenate([target_sep, target_obs])
+            w = np.concatenate([np.full(len(target_sep), _SLACK_WEIGHT), np.full(len(target_obs), _OBSTACLE_WEIGHT)])
+            u, _ = self._solve(u0, v, g, tgt - h + g @ u, w)  # g.u' >= tgt - h(u) + g.u
+            s1, o1, _ = values(u[None, :])
+            if np.all(s1[0] >= target_sep - 1e-6) and np.all(o1[0] >= target_obs - 1e-6):
+                slack = False
+                break
+        s1, o1, _ = values(u[None, :])
+        self.interventions += 1
+        self.slack_steps += int(slack)
+        self._note(float(min(np.min(s1, initial=math.inf), np.min(o1, initial=math.inf))))
+        return SafetyStep(u, True, slack, self.min_barrier)
+
+    def _note(self, value: float) -> None:
+        self.min_barrier = min(self.min_barrier, value)
+
+    def _solve(self, u0: FloatArray, v: FloatArray, g: FloatArray, b: FloatArray, w: FloatArray) -> tuple[FloatArray, bool]:
+        """``min |u - u0|^2 + w.s`` s.t. ``g u + s >= b``, ``s >= 0``, the accel polygon and the speed band."""
+        import daqp
+
+        d, dt = self.dim, self.dt_s
+        m = g.shape[0]
+        n_var = d + m
+        h_mat = np.zeros((n_var, n_var))
+        h_mat[:d, :d] = 2.0 * np.eye(d)
+        h_mat[d:, d:] = 1e-6 * np.eye(m)
+        f = np.concatenate([-2.0 * u0, w])
+        rows: list[FloatArray] = []
+        lo: list[float] = []
+        hi: list[float] = []
+        # barrier rows with slacks
+        for i in range(m):
+            r = np.zeros(n_var)
+            r[:d] = g[i]
+            r[d + i] = 1.0
+            rows.append(r)
+            lo.append(float(b[i]))
+            hi.append(_BIG)
+        # slacks >= 0
+        for i in range(m):
+            r = np.zeros(n_var)
+            r[d + i] = 1.0
+            rows.append(r)
+            lo.append(0.0)
+            hi.append(_BIG)
+        # |u| <= a_max (inscribed polygon) and |v + u dt| <= v_max
+        for nk in self._normals:
+            r = np.zeros(n_var)
+            r[:d] = nk
+            rows.append(r)
+            lo.append(-_BIG)
+            hi.append(self._a_in)
+            r2 = np.zeros(n_var)
+            r2[:d] = nk * dt
+            rows.append(r2)
+            lo.append(-_BIG)
+            hi.append(max(self._v_in - float(nk @ v), -self._a_in * dt))
+        # speed floor along the current heading (|v1| >= c.v1 >= v_min), horizontal speed in 3-D
+        vh = v[:2]
+        sp = float(np.linalg.norm(vh))
+        if self.limits.speed_min_m_s > 0.0 and sp > 0.5 * self.limits.speed_min_m_s:
+            c = np.zeros(d)
+            c[:2] = vh / sp
+            r = np.zeros(n_var)
+            r[:d] = c * dt
+            rows.append(r)
+            lo.append(min(self.limits.speed_min_m_s - float(c @ v), 0.0) if sp < self.limits.speed_min_m_s
+                      else self.limits.speed_min_m_s - float(c @ v))
+            hi.append(_BIG)
+        a = np.ascontiguousarray(np.asarray(rows))
+        x, _, flag, _ = daqp.solve(np.ascontiguousarray(h_mat), f, a, np.asarray(hi), np.asarray(lo))
+        if flag < 0 or not np.all(np.isfinite(x)):
+            return u0.copy(), True
+        used = bool(np.any(x[d:] > 1e-6))
+        return np.asarray(x[:d], dtype=float), used
+
+
+def _box_distance(p: FloatArray, lo: FloatArray, hi: FloatArray) -> float:
+    return float(np.linalg.norm(np.maximum(0.0, np.maximum(lo[:2] - p, p - hi[:2]))))
+
+
+def _poly_distance(p: FloatArray, poly: ConvexPolygon) -> float:
+    lo, hi = poly.vertices_m.min(axis=0), poly.vertices_m.max(axis=0)
+    return float(np.linalg.norm(np.maximum(0.0, np.maximum(lo - p, p - hi))))

@@ -1,0 +1,229 @@
+"""The safety filter (onboard/control/safety.py): barrier oracles and seeded closed-loop families.
+
+The closed loops here fly a double integrator (the filter's own model) under a deliberately
+unsafe nominal controller (straight at the goal, through the others / into the wall): whatever
+separation and clearance they keep is the filter's doing.  Fast-time flights of the whole stack
+are in tests/test_safety_stack.py.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from onboard.control.mpc import VehicleLimits
+from onboard.control.safety import (
+    SafetyFilter,
+    SafetySettings,
+    backup_positions,
+    circle_gap,
+    min_distance_along,
+    polygon_gap,
+    segment_gap,
+    separation_barrier,
+)
+from onboard.geometry.planar import ConvexPolygon, buffer_polygon
+from onboard.settings import SettingError
+
+FIXED_WING = VehicleLimits()  # the paper's 17.9-35.7 m/s, 4.9 m/s^2
+COPTER = VehicleLimits(speed_min_m_s=0.5, speed_max_m_s=8.0, accel_max_m_s2=2.5)
+DT = 0.1
+
+
+# ---------------------------------------------------------------- oracles of the pieces
+def test_turn_backup_is_a_right_circle_at_constant_speed() -> None:
+    v = np.array([[20.0, 0.0]])
+    a = 4.0
+    r = 20.0**2 / a
+    quarter = math.pi / 2 * r / 20.0
+    t = np.array([0.0, quarter, 2 * quarter])
+    pos = backup_positions(np.zeros((1, 2)), v, t, a, None)[:, 0]
+    # heading east, turning right: centre (0, -R); a quarter turn later at (R, -R), half a turn at (0, -2R)
+    np.testing.assert_allclose(pos[1], [r, -r], atol=1e-9)
+    np.testing.assert_allclose(pos[2], [0.0, -2 * r], atol=1e-9)
+
+
+def test_brake_backup_stops_after_v_squared_over_2a() -> None:
+    v = np.array([[3.0, 4.0]])
+    pos = backup_positions(np.zeros((1, 2)), v, np.array([0.0, 10.0, 100.0]), 2.0, 2.0)[:, 0]
+    np.testing.assert_allclose(pos[1], pos[2])
+    assert np.linalg.norm(pos[2]) == pytest.approx(25.0 / 4.0)
+
+
+def test_min_distance_along_is_the_exact_closest_approach_of_each_segment() -> None:
+    # a straight pass 3 m abeam the origin, sampled only at its ends: the minimum is mid-segment
+    rel = np.array([[[-50.0, 3.0]], [[50.0, 3.0]]])
+    assert min_distance_along(rel)[0] == pytest.approx(3.0)
+
+
+def test_pairs_with_one_velocity_keep_their_distance_through_the_backup() -> None:
+    """Same speed and heading: both right turns are translates, the pair's barrier is its distance minus D."""
+    v = np.array([25.0, 5.0])
+    times = np.linspace(0.0, 8.0, 41)
+    h = separation_barrier(np.zeros(2), v, np.array([[0.0, 20.0]]), v[None, :], 8.5, times, 3.92, None)
+    assert h[0] == pytest.approx(20.0 - 8.5, abs=1e-9)
+
+
+def test_head_on_pairs_turning_right_pass_at_the_closed_form_distance() -> None:
+    """Two UAVs head on, both turning right at radius R: closest approach sqrt(d^2 + 4R^2) - 2R."""
+    speed, a, d = 20.0, 4.0, 300.0
+    r = speed**2 / a
+    times = np.linspace(0.0, 2 * math.pi * r / speed, 4001)
+    h = separation_barrier(np.zeros(2), np.array([speed, 0.0]), np.array([[d, 0.0]]), np.array([[-speed, 0.0]]),
+                           0.0, times, a, None)
+    assert h[0] == pytest.approx(math.sqrt(d * d + 4 * r * r) - 2 * r, rel=1e-4)
+
+
+SQUARE = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]])
+
+
+def test_polygon_gap_is_signed() -> None:
+    assert polygon_gap(np.array([13.0, 14.0]), SQUARE) == pytest.approx(5.0)
+    assert polygon_gap(np.array([2.0, 5.0]), SQUARE) == pytest.approx(-2.0)
+
+
+def test_segment_gap_sees_a_chord_between_sampled_ends() -> None:
+    """Both ends 5 m clear, the middle through the square: negative (the chord's middle is 5 m deep)."""
+    assert segment_gap(np.array([-5.0, 5.0]), np.array([15.0, 5.0]), SQUARE) == pytest.approx(-5.0)
+    # a pass 3 m above the square: the corner is the closest point
+    assert segment_gap(np.array([-5.0, 13.0]), np.array([15.0, 13.0]), SQUARE) == pytest.approx(3.0)
+
+
+def test_circle_gap() -> None:
+    assert circle_gap(np.array([5.0, 30.0]), 15.0, SQUARE) == pytest.approx(5.0)
+    assert circle_gap(np.array([5.0, 5.0]), 10.0, SQUARE) == pytest.approx(10.0 - math.sqrt(50.0))  # encloses it
+    assert circle_gap(np.array([5.0, 5.0]), 3.0, SQUARE) < 0.0
+
+
+def test_settings_are_validated_by_name() -> None:
+    with pytest.raises(SettingError, match="decay"):
+        SafetySettings(decay=0.0)
+    with pytest.raises(SettingError, match="share_sum"):
+        SafetySettings(share_sum=0.5)
+    with pytest.raises(SettingError, match="separation_min_m"):
+        SafetySettings(separation_min_m=-1.0)
+
+
+def test_an_unthreatened_command_passes_bit_identical() -> None:
+    f = SafetyFilter(0, 2, DT, FIXED_WING, SafetySettings())
+    fleet = np.array([[0.0, 0.0, 25.0, 0.0], [0.0, 40.0, 25.0, 0.0]])
+    u = np.array([0.3, -0.7])
+    out = f.step(fleet, u)
+    assert not out.changed and out.accel_m_s2 is u or np.array_equal(out.accel_m_s2, u)
+    assert f.interventions == 0
+
+
+def test_disabled_filter_does_nothing() -> None:
+    f = SafetyFilter(0, 2, DT, FIXED_WING, SafetySettings(enabled=False))
+    fleet = np.array([[0.0, 0.0, 25.0, 0.0], [30.0, 0.0, -25.0, 0.0]])
+    u = np.array([1.0, 0.0])
+    assert np.array_equal(f.step(fleet, u).accel_m_s2, u)
+
+
+# ---------------------------------------------------------------- closed-loop families
+def _fly_swap(lim: VehicleLimits, sep_m: float, n: int, seed: int, steps: int, *,
+              enabled: bool = True) -> tuple[float, float, int]:
+    """``n`` UAVs on a circle fly through its centre to the opposite point, nominal command straight at the goal.
+
+    Returns (minimum separation, minimum speed, slack steps).
+    """
+    rng = np.random.default_rng(seed)
+    stt = SafetySettings(separation_min_m=sep_m, enabled=enabled)
+    filters = [SafetyFilter(i, 2, DT, lim, stt) for i in range(n)]
+    ang = np.linspace(0.0, 2 * np.pi, n, endpoint=False) + rng.uniform(0.0, 0.4, n)
+    radius = rng.uniform(150.0, 250.0)
+    p = np.c_[np.cos(ang), np.sin(ang)] * radius
+    goal = -p * rng.uniform(2.5, 3.5, (n, 1))  # beyond reach: no UAV arrives and circles its goal
+    cruise = rng.uniform(lim.speed_min_m_s * 1.1, lim.speed_max_m_s * 0.8)
+    v = (goal - p) / np.linalg.norm(goal - p, axis=1)[:, None] * cruise
+    d_min, v_min = math.inf, math.inf
+    for _ in range(steps):
+        fleet = np.c_[p, v]
+        acc = []
+        for i in range(n):
+            acc_max = 0.9 * lim.accel_max_m_s2
+            e = goal[i] - p[i]
+            dist = float(np.linalg.norm(e))
+            want = e / max(dist, 1e-9) * max(lim.speed_min_m_s * 1.05, min(cruise, 0.3 * dist))
+            speed = float(np.linalg.norm(v[i]))
+            heading = v[i] / speed
+            if float(heading @ want) < 0.85 * speed * float(np.linalg.norm(want)):
+                # turn towards the goal at constant speed (a fixed wing's way; the floor holds)
+                left = np.array([-heading[1], heading[0]])
+                u = acc_max * left * math.copysign(1.0, float(left @ want))
+            else:
+                u = want - v[i]
+                nu = float(np.linalg.norm(u))
+                if nu > acc_max:
+                    u *= acc_max / nu
+            acc.append(filters[i].step(fleet, u).accel_m_s2)
+        a = np.array(acc)
+        p = p + v * DT + 0.5 * DT * DT * a
+        v = v + a * DT
+        dist = np.linalg.norm(p[:, None] - p[None], axis=2) + np.eye(n) * 1e9
+        d_min = min(d_min, float(dist.min()))
+        v_min = min(v_min, float(np.linalg.norm(v, axis=1).min()))
+    return d_min, v_min, sum(f.slack_steps for f in filters)
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("n", [2, 3, 5])
+def test_fixed_wing_swaps_keep_the_separation(n: int, seed: int) -> None:
+    d_min, v_min, slack = _fly_swap(FIXED_WING, 8.0, n, seed, 260)
+    assert d_min >= 8.0, f"closest approach {d_min:.2f} m"
+    assert v_min >= FIXED_WING.speed_min_m_s - 0.05  # it turned, never slowed below the floor
+
+
+@pytest.mark.parametrize("seed", range(3))
+@pytest.mark.parametrize("n", [2, 4])
+def test_copter_swaps_keep_the_separation(n: int, seed: int) -> None:
+    d_min, _, _ = _fly_swap(COPTER, 2.0, n, seed, 900)
+    assert d_min >= 2.0, f"closest approach {d_min:.2f} m"
+
+
+def test_unfiltered_swaps_collide() -> None:
+    """The family is a real threat: without the filter the same flights pass within the separation."""
+    closest = [_fly_swap(FIXED_WING, 8.0, 3, seed, 260, enabled=False)[0] for seed in range(4)]
+    assert min(closest) < 8.0
+
+
+def _fly_at_wall(lim: VehicleLimits, heading_rad: float, speed_m_s: float, steps: int) -> float:
+    """Nominal command: hold the course straight at a long wall 300 m ahead.  Returns the least clearance."""
+    wall = ConvexPolygon(np.array([[-2000.0, 300.0], [2000.0, 300.0], [2000.0, 320.0], [-2000.0, 320.0]]))
+    keep = buffer_polygon(wall, 4.0)
+    f = SafetyFilter(0, 2, DT, lim, SafetySettings())
+    p = np.zeros(2)
+    v = speed_m_s * np.array([math.sin(heading_rad), math.cos(heading_rad)])
+    worst = math.inf
+    for _ in range(steps):
+        u = f.step(np.r_[p, v][None, :], np.zeros(2), keep_out=(keep,)).accel_m_s2
+        p = p + v * DT + 0.5 * DT * DT * u
+        v = v + u * DT
+        worst = min(worst, _dist_out(keep, p))
+    return worst
+
+
+def _dist_out(poly: ConvexPolygon, p: np.ndarray) -> float:
+    from onboard.geometry.planar import distance_point_polygon
+
+    inside = bool(np.all(poly.normals @ p - poly.offsets_m <= 0.0))
+    d = float(distance_point_polygon(p, poly))
+    return -d if inside else d
+
+
+@settings(max_examples=10, deadline=None)
+@given(heading_deg=st.floats(-80.0, 80.0), frac=st.floats(0.0, 1.0))
+def test_fixed_wing_turns_away_from_a_wall_before_its_buffer(heading_deg: float, frac: float) -> None:
+    speed = FIXED_WING.speed_min_m_s + frac * (FIXED_WING.speed_max_m_s - FIXED_WING.speed_min_m_s)
+    assert _fly_at_wall(FIXED_WING, math.radians(heading_deg), speed, 400) >= 0.0
+
+
+@settings(max_examples=6, deadline=None)
+@given(heading_deg=st.floats(-80.0, 80.0), frac=st.floats(0.0, 1.0))
+def test_copter_stops_or_turns_before_the_buffer(heading_deg: float, frac: float) -> None:
+    speed = COPTER.speed_min_m_s + frac * (COPTER.speed_max_m_s - COPTER.speed_min_m_s)
+    assert _fly_at_wall(COPTER, math.radians(heading_deg), speed, 1500) >= 0.0
