@@ -26,7 +26,12 @@ from onboard.ports import GroundLink, Vehicle
 
 _log = logging.getLogger(__name__)
 
-__all__ = ["OnboardNode", "NodeOptions"]
+__all__ = ["OnboardNode", "NodeOptions", "REENGAGE_MAX", "REENGAGE_WINDOW_S"]
+
+#: At most this many re-entries of a stopped stream (stall watchdog / offboard loss) ...
+REENGAGE_MAX = 3
+#: ... within this window, s; then the UAV stays in the autopilot's hold.
+REENGAGE_WINDOW_S = 60.0
 
 
 @dataclass(frozen=True)
@@ -71,6 +76,8 @@ class OnboardNode:
         #: every command the node gave the vehicle: (mission time s, accel), for parity tests
         self.commands: list[tuple[float, Any]] = []
         self.record_commands = False
+        self._reengaged_s: list[float] = []
+        self._gave_up = False
 
     def cycle(self, now_s: float) -> Command:
         """One control cycle at ``now_s`` (the driver's clock)."""
@@ -93,13 +100,41 @@ class OnboardNode:
                 core.counters.hold_failures += 1
         if cmd.start and not self.vehicle.streaming:
             self.vehicle.start_offboard()
-        if cmd.accel_enu_m_s2 is not None:
+        if cmd.accel_enu_m_s2 is not None and not self.vehicle.streaming:
+            self._reengage(now_s)
+        if cmd.accel_enu_m_s2 is not None and self.vehicle.streaming:
             self.vehicle.send_acceleration(cmd.accel_enu_m_s2, cmd.mission_time_s)
             if self.record_commands:
                 self.commands.append((cmd.mission_time_s, cmd.accel_enu_m_s2.copy()))
         elif self.options.prestream and not started and self.vehicle.streaming:
             self.vehicle.send_acceleration(np.zeros(core.dim), now_s)
         return cmd
+
+    def _reengage(self, now_s: float) -> None:
+        """The stream stopped under a command (the stall watchdog or the autopilot's offboard-loss failsafe
+        put the vehicle in its hold): re-enter it, at most :data:`REENGAGE_MAX` times in :data:`REENGAGE_WINDOW_S`.
+
+        Past that the UAV stays in the autopilot's hold, reported once: a loop that keeps stalling
+        should not keep taking the aircraft back.  A mode the autopilot refuses is reported, not fatal.
+        """
+        core = self.core
+        recent = [t for t in self._reengaged_s if now_s - t < REENGAGE_WINDOW_S]
+        self._reengaged_s = recent
+        if len(recent) >= REENGAGE_MAX:
+            if not self._gave_up:
+                self._gave_up = True
+                core.notice(f"stream stopped {len(recent) + 1}x: HOLD", now_s, mavlink.MAV_SEVERITY_CRITICAL)
+            return
+        self._gave_up = False
+        n = len(recent) + 1
+        self._reengaged_s.append(now_s)
+        core.counters.stream_reengagements += 1
+        core.notice(f"stream stopped: re-engaging ({n})", now_s, mavlink.MAV_SEVERITY_WARNING)
+        try:
+            self.vehicle.start_offboard()
+        except AutopilotError as exc:
+            _log.error("UAV %d: could not re-enter the stream: %s", core.system_id, exc)
+            core.notice(f"re-engage failed: {exc}"[:50], now_s, mavlink.MAV_SEVERITY_CRITICAL)
 
     def service(self, now_s: float, max_reads: int = 16) -> None:
         """Move the ground link's bytes: read and dispatch what arrived, write what the scheduler releases."""

@@ -106,6 +106,8 @@ class FaultRun:
     flying_since_s: dict[int, list[float]] = field(default_factory=dict)
     #: per UAV: whether the last core incarnation is flying at the end
     flying_at_end: dict[int, bool] = field(default_factory=dict)
+    #: per UAV: whether its autopilot runs the acceleration stream at the end (False: in its hold)
+    streaming_at_end: dict[int, bool] = field(default_factory=dict)
     status: dict[str, Any] = field(default_factory=dict)
     #: per UAV: the last core's metrics (counters)
     core_metrics: dict[int, dict[str, Any]] = field(default_factory=dict)
@@ -388,6 +390,7 @@ def fly_with_faults(
         t_s=t, position_m=p, ids=ids, t_start_s=None if g is None else g.t_start_s, onboard_events=events,
         ground_events=list(getattr(g, "events", [])) if g is not None else [],
         flying_since_s=flying_since, flying_at_end={u: flying[i] for i, u in enumerate(ids)},
+        streaming_at_end={u: bool(vehicles[i].streaming) for i, u in enumerate(ids)},
         status=g.status() if g is not None else {},
         core_metrics={ids[i]: _counters(nd.core) for i, nd in enumerate(nodes) if nd is not None},
         formation_error_m=err, neighbour_errors_m=nb_err,
@@ -409,7 +412,8 @@ def _counters(core: AutonomyCore) -> dict[str, Any]:
             "lost_neighbour_cycles": getattr(c, "lost_neighbour_cycles", 0),
             "autopilot_stale_cycles": getattr(c, "autopilot_stale_cycles", 0),
             "loop_stalls": getattr(c, "loop_stalls", 0), "stale_neighbour_cycles": c.stale_neighbour_cycles,
-            "started": core.started, "mode": core.mode_name}
+            "stream_reengagements": c.stream_reengagements, "safety_interventions": c.safety_interventions,
+            "safety_slack_steps": c.safety_slack_steps, "started": core.started, "mode": core.mode_name}
 
 
 def _neighbour_errors(nodes: Sequence[OnboardNode | None], ids: list[int], pos: FloatArray, now: float,

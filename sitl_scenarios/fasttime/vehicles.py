@@ -68,6 +68,8 @@ class ModelVehicle:
 
     def send_acceleration(self, accel_enu_m_s2: ArrayLike, t_s: float) -> NDArray[np.float64]:
         a = np.asarray(accel_enu_m_s2, dtype=float).reshape(-1)[: self.dim]
+        if not self._streaming:  # as the adapters: a stopped stream takes no command
+            raise InvalidSetpointError(f"not streaming; command at t={t_s} not sent")
         if not np.all(np.isfinite(a)):
             raise InvalidSetpointError(f"non-finite acceleration command {a.tolist()} at t={t_s}")
         n = float(np.linalg.norm(a))

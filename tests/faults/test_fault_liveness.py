@@ -181,6 +181,30 @@ def test_stalled_onboard_loop() -> None:
     assert r.first_ground_event_s("uav_lost") is None and r.first_event_s(None, "neighbour 2 lost") is None
 
 
+def test_stall_past_the_offboard_loss_time_is_re_engaged_once() -> None:
+    """A 1.5 s stall is longer than the autopilot's offboard-loss failsafe (1 s): it holds; the loop, back,
+    re-enters the stream (once) instead of failing on a command the stopped stream refuses."""
+    r = _fly([Fault("stall", 10.0, 1.5, (2,))])
+    _safe_and_started(r)
+    assert r.core_metrics[2]["stream_reengagements"] == 1
+    t = r.first_event_s(2, "stream stopped: re-engaging (1)")
+    assert t is not None and t - 11.5 <= 0.11
+    assert all(r.streaming_at_end.values())
+    assert all(r.core_metrics[u]["stream_reengagements"] == 0 for u in (1, 3, 4))
+
+
+def test_a_loop_that_keeps_stalling_is_left_in_the_autopilots_hold() -> None:
+    """Four 1.5 s stalls within a minute: three re-entries (REENGAGE_MAX), then the UAV stays in its hold, reported."""
+    from onboard.core.node import REENGAGE_MAX
+
+    r = _fly([Fault("stall", t, 1.5, (2,)) for t in (6.0, 11.0, 16.0, 21.0)])
+    assert r.core_metrics[2]["stream_reengagements"] == REENGAGE_MAX == 3
+    hold = r.first_event_s(2, "stream stopped 4x: HOLD")
+    assert hold is not None and hold - 22.5 <= 0.11
+    assert r.streaming_at_end[2] is False and all(r.streaming_at_end[u] for u in (1, 3, 4))
+    assert r.min_separation_m() >= SEPARATION_MIN_M
+
+
 def test_autopilot_loss_goes_to_hold_and_resumes() -> None:
     """Defect 6, onboard: UAV 2's autopilot answers nothing 10-13 s."""
     r = _fly([Fault("autopilot_loss", 10.0, 3.0, (2,))])
