@@ -206,6 +206,13 @@ def compute_metrics(scenario: Scenario, result: SimResult) -> dict[str, Any]:
             "fallbacks": int((~result.mpc_solved).sum()),
             "fallback_reasons": dict(sorted(result.fallback_reasons.items())),
         },
+        "safety": {  # docs/safety.md: interventions of the filter, and its / the MPC's last resorts
+            "filter_interventions": sum(c["interventions"] for c in result.safety.values()),
+            "filter_slack_steps": sum(c["slack_steps"] for c in result.safety.values()),
+            "mpc_slack_steps": sum(c["mpc_slack_steps"] for c in result.safety.values()),
+            "mpc_slack_max_m": max((c["mpc_slack_max_m"] for c in result.safety.values()), default=0.0),
+            "per_uav": {str(k): v for k, v in result.safety.items()},
+        },
     }
 
 

@@ -100,6 +100,13 @@ class FlightController:
         self._u_prev = np.asarray(accel_m_s2, dtype=float)
 
     @property
+    def obstacle_slack_m(self) -> float:
+        """How far the last solved plan had to enter a buffer (its largest obstacle slack), m; 0: the
+        obstacle constraints held as hard constraints."""
+        slack = self._mpc.last_slack_m
+        return float(np.max(slack, initial=0.0)) if slack is not None else 0.0
+
+    @property
     def fallbacks(self) -> int:
         """How many steps used the MPC's safe fallback command."""
         return self._mpc.fallbacks

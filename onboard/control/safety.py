@@ -363,6 +363,7 @@ class SafetyFilter:
         #: smallest barrier value seen (after the step)
         self.min_barrier = math.inf
         self.last_detail: dict[str, FloatArray] = {}
+        self._last_escape = 0
 
     # ------------------------------------------------------------------ barriers
     def _next(self, p: FloatArray, v: FloatArray, u: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -430,6 +431,37 @@ class SafetyFilter:
                 c = ph + (left if opt == "left" else -left) * r
                 out.append(min((circle_gap(c, r, f) for f in footprints), default=math.inf))
         return np.asarray(out) - self.settings.margin_m
+
+    def _escape_exists(self, p: FloatArray, v: FloatArray, footprints: Sequence[FloatArray]) -> bool:
+        """Whether some obstacle backup from ``p``, ``v`` clears every footprint by the margin (short-circuit,
+        bounding boxes first; the backup that worked last time is tried first)."""
+        m = self.settings.margin_m
+        vh, ph = v[:2], p[:2]
+        sp = float(np.linalg.norm(vh))
+        boxes = np.array([[f[:, 0].min(), f[:, 1].min(), f[:, 0].max(), f[:, 1].max()] for f in footprints])
+        order = sorted(range(len(self._obs_opts)), key=lambda k: k != self._last_escape)
+        for k in order:
+            opt = self._obs_opts[k]
+            if sp < 1e-3:
+                ok = all(polygon_gap(ph, f) >= m for f in footprints)
+            elif opt in ("right", "left"):
+                r = sp * sp / self._turn
+                left = np.array([-vh[1], vh[0]]) / sp
+                c = ph + (left if opt == "left" else -left) * r
+                near = _box_gap(c, boxes) < r + m
+                ok = all(circle_gap(c, r, footprints[j]) >= m for j in np.flatnonzero(near).tolist())
+            else:
+                reach = sp / (2.0 * self._brake) if opt == "brake" and self._brake is not None else (
+                    self.settings.ray_turn_radii * sp * sp / self._turn + m) / sp
+                end = ph + vh * reach
+                seg = np.array([min(ph[0], end[0]), min(ph[1], end[1]), max(ph[0], end[0]), max(ph[1], end[1])])
+                near = ((boxes[:, 0] <= seg[2] + m) & (boxes[:, 2] >= seg[0] - m)
+                        & (boxes[:, 1] <= seg[3] + m) & (boxes[:, 3] >= seg[1] - m))
+                ok = all(segment_gap(ph, end, footprints[j]) >= m for j in np.flatnonzero(near).tolist())
+            if ok:
+                self._last_escape = k
+                return True
+        return False
 
     # ------------------------------------------------------------------ the step
     def step(
@@ -507,6 +539,23 @@ class SafetyFilter:
             sep = np.take_along_axis(per, option[None, None, :k], axis=0)[0]
             obs = np.take_along_axis(obs_per, option[None, None, k:], axis=0)[0]
             return sep, obs, option
+
+        # the common case, cheaply: every pair keeps its share and some obstacle escape survives the MPC's command
+        need_now = (1.0 - st.decay)
+        if nb.shape[0]:
+            rows = self._sep_batch(np.stack([x0, np.concatenate([p + v * dt, v]),
+                                             np.concatenate([p + v * dt + 0.5 * dt * dt * u0, v + u0 * dt])]),
+                                   nb, nb1, True).max(axis=0)
+            room = need_now * rows[0] - rows[1]
+            sep_ok = bool(np.all(rows[2] >= rows[1] + np.where(room > 0.0, 0.5 * st.share_sum, 0.5) * room - 1e-12))
+        else:
+            rows, sep_ok = None, True
+        quick_obs = not footprints or (st.obstacle_decay == 1.0 and  # then the barrier need only stay >= 0
+                                       self._escape_exists(p + v * dt + 0.5 * dt * dt * u0, v + u0 * dt, footprints))
+        if sep_ok and quick_obs:
+            if rows is not None:
+                self._note(float(np.min(rows[2])))
+            return SafetyStep(u0, False, False, self.min_barrier)
 
         per_now = values(np.stack([np.zeros(d), u0]), with_now=True)
         sep, obs = per_now[0], per_now[1]
@@ -610,6 +659,14 @@ class SafetyFilter:
             return u0.copy(), True
         used = bool(np.any(x[d:] > 1e-6))
         return np.asarray(x[:d], dtype=float), used
+
+
+def _box_gap(c: FloatArray, boxes: FloatArray) -> FloatArray:
+    """Distance from a point to each axis-aligned box ``[x_min, y_min, x_max, y_max]`` (K, 4), m: (K,)."""
+    dx = np.maximum(0.0, np.maximum(boxes[:, 0] - c[0], c[0] - boxes[:, 2]))
+    dy = np.maximum(0.0, np.maximum(boxes[:, 1] - c[1], c[1] - boxes[:, 3]))
+    out: FloatArray = np.hypot(dx, dy)
+    return out
 
 
 def _box_distance(p: FloatArray, lo: FloatArray, hi: FloatArray) -> float:

@@ -80,6 +80,8 @@ AUTOPILOT_STALE_S = 1.0
 GROUND_LOST_S = 3.0
 #: Two flying control cycles further apart than this: the loop stalled (an event), s.
 LOOP_STALL_S = 0.5
+#: An MPC plan whose obstacle slack exceeds this entered a buffer (counted: mpc_slack_steps), m.
+MPC_SLACK_TOL_M = 0.01
 #: The largest mission time already elapsed a (rejoin) MISSION_START may carry (param2), s.
 MAX_ELAPSED_S = 1e6
 #: Onboard MPC profiles: fields of :class:`onboard.control.mpc.MpcSettings` replaced in the mission
@@ -161,6 +163,9 @@ class CoreCounters:
     hold_failures: int = 0
     #: flying cycles that came more than LOOP_STALL_S after the previous one
     loop_stalls: int = 0
+    #: solved MPC steps whose plan needed an obstacle slack above MPC_SLACK_TOL_M (entered a buffer), and the largest
+    mpc_slack_steps: int = 0
+    mpc_slack_max_m: float = 0.0
     #: re-entries of a stream the watchdog or the autopilot's offboard-loss failsafe stopped (OnboardNode)
     stream_reengagements: int = 0
     #: cycles whose MPC command the safety filter changed / in which no command kept every barrier
@@ -448,6 +453,10 @@ class AutonomyCore:
             self.counters.mpc_fallbacks += 1
             self.counters.fallback_reasons[out.mpc.status] = self.counters.fallback_reasons.get(out.mpc.status, 0) + 1
         self.counters.mpc_inexact += int(out.mpc.inexact)
+        slack = self.controller.obstacle_slack_m if solved else 0.0
+        if slack > MPC_SLACK_TOL_M:  # the obstacle rows are soft only as a last resort: every use is counted
+            self.counters.mpc_slack_steps += 1
+            self.counters.mpc_slack_max_m = max(self.counters.mpc_slack_max_m, slack)
         safe = self.safety.step(fleet, out.accel_m_s2, keep_out=keep_out, keep_out_boxes=boxes, active=self._real_rows)
         if safe.slack:
             self.counters.safety_slack_steps += 1
@@ -796,6 +805,8 @@ class AutonomyCore:
             "autopilot_stale_cycles": self.counters.autopilot_stale_cycles,
             "loop_stalls": self.counters.loop_stalls,
             "hold_failures": self.counters.hold_failures,
+            "mpc_slack_steps": self.counters.mpc_slack_steps,
+            "mpc_slack_max_m": self.counters.mpc_slack_max_m,
             "stream_reengagements": self.counters.stream_reengagements,
             "safety_interventions": self.counters.safety_interventions,
             "safety_slack_steps": self.counters.safety_slack_steps,

@@ -130,6 +130,8 @@ class SimResult:
     ground: dict[str, Any] = field(default_factory=dict)
     #: per UAV id: (mission time s, commanded acceleration) of every cycle (``record_commands``)
     commands: dict[int, list[tuple[float, Any]]] = field(default_factory=dict)
+    #: per UAV id: the safety filter's and the MPC's last-resort counters (docs/safety.md)
+    safety: dict[int, dict[str, Any]] = field(default_factory=dict)
 
 
 class _RecordingSensor(SimulatedSensor):
@@ -389,7 +391,15 @@ def simulate(
                                     for i, (uid, lk) in enumerate(zip(ids, links, strict=False))},
         startup_s=startup_s, ground=ground.metrics(0.0),
         commands={uid: nd.commands for uid, nd in zip(ids, nodes, strict=False)} if record_commands else {},
+        safety={uid: _safety_counters(nd) for uid, nd in zip(ids, nodes, strict=True)},
     )
+
+
+def _safety_counters(nd: OnboardNode) -> dict[str, Any]:
+    c = nd.core.counters
+    return {"interventions": c.safety_interventions, "slack_steps": c.safety_slack_steps,
+            "mpc_slack_steps": c.mpc_slack_steps, "mpc_slack_max_m": c.mpc_slack_max_m,
+            "stream_reengagements": c.stream_reengagements}
 
 
 def _start_delay(dt_s: float) -> float:
