@@ -137,7 +137,123 @@ def _instrumented_flight(overrides: dict[str, Any]) -> tuple[Any, list[dict[str,
     return sc, [t._bench_rec for t in trackers], (trackers, result)
 
 
-def op_counts(overrides: dict[str, Any]) -> dict[str, Any]:
+#: Flop model of the safety filter's pieces (onboard/control/safety.py), per element as written: a
+#: right-turn backup position (sin, cos at ~15 flops each, the rotation integral), a braking one, a
+#: constant-velocity closest approach, one segment of the exact closest approach along a backup, a
+#: point-polygon distance per polygon vertex, a segment-polygon test per vertex (Cyrus-Beck, vertex
+#: distances), the circle test's extra per vertex, a point-box distance.
+SAFETY_FLOPS = {"turn_position": 45, "brake_position": 12, "closest_approach": 15, "track_segment": 20,
+                "polygon_gap_per_vertex": 14, "segment_gap_per_vertex": 18, "circle_gap_per_vertex": 3, "box_gap": 10}
+
+
+def _safety_flops_of_qp(n: int, rows: int, iterations: int) -> float:
+    """DAQP on ``n`` variables and ``rows`` constraints: setup (a Cholesky of H, the constraint products)
+    plus per active-set iteration one product with the constraints and a rank-one factor update."""
+    return n**3 / 3 + 2 * n * rows + iterations * (2 * n * rows + 2 * n * n)
+
+
+def safety_op_counts(sc: Any, profile: str) -> dict[str, Any]:
+    """Flops per cycle of the safety filter under ``profile``: counted on a fast-time flight of ``sc``, and its
+    bound by construction."""
+    import daqp
+
+    import onboard.control.safety as safety
+    from onboard.core.autonomy import MPC_PROFILES, SAFETY_PROFILES
+    from sitl_scenarios.fasttime.simulator import simulate
+
+    F = SAFETY_FLOPS
+    cur = [0.0]
+    per_step: list[float] = []
+    interventions = [0]
+    orig = {k: getattr(safety, k) for k in ("backup_positions", "min_distance_along", "closest_approach", "polygon_gap",
+                                            "segment_gap", "circle_gap", "_box_gap")}
+    orig_step, orig_solve = safety.SafetyFilter.step, daqp.solve
+
+    def backup_positions(p: Any, v: Any, times: Any, turn_a: float, brake_a: Any, turn: int = -1) -> Any:
+        per = F["brake_position"] if brake_a is not None or turn == 0 else F["turn_position"]
+        cur[0] += per * len(times) * p.shape[0]
+        return orig["backup_positions"](p, v, times, turn_a, brake_a, turn)
+
+    def min_distance_along(rel: Any) -> Any:
+        cur[0] += F["track_segment"] * (rel.shape[0] - 1) * int(np.prod(rel.shape[1:-1]))
+        return orig["min_distance_along"](rel)
+
+    def closest_approach(dp: Any, dv: Any) -> Any:
+        cur[0] += F["closest_approach"] * int(np.prod(dp.shape[:-1]))
+        return orig["closest_approach"](dp, dv)
+
+    def polygon_gap(pt: Any, verts: Any) -> Any:
+        cur[0] += F["polygon_gap_per_vertex"] * len(verts) + 10
+        return orig["polygon_gap"](pt, verts)
+
+    def segment_gap(a: Any, b: Any, verts: Any) -> Any:
+        cur[0] += F["segment_gap_per_vertex"] * len(verts) + 20
+        return orig["segment_gap"](a, b, verts)
+
+    def circle_gap(c: Any, r: float, verts: Any) -> Any:
+        cur[0] += F["circle_gap_per_vertex"] * len(verts) + 5
+        return orig["circle_gap"](c, r, verts)
+
+    def box_gap(c: Any, boxes: Any) -> Any:
+        cur[0] += F["box_gap"] * len(boxes)
+        return orig["_box_gap"](c, boxes)
+
+    def solve(H: Any, f: Any, A: Any, bu: Any, bl: Any = None, *a: Any, **kw: Any) -> Any:
+        out = orig_solve(H, f, A, bu, bl, *a, **kw)
+        cur[0] += _safety_flops_of_qp(H.shape[0], A.shape[0], int(out[3].get("iterations", 0)))
+        return out
+
+    def step(self: Any, *a: Any, **kw: Any) -> Any:
+        cur[0] = 0.0
+        out = orig_step(self, *a, **kw)
+        per_step.append(cur[0])
+        interventions[0] += int(out.changed)
+        return out
+
+    patched = {"backup_positions": backup_positions, "min_distance_along": min_distance_along,
+               "closest_approach": closest_approach, "polygon_gap": polygon_gap, "segment_gap": segment_gap,
+               "circle_gap": circle_gap, "_box_gap": box_gap}
+    for k, fn in patched.items():
+        setattr(safety, k, fn)
+    safety.SafetyFilter.step, daqp.solve = step, solve  # type: ignore[method-assign]  # counting on purpose
+    try:
+        simulate(sc, mpc_profile=profile)
+    finally:
+        for k, fn in orig.items():
+            setattr(safety, k, fn)
+        safety.SafetyFilter.step, daqp.solve = orig_step, orig_solve  # type: ignore[method-assign]  # restored
+    # the bound by construction: every neighbour in range, every obstacle in range, no escape left (the full
+    # path), every re-linearisation used, the QP at DAQP's worst case here (one iteration per constraint row)
+    st, lim, d = replace(sc.safety, **SAFETY_PROFILES[profile]), sc.limits, sc.dimension
+    sides = replace(sc.controller.mpc, **MPC_PROFILES[profile]).polygon_sides
+    k_nb = sc.n_vehicles - 1
+    polys = [v for v in (o.vertices_m for o in sc.obstacle_polygons())]
+    n_poly, verts = len(polys), sum(len(v) + 4 for v in polys)  # buffered: up to 4 more corners each
+    t = st.backup_samples + 1
+    opts_obs = 3 + (1 if lim.speed_min_m_s <= st.brake_speed_fraction * lim.speed_max_m_s else 0)
+
+    def sep_rows(b: int) -> float:  # right-turn backups of b own states and the neighbours (now and next), the
+        # closest approach along them, and the hold-course option
+        return (F["turn_position"] * t * (b + 2 * k_nb) + F["track_segment"] * (t - 1) * b * k_nb
+                + F["closest_approach"] * b * k_nb)
+
+    obs_option = n_poly * 10 + verts * (F["polygon_gap_per_vertex"] + F["segment_gap_per_vertex"]) + 40 * n_poly
+    obs_rows = lambda b: b * opts_obs * obs_option  # noqa: E731
+    n_var, rows = d + k_nb + 1, 2 * (k_nb + 1) + 2 * (sides if d == 2 else 32) + 1
+    qp_iters = min(rows, st.qp_iter_limit)
+    # per re-linearisation: the chosen backups at the 1 + d probes, the QP, a check of every backup at the result
+    per_iter = (sep_rows(1 + d) + (1 + d) * obs_option + _safety_flops_of_qp(n_var, rows, qp_iters)
+                + sep_rows(1) + obs_rows(1))
+    # the cheap check (every pair; the escapes until one works: all fail), then the rows now / coasting / MPC
+    bound = sep_rows(3) + opts_obs * obs_option + sep_rows(3) + obs_rows(3) + st.iterations * per_iter
+    arr = np.array(per_step) if per_step else np.zeros(1)
+    return {"flop_model": F, "steps": len(per_step), "interventions": interventions[0],
+            "flops_median": float(np.median(arr)), "flops_p99": float(np.percentile(arr, 99)), "flops_max": float(arr.max()),
+            "flops_bound": float(bound), "neighbours": k_nb, "obstacles": n_poly, "iterations": st.iterations,
+            "backup_samples": st.backup_samples, "qp_iter_limit": st.qp_iter_limit, "profile": profile}
+
+
+def op_counts(overrides: dict[str, Any], profile: str = "mission") -> dict[str, Any]:
     """Flops per cycle of the reference, MPC and GNN as implemented, every UAV (model: see the docstring)."""
     from onboard.danger.modes import build_map
     from onboard.planning.planners import plan
@@ -194,7 +310,9 @@ def op_counts(overrides: dict[str, Any]) -> dict[str, Any]:
     steps = len(recs[0]["iters"])
     gnn_mean = gnn_plan * max(plans) / max(steps, 1)
     total = ref + mpc + gnn_mean
+    safe = safety_op_counts(sc, profile)
     return {
+        "safety_filter": safe,
         "mpc_settings": {"horizon_steps": h, "polygon_sides": st.polygon_sides, "check_termination": st.check_termination,
                          "max_iter": st.max_iter, "inexact_residual": st.inexact_residual,
                          "rho_update_interval": st.rho_update_interval},
@@ -217,11 +335,15 @@ def op_counts(overrides: dict[str, Any]) -> dict[str, Any]:
         "mpc_flops_max_per_uav": [float(f.max()) for f in per_uav],
         "gnn_graph": repr(g), "gnn_iterations": int(res.iterations), "gnn_flops_per_plan": float(gnn_plan),
         "gnn_plans_per_uav": plans, "gnn_flops_per_cycle_mean": float(gnn_mean),
-        "ops_per_cycle_median": float(np.median(total)), "ops_per_cycle_p99": float(np.percentile(total, 99)),
+        # the safety filter's per-cycle count is added as its median / p99 / max (counted on a separate flight of
+        # the same scenario and profile: its steps are not the MPC's steps one for one)
+        "ops_per_cycle_median": float(np.median(total) + safe["flops_median"]),
+        "ops_per_cycle_p99": float(np.percentile(total, 99) + safe["flops_p99"]),
         # a UAV other than the leader plans twice per re-plan (its lane and lane 0, for single file)
-        "ops_per_cycle_worst": float(ref + mpc.max() + 2 * gnn_plan),
+        "ops_per_cycle_worst": float(ref + mpc.max() + 2 * gnn_plan + safe["flops_max"]),
         "gnn_flops_per_plan_bound": float(gnn_plan_bound),
-        "ops_per_cycle_bound": float(ref + mpc_bound + 2 * gnn_plan_bound),
+        "ops_per_cycle_bound_without_filter": float(ref + mpc_bound + 2 * gnn_plan_bound),
+        "ops_per_cycle_bound": float(ref + mpc_bound + 2 * gnn_plan_bound + safe["flops_bound"]),
     }
 
 
@@ -296,7 +418,7 @@ def main() -> None:
         meas = measured(prof, args.duration)
         # the operation model counts OSQP's iterations: the 486 profile's solver.  The mission profile flies
         # DAQP (measured above); its operation counts are those of the same QPs solved by OSQP, the reference
-        ops = op_counts({**ov, "solver": "osqp"})
+        ops = op_counts({**ov, "solver": "osqp"}, prof)
         ops["solver_counted"] = "osqp"
         ops["solver_flown"] = ov.get("solver", "daqp")
         trk = tracking(ov)
@@ -315,7 +437,11 @@ def main() -> None:
               f"ratio {ops['ops_per_cycle_median'] / budget:.2f} / {ops['ops_per_cycle_p99'] / budget:.2f} "
               f"/ {ops['ops_per_cycle_worst'] / budget:.2f}")
         bound = ops["ops_per_cycle_bound"]
-        print(f"[{prof}] MPC + planning, worst cycle by construction: {bound:,.0f} flops, ratio {bound / budget:.2f}; "
+        sf = ops["safety_filter"]
+        print(f"[{prof}] safety filter: {sf['flops_median']:,.0f} / {sf['flops_p99']:,.0f} / {sf['flops_max']:,.0f} flops "
+              f"(median / p99 / max), bound {sf['flops_bound']:,.0f}; {sf['interventions']} interventions in {sf['steps']} steps")
+        print(f"[{prof}] MPC + planning + safety filter, worst cycle by construction: {bound:,.0f} flops, "
+              f"ratio {bound / budget:.2f} (without the filter {ops['ops_per_cycle_bound_without_filter'] / budget:.2f}); "
               f"QP steps stopped at the cap and used: {ops['mpc_inexact_steps']}, fallbacks {ops['mpc_fallback_steps']} "
               f"of {ops['mpc_steps']} (all {ops['uavs_counted']} UAVs)")
         print(f"[{prof}] MPC {ops['mpc_variables']} variables, {ops['mpc_constraints']} rows, nnz(A) {ops['mpc_nnz_a']}, "

@@ -108,6 +108,8 @@ class SafetySettings:
         ``gamma`` of the clearance barrier (1: the filter acts only where the MPC's command would leave no
         escape; the MPC's own obstacle constraints and the curvature-limited guidance keep the clearance
         before that).
+    qp_iter_limit:
+        DAQP's iteration cap per QP (a QP stopped at it flies the MPC's command and counts as a slack step).
     ray_turn_radii:
         The obstacle backup "hold course" needs this many turn radii (at the current speed) of
         clear course ahead: a turn away started at its end still clears what lies beyond it.
@@ -127,6 +129,7 @@ class SafetySettings:
     backup_samples: int = 20
     ray_turn_radii: float = 1.0
     obstacle_decay: float = 1.0
+    qp_iter_limit: int = 100
 
     def __post_init__(self) -> None:
         require_nonnegative(self, "separation_min_m", "margin_m")
@@ -142,6 +145,7 @@ class SafetySettings:
             raise SettingError("turn_accel_fraction", f"expected (0, 1], got {self.turn_accel_fraction}")
         if not 0.0 <= self.brake_speed_fraction < 1.0:
             raise SettingError("brake_speed_fraction", f"expected [0, 1), got {self.brake_speed_fraction}")
+        require_int_range(self, "qp_iter_limit", 4, 10_000)
         if not (isinstance(self.iterations, int) and 1 <= self.iterations <= 10):
             raise SettingError("iterations", f"expected an integer 1..10, got {self.iterations}")
 
@@ -370,7 +374,8 @@ class SafetyFilter:
         dt = self.dt_s
         return p + v * dt + 0.5 * dt * dt * u, v + u * dt
 
-    def _sep_batch(self, own: FloatArray, nb_now: FloatArray, nb_next: FloatArray, with_now: bool) -> FloatArray:
+    def _sep_batch(self, own: FloatArray, nb_now: FloatArray, nb_next: FloatArray, with_now: bool,
+                   only: set[int] | None = None) -> FloatArray:
         """Pair barriers of own states ``own`` (B, 2 dim) against the neighbours (K, 2 dim), per joint backup: (O, B, K).
 
         With ``with_now`` the first own row is the state now (against ``nb_now``), the rest are next
@@ -385,6 +390,9 @@ class SafetyFilter:
             return out
         t = self._times
         for o, turn in enumerate(opts):
+            if only is not None and o not in only:  # not needed (the finite differences of the chosen backups)
+                out[o] = -np.inf
+                continue
             if turn == 0 and self._brake is None:  # holding course: exact, over all future time
                 dp = own[:, None, :d] - nb_next[None, :, :d]
                 dv = own[:, None, d:] - nb_next[None, :, d:]
@@ -403,7 +411,8 @@ class SafetyFilter:
             out[o] -= self._d_min + (_OPTION_BIAS_M if o else 0.0)
         return out
 
-    def _obstacle_options(self, p: FloatArray, v: FloatArray, footprints: Sequence[FloatArray]) -> FloatArray:
+    def _obstacle_options(self, p: FloatArray, v: FloatArray, footprints: Sequence[FloatArray],
+                          only: int | None = None) -> FloatArray:
         """Clearance of each backup from the nearest obstacle, m: (O,) (turn right, turn left, hold course[, brake]).
 
         The turns are full circles at the current speed (flown forever, they never meet an obstacle); holding
@@ -419,8 +428,10 @@ class SafetyFilter:
         r = sp * sp / self._turn
         left = np.array([-vh[1], vh[0]]) / sp
         out = []
-        for opt in self._obs_opts:
-            if opt == "brake":
+        for k, opt in enumerate(self._obs_opts):
+            if only is not None and k != only:
+                out.append(-math.inf)
+            elif opt == "brake":
                 assert self._brake is not None
                 end = ph + vh * (sp / (2.0 * self._brake))
                 out.append(min((segment_gap(ph, end, f) for f in footprints), default=math.inf))
@@ -526,16 +537,17 @@ class SafetyFilter:
             """
             x1 = np.concatenate([p + v * dt + 0.5 * dt * dt * us, v + us * dt], axis=1)
             own = np.vstack([x0[None, :], x1]) if with_now else x1
-            per = self._sep_batch(own, nb, nb1, with_now)  # (O, B, K)
+            k = nb.shape[0]
+            per = self._sep_batch(own, nb, nb1, with_now, None if option is None else set(option[:k].tolist()))
             if footprints:  # one joint barrier: the best backup against every obstacle at once
-                opts = np.array([self._obstacle_options(x[:d], x[d:], footprints) for x in own])  # (B, O)
+                only = None if option is None else int(option[k])
+                opts = np.array([self._obstacle_options(x[:d], x[d:], footprints, only) for x in own])  # (B, O)
                 obs_per = opts.T[:, :, None]  # (O_obs, B, 1)
             else:
                 obs_per = np.zeros((1, len(own), 0))
-            if option is None:
-                option = np.concatenate([np.argmax(per[:, 0, :], axis=0), np.argmax(obs_per[:, 0, :], axis=0)])
+            if option is None:  # the best backups of the last row
+                option = np.concatenate([np.argmax(per[:, -1, :], axis=0), np.argmax(obs_per[:, -1, :], axis=0)])
                 return per.max(axis=0), obs_per.max(axis=0), option
-            k = per.shape[2]
             sep = np.take_along_axis(per, option[None, None, :k], axis=0)[0]
             obs = np.take_along_axis(obs_per, option[None, None, k:], axis=0)[0]
             return sep, obs, option
@@ -577,9 +589,10 @@ class SafetyFilter:
         slack = True
         eps = 1e-4
         probes = np.vstack([np.zeros((1, d)), eps * np.eye(d)])
+        option = per_now[2]  # the best backups under the MPC's command
+        s1, o1 = s0[None, :], o0[None, :]
         for _ in range(st.iterations):
-            _, _, option = values(u[None, :] + probes[:1])
-            sep, obs, _ = values(u[None, :] + probes, option=option)
+            sep, obs, _ = values(u[None, :] + probes, option=option)  # the chosen backups only
             g_s = (sep[1:] - sep[0]).T / eps  # (K, dim)
             g_o = (obs[1:] - obs[0]).T / eps
             g = np.vstack([g_s, g_o])
@@ -587,11 +600,10 @@ class SafetyFilter:
             tgt = np.concatenate([target_sep, target_obs])
             w = np.concatenate([np.full(len(target_sep), _SLACK_WEIGHT), np.full(len(target_obs), _OBSTACLE_WEIGHT)])
             u, _ = self._solve(u0, v, g, tgt - h + g @ u, w)  # g.u' >= tgt - h(u) + g.u
-            s1, o1, _ = values(u[None, :])
+            s1, o1, option = values(u[None, :])
             if np.all(s1[0] >= target_sep - 1e-6) and np.all(o1[0] >= target_obs - 1e-6):
                 slack = False
                 break
-        s1, o1, _ = values(u[None, :])
         self.interventions += 1
         self.slack_steps += int(slack)
         self._note(float(min(np.min(s1, initial=math.inf), np.min(o1, initial=math.inf))))
@@ -654,7 +666,8 @@ class SafetyFilter:
                       else self.limits.speed_min_m_s - float(c @ v))
             hi.append(_BIG)
         a = np.ascontiguousarray(np.asarray(rows))
-        x, _, flag, _ = daqp.solve(np.ascontiguousarray(h_mat), f, a, np.asarray(hi), np.asarray(lo))
+        x, _, flag, _ = daqp.solve(np.ascontiguousarray(h_mat), f, a, np.asarray(hi), np.asarray(lo),
+                                   iter_limit=self.settings.qp_iter_limit)
         if flag < 0 or not np.all(np.isfinite(x)):
             return u0.copy(), True
         used = bool(np.any(x[d:] > 1e-6))

@@ -60,7 +60,7 @@ from onboard.planning.planner3d import Planner3dSettings
 from onboard.ports import VehicleState
 from onboard.settings import SettingError
 
-__all__ = ["AutonomyCore", "Command", "MPC_PROFILES", "MISSION_START", "NEIGHBOUR_STALE_S", "NEIGHBOUR_LOST_S",
+__all__ = ["AutonomyCore", "Command", "MPC_PROFILES", "SAFETY_PROFILES", "MISSION_START", "NEIGHBOUR_STALE_S", "NEIGHBOUR_LOST_S",
            "AUTOPILOT_STALE_S", "GROUND_LOST_S", "LOOP_STALL_S", "MAX_ELAPSED_S", "trajectory_columns",
            "make_mode_manager", "fleet_courses", "priorities", "slow_speed"]
 
@@ -95,6 +95,14 @@ MPC_PROFILES: dict[str, dict[str, Any]] = {
     "mission": {},
     "486": {"horizon_steps": 8, "polygon_sides": 8, "max_iter": 15, "inexact_residual": 0.1, "rho_update_interval": 10,
             "solver": "osqp"},
+}
+
+
+#: The safety filter's settings each profile replaces (docs/safety.md): on the 486 one re-linearisation,
+#: pair escapes checked at 1 s instants (exact closest approach between them), a capped QP.
+SAFETY_PROFILES: dict[str, dict[str, Any]] = {
+    "mission": {},
+    "486": {"iterations": 1, "backup_samples": 5, "qp_iter_limit": 12},
 }
 
 
@@ -284,7 +292,8 @@ class AutonomyCore:
         self.events: list[dict[str, Any]] = []
         self.counters = CoreCounters()
         #: the last step of every cycle, every mode: separation and clearance (onboard/control/safety.py)
-        self.safety = SafetyFilter(self.index, self.dim, self.dt_s, mission.limits, mission.safety,
+        self.safety = SafetyFilter(self.index, self.dim, self.dt_s, mission.limits,
+                                   replace(mission.safety, **SAFETY_PROFILES[mpc_profile]),
                                    polygon_sides=self.mpc_settings.polygon_sides)
         #: per fleet row: a real (relayed) state, not a lost neighbour's virtual slot member
         self._real_rows = [True] * self.n
