@@ -108,6 +108,9 @@ class SafetySettings:
         ``gamma`` of the clearance barrier (1: the filter acts only where the MPC's command would leave no
         escape; the MPC's own obstacle constraints and the curvature-limited guidance keep the clearance
         before that).
+    barrier_cap_m:
+        The separation barriers are saturated at this value, m (``min(h, cap)``: the same safe set; a pair
+        whose escapes all keep more than this is not looked at further).
     qp_iter_limit:
         DAQP's iteration cap per QP (a QP stopped at it flies the MPC's command and counts as a slack step).
     ray_turn_radii:
@@ -130,10 +133,12 @@ class SafetySettings:
     ray_turn_radii: float = 1.0
     obstacle_decay: float = 1.0
     qp_iter_limit: int = 100
+    barrier_cap_m: float = 8.0
 
     def __post_init__(self) -> None:
         require_nonnegative(self, "separation_min_m", "margin_m")
-        require_positive(self, "neighbour_range_m", "obstacle_range_m", "backup_horizon_s", "ray_turn_radii")
+        require_positive(self, "neighbour_range_m", "obstacle_range_m", "backup_horizon_s", "ray_turn_radii",
+                         "barrier_cap_m")
         require_int_range(self, "backup_samples", 4, 400)
         if not 0.0 < self.decay <= 1.0:
             raise SettingError("decay", f"expected 0 < decay <= 1, got {self.decay}")
@@ -368,6 +373,8 @@ class SafetyFilter:
         self.min_barrier = math.inf
         self.last_detail: dict[str, FloatArray] = {}
         self._last_escape = 0
+        self._keep: Sequence[ConvexPolygon] | None = None
+        self._keep_boxes = np.zeros((0, 4))
 
     # ------------------------------------------------------------------ barriers
     def _next(self, p: FloatArray, v: FloatArray, u: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -409,6 +416,8 @@ class SafetyFilter:
                                                                        self._brake, turn)
                 out[o] = min_distance_along(rel)
             out[o] -= self._d_min + (_OPTION_BIAS_M if o else 0.0)
+        # saturated (a barrier min(h, cap) has the same safe set): pairs far from any conflict constrain nothing
+        np.minimum(out, self.settings.barrier_cap_m, out=out)
         return out
 
     def _obstacle_options(self, p: FloatArray, v: FloatArray, footprints: Sequence[FloatArray],
@@ -510,7 +519,15 @@ class SafetyFilter:
             nb = nb[near]
         else:
             nb = np.zeros((0, 2 * d))
-        footprints = [poly.vertices_m for poly in keep_out if _poly_distance(p[:2], poly) <= self._obs_range]
+        if keep_out:
+            if self._keep is not keep_out:  # the map's polygons, stacked once per map
+                self._keep = keep_out
+                self._keep_boxes = np.array([[q.vertices_m[:, 0].min(), q.vertices_m[:, 1].min(),
+                                              q.vertices_m[:, 0].max(), q.vertices_m[:, 1].max()] for q in keep_out])
+            near_k = np.flatnonzero(_box_gap(p[:2], self._keep_boxes) <= self._obs_range).tolist()
+            footprints = [keep_out[j].vertices_m for j in near_k]
+        else:
+            footprints = []
         if keep_out_boxes is not None and keep_out_boxes[0].shape[0]:
             # 3-D: the cuboids at this UAV's height, as prisms (their footprints); the backups are level
             lo, hi = keep_out_boxes
@@ -554,14 +571,20 @@ class SafetyFilter:
 
         # the common case, cheaply: every pair keeps its share and some obstacle escape survives the MPC's command
         need_now = (1.0 - st.decay)
+        rows = None
+        sep_ok = True
         if nb.shape[0]:
-            rows = self._sep_batch(np.stack([x0, np.concatenate([p + v * dt, v]),
-                                             np.concatenate([p + v * dt + 0.5 * dt * dt * u0, v + u0 * dt])]),
-                                   nb, nb1, True).max(axis=0)
-            room = need_now * rows[0] - rows[1]
-            sep_ok = bool(np.all(rows[2] >= rows[1] + np.where(room > 0.0, 0.5 * st.share_sum, 0.5) * room - 1e-12))
-        else:
-            rows, sep_ok = None, True
+            three = np.stack([x0, np.concatenate([p + v * dt, v]),
+                              np.concatenate([p + v * dt + 0.5 * dt * dt * u0, v + u0 * dt])])
+            # a pair whose hold-course escape stays above the cap in all three rows is at the cap: nothing to check
+            dp = three[:, None, :d] - np.stack([nb[:, :d], nb1[:, :d], nb1[:, :d]])
+            dv = three[:, None, d:] - np.stack([nb[:, d:], nb1[:, d:], nb1[:, d:]])
+            far = np.all(closest_approach(dp, dv) - self._d_min - _OPTION_BIAS_M >= st.barrier_cap_m, axis=0)
+            if not far.all():
+                close = ~far
+                rows = self._sep_batch(three, nb[close], nb1[close], True).max(axis=0)
+                room = need_now * rows[0] - rows[1]
+                sep_ok = bool(np.all(rows[2] >= rows[1] + np.where(room > 0.0, 0.5 * st.share_sum, 0.5) * room - 1e-12))
         quick_obs = not footprints or (st.obstacle_decay == 1.0 and  # then the barrier need only stay >= 0
                                        self._escape_exists(p + v * dt + 0.5 * dt * dt * u0, v + u0 * dt, footprints))
         if sep_ok and quick_obs:
@@ -684,8 +707,3 @@ def _box_gap(c: FloatArray, boxes: FloatArray) -> FloatArray:
 
 def _box_distance(p: FloatArray, lo: FloatArray, hi: FloatArray) -> float:
     return float(np.linalg.norm(np.maximum(0.0, np.maximum(lo[:2] - p, p - hi[:2]))))
-
-
-def _poly_distance(p: FloatArray, poly: ConvexPolygon) -> float:
-    lo, hi = poly.vertices_m.min(axis=0), poly.vertices_m.max(axis=0)
-    return float(np.linalg.norm(np.maximum(0.0, np.maximum(lo - p, p - hi))))
