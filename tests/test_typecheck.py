@@ -46,6 +46,8 @@ RUFF_CHECKED = [
     "tests/test_typecheck.py",
     "sitl_scenarios/builtin_vehicle",
     "sitl_scenarios/__init__.py",
+    "sitl_scenarios/campaign",
+    "sitl_scenarios/cmd_campaign.py",
     "sitl_scenarios/cmd_link.py",
     "sitl_scenarios/cmd_plan.py",
     "sitl_scenarios/cmd_run.py",
