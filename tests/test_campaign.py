@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from onboard.program.cli import main
@@ -253,6 +253,7 @@ def test_pair_escape_oracle_on_hand_built_encounters() -> None:
 
 @settings(max_examples=50, deadline=None)
 @given(p=st.tuples(st.floats(-300, 300), st.floats(-300, 300)), v=st.tuples(st.floats(-60, 60), st.floats(-60, 60)))
+@example(p=(0.0, 9.0), v=(0.0, -3.235754262475026e-162))  # found by hypothesis: t_cpa**2 overflowed
 def test_pair_escape_oracle_is_implied_by_a_constant_velocity_miss(p: tuple[float, float], v: tuple[float, float]) -> None:
     """Pairs that keep 8 m apart without turning are escapable; with no turn rate only those are."""
     pa, va = np.array(p), np.array(v)

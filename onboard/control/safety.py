@@ -48,8 +48,9 @@ backups; ``m`` is :attr:`SafetySettings.margin_m`, a tracking allowance.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 from numpy.typing import NDArray
@@ -421,35 +422,42 @@ class SafetyFilter:
         return out
 
     def _obstacle_options(self, p: FloatArray, v: FloatArray, footprints: Sequence[FloatArray],
-                          only: int | None = None) -> FloatArray:
+                          only: int | None = None, boxes: FloatArray | None = None) -> FloatArray:
         """Clearance of each backup from the nearest obstacle, m: (O,) (turn right, turn left, hold course[, brake]).
 
         The turns are full circles at the current speed (flown forever, they never meet an obstacle); holding
         course is checked over :attr:`SafetySettings.ray_turn_radii` turn radii at the current speed (room to
-        turn away from what lies beyond); braking (multicopters) to the stop point.
+        turn away from what lies beyond); braking (multicopters) to the stop point.  Saturated at
+        :attr:`SafetySettings.barrier_cap_m` (the same safe set): obstacles are visited nearest bounding box
+        first and the search stops where no farther one can matter.
         """
+        cap = self.settings.barrier_cap_m + self.settings.margin_m
         vh = v[:2]
         sp = float(np.linalg.norm(vh))
         ph = p[:2]
+        if boxes is None:
+            boxes = _boxes_of(footprints)
         if sp < 1e-3:
-            gaps = [min((polygon_gap(ph, f) for f in footprints), default=math.inf)] * len(self._obs_opts)
-            return np.asarray(gaps) - self.settings.margin_m
+            g = _min_gap(partial(polygon_gap, ph), footprints, _box_gap(ph, boxes), cap)
+            return np.full(len(self._obs_opts), g) - self.settings.margin_m
         r = sp * sp / self._turn
         left = np.array([-vh[1], vh[0]]) / sp
         out = []
         for k, opt in enumerate(self._obs_opts):
             if only is not None and k != only:
                 out.append(-math.inf)
-            elif opt == "brake":
-                assert self._brake is not None
-                end = ph + vh * (sp / (2.0 * self._brake))
-                out.append(min((segment_gap(ph, end, f) for f in footprints), default=math.inf))
-            elif opt == "straight":
-                end = ph + vh / sp * (self.settings.ray_turn_radii * r + self.settings.margin_m)
-                out.append(min((segment_gap(ph, end, f) for f in footprints), default=math.inf))
+                continue
+            if opt in ("brake", "straight"):
+                if opt == "brake":
+                    assert self._brake is not None
+                    end = ph + vh * (sp / (2.0 * self._brake))
+                else:
+                    end = ph + vh / sp * (self.settings.ray_turn_radii * r + self.settings.margin_m)
+                length = float(np.linalg.norm(end - ph))
+                out.append(_min_gap(partial(_segment_gap_to, ph, end), footprints, _box_gap(ph, boxes) - length, cap))
             else:
                 c = ph + (left if opt == "left" else -left) * r
-                out.append(min((circle_gap(c, r, f) for f in footprints), default=math.inf))
+                out.append(_min_gap(partial(_circle_gap_of, c, r), footprints, _box_gap(c, boxes) - r, cap))
         return np.asarray(out) - self.settings.margin_m
 
     def _escape_exists(self, p: FloatArray, v: FloatArray, footprints: Sequence[FloatArray]) -> bool:
@@ -458,7 +466,7 @@ class SafetyFilter:
         m = self.settings.margin_m
         vh, ph = v[:2], p[:2]
         sp = float(np.linalg.norm(vh))
-        boxes = np.array([[f[:, 0].min(), f[:, 1].min(), f[:, 0].max(), f[:, 1].max()] for f in footprints])
+        boxes = _boxes_of(footprints)
         order = sorted(range(len(self._obs_opts)), key=lambda k: k != self._last_escape)
         for k in order:
             opt = self._obs_opts[k]
@@ -537,6 +545,7 @@ class SafetyFilter:
                     footprints.append(np.array([[bl[0], bl[1]], [bh[0], bl[1]], [bh[0], bh[1]], [bl[0], bh[1]]]))
         if nb.shape[0] == 0 and not footprints:
             return SafetyStep(u0, False, False, math.inf)
+        fboxes = _boxes_of(footprints)
 
         # Decentralised split (Wang, Ames and Egerstedt 2017): with both UAVs at zero acceleration over the
         # step the pair's barrier would be h_bar; each UAV's own command must raise it by its share of
@@ -558,7 +567,7 @@ class SafetyFilter:
             per = self._sep_batch(own, nb, nb1, with_now, None if option is None else set(option[:k].tolist()))
             if footprints:  # one joint barrier: the best backup against every obstacle at once
                 only = None if option is None else int(option[k])
-                opts = np.array([self._obstacle_options(x[:d], x[d:], footprints, only) for x in own])  # (B, O)
+                opts = np.array([self._obstacle_options(x[:d], x[d:], footprints, only, fboxes) for x in own])  # (B, O)
                 obs_per = opts.T[:, :, None]  # (O_obs, B, 1)
             else:
                 obs_per = np.zeros((1, len(own), 0))
@@ -695,6 +704,33 @@ class SafetyFilter:
             return u0.copy(), True
         used = bool(np.any(x[d:] > 1e-6))
         return np.asarray(x[:d], dtype=float), used
+
+
+def _segment_gap_to(a_m: FloatArray, b_m: FloatArray, vertices_m: FloatArray) -> float:
+    return segment_gap(a_m, b_m, vertices_m)
+
+
+def _circle_gap_of(centre_m: FloatArray, radius_m: float, vertices_m: FloatArray) -> float:
+    return circle_gap(centre_m, radius_m, vertices_m)
+
+
+def _boxes_of(footprints: Sequence[FloatArray]) -> FloatArray:
+    """Bounding boxes ``[x_min, y_min, x_max, y_max]`` of polygons (K, 4)."""
+    if not footprints:
+        return np.zeros((0, 4))
+    return np.array([[f[:, 0].min(), f[:, 1].min(), f[:, 0].max(), f[:, 1].max()] for f in footprints])
+
+
+def _min_gap(gap: Callable[[FloatArray], float], footprints: Sequence[FloatArray], lower: FloatArray,
+             cap: float) -> float:
+    """``min(cap, min_k gap(footprints[k]))`` visiting the footprints by their lower bounds ``lower``, stopping
+    where the next lower bound is above the minimum so far (branch and bound)."""
+    best = cap
+    for k in np.argsort(lower).tolist():
+        if lower[k] >= best:
+            break
+        best = min(best, gap(footprints[k]))
+    return best
 
 
 def _box_gap(c: FloatArray, boxes: FloatArray) -> FloatArray:

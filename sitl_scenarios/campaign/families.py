@@ -223,7 +223,7 @@ def pair_escapable(p_m: FloatArray, v_m_s: FloatArray, accel_m_s2: float, separa
     """
     d0 = float(np.linalg.norm(p_m))
     vv = float(v_m_s @ v_m_s)
-    t_cpa = -float(p_m @ v_m_s) / vv if vv > 0 else 0.0
+    t_cpa = -float(p_m @ v_m_s) / vv if vv > 1e-12 else 0.0  # no relative motion: the distance stays
     if t_cpa <= 0.0:
         return d0 >= separation_m
     d_cpa = float(np.linalg.norm(p_m + v_m_s * t_cpa))
