@@ -460,6 +460,26 @@ class SafetyFilter:
                 out.append(_min_gap(partial(_circle_gap_of, c, r), footprints, _box_gap(c, boxes) - r, cap))
         return np.asarray(out) - self.settings.margin_m
 
+    def _turn_lower_bound(self, three: FloatArray, nb: FloatArray, nb1: FloatArray) -> FloatArray:
+        """A lower bound of the first backup's pair barrier (turn right, or brake), rows now / coasting / MPC (3, K), m.
+
+        Both flying the backup, the relative displacement after ``t`` is at most ``t |dv|`` plus, for turns at
+        rates ``w = a_turn / |v|``, ``min(|v_i|, |v_j|) |w_i - w_j| t^2 / 2`` (the integral of the difference of two
+        rotations); the vertical braking and the braking backup are 1-Lipschitz in the velocity.
+        """
+        d, t = self.dim, self.settings.backup_horizon_s
+        others = np.stack([nb, nb1, nb1])  # (3, K, 2 dim)
+        dp = np.linalg.norm(three[:, None, :d] - others[:, :, :d], axis=2)
+        dvv = three[:, None, d:] - others[:, :, d:]
+        dv = np.linalg.norm(dvv[:, :, :2], axis=2) + (np.abs(dvv[:, :, 2]) if d == 3 else 0.0)
+        disp = t * dv
+        if self._brake is None:
+            s_own = np.maximum(np.linalg.norm(three[:, None, d:d + 2], axis=2), 1e-3)
+            s_nb = np.maximum(np.linalg.norm(others[:, :, d:d + 2], axis=2), 1e-3)
+            disp = disp + np.minimum(s_own, s_nb) * np.abs(self._turn / s_own - self._turn / s_nb) * t * t / 2.0
+        out: FloatArray = dp - disp - self._d_min
+        return out
+
     def _escape_exists(self, p: FloatArray, v: FloatArray, footprints: Sequence[FloatArray]) -> bool:
         """Whether some obstacle backup from ``p``, ``v`` clears every footprint by the margin (short-circuit,
         bounding boxes first; the backup that worked last time is tried first)."""
@@ -589,6 +609,7 @@ class SafetyFilter:
             dp = three[:, None, :d] - np.stack([nb[:, :d], nb1[:, :d], nb1[:, :d]])
             dv = three[:, None, d:] - np.stack([nb[:, d:], nb1[:, d:], nb1[:, d:]])
             far = np.all(closest_approach(dp, dv) - self._d_min - _OPTION_BIAS_M >= st.barrier_cap_m, axis=0)
+            far |= np.all(self._turn_lower_bound(three, nb, nb1) >= st.barrier_cap_m, axis=0)
             if not far.all():
                 close = ~far
                 rows = self._sep_batch(three, nb[close], nb1[close], True).max(axis=0)
