@@ -460,6 +460,36 @@ class SafetyFilter:
                 out.append(_min_gap(partial(_circle_gap_of, c, r), footprints, _box_gap(c, boxes) - r, cap))
         return np.asarray(out) - self.settings.margin_m
 
+    def _pairs_at_cap(self, three: list[list[float]], nb: list[list[float]], nb1: list[list[float]]) -> list[bool]:
+        """Per neighbour: whether its pair barrier is at the cap in all three rows (now / coasting / MPC), judged
+        by the hold-course escape (exact) or :meth:`_turn_lower_bound`'s bound of the first backup."""
+        d, t = self.dim, self.settings.backup_horizon_s
+        cap = self.settings.barrier_cap_m + self._d_min
+        turn, fixed_wing = self._turn, self._brake is None
+        out = []
+        three_d = d == 3
+        for j in range(len(nb)):
+            ok = True
+            for r, own in enumerate(three):
+                o = nb[j] if r == 0 else nb1[j]
+                px, py, vx, vy = own[0] - o[0], own[1] - o[1], own[d] - o[d], own[d + 1] - o[d + 1]
+                pz, vz = (own[2] - o[2], own[5] - o[5]) if three_d else (0.0, 0.0)
+                vv = vx * vx + vy * vy + vz * vz
+                tc = max(0.0, -(px * vx + py * vy + pz * vz) / vv) if vv > 1e-12 else 0.0
+                if math.sqrt((px + vx * tc) ** 2 + (py + vy * tc) ** 2 + (pz + vz * tc) ** 2) - _OPTION_BIAS_M >= cap:
+                    continue
+                disp = t * (math.sqrt(vx * vx + vy * vy) + abs(vz))
+                if fixed_wing:
+                    s_own = max(math.hypot(own[d], own[d + 1]), 1e-3)
+                    s_nb = max(math.hypot(o[d], o[d + 1]), 1e-3)
+                    disp += min(s_own, s_nb) * abs(turn / s_own - turn / s_nb) * t * t / 2.0
+                if math.sqrt(px * px + py * py + pz * pz) - disp >= cap:
+                    continue
+                ok = False
+                break
+            out.append(ok)
+        return out
+
     def _turn_lower_bound(self, three: FloatArray, nb: FloatArray, nb1: FloatArray) -> FloatArray:
         """A lower bound of the first backup's pair barrier (turn right, or brake), rows now / coasting / MPC (3, K), m.
 
@@ -480,13 +510,15 @@ class SafetyFilter:
         out: FloatArray = dp - disp - self._d_min
         return out
 
-    def _escape_exists(self, p: FloatArray, v: FloatArray, footprints: Sequence[FloatArray]) -> bool:
+    def _escape_exists(self, p: FloatArray, v: FloatArray, footprints: Sequence[FloatArray],
+                       boxes: FloatArray | None = None) -> bool:
         """Whether some obstacle backup from ``p``, ``v`` clears every footprint by the margin (short-circuit,
         bounding boxes first; the backup that worked last time is tried first)."""
         m = self.settings.margin_m
         vh, ph = v[:2], p[:2]
         sp = float(np.linalg.norm(vh))
-        boxes = _boxes_of(footprints)
+        if boxes is None:
+            boxes = _boxes_of(footprints)
         order = sorted(range(len(self._obs_opts)), key=lambda k: k != self._last_escape)
         for k in order:
             opt = self._obs_opts[k]
@@ -554,8 +586,9 @@ class SafetyFilter:
                                               q.vertices_m[:, 0].max(), q.vertices_m[:, 1].max()] for q in keep_out])
             near_k = np.flatnonzero(_box_gap(p[:2], self._keep_boxes) <= self._obs_range).tolist()
             footprints = [keep_out[j].vertices_m for j in near_k]
+            box_rows = [self._keep_boxes[j] for j in near_k]
         else:
-            footprints = []
+            footprints, box_rows = [], []
         if keep_out_boxes is not None and keep_out_boxes[0].shape[0]:
             # 3-D: the cuboids at this UAV's height, as prisms (their footprints); the backups are level
             lo, hi = keep_out_boxes
@@ -563,9 +596,10 @@ class SafetyFilter:
             for bl, bh in zip(lo, hi, strict=True):
                 if bl[2] - m <= p[2] <= bh[2] + m and _box_distance(p[:2], bl, bh) <= self._obs_range:
                     footprints.append(np.array([[bl[0], bl[1]], [bh[0], bl[1]], [bh[0], bh[1]], [bl[0], bh[1]]]))
+                    box_rows.append(np.array([bl[0], bl[1], bh[0], bh[1]]))
         if nb.shape[0] == 0 and not footprints:
             return SafetyStep(u0, False, False, math.inf)
-        fboxes = _boxes_of(footprints)
+        fboxes = np.array(box_rows) if box_rows else np.zeros((0, 4))
 
         # Decentralised split (Wang, Ames and Egerstedt 2017): with both UAVs at zero acceleration over the
         # step the pair's barrier would be h_bar; each UAV's own command must raise it by its share of
@@ -605,18 +639,17 @@ class SafetyFilter:
         if nb.shape[0]:
             three = np.stack([x0, np.concatenate([p + v * dt, v]),
                               np.concatenate([p + v * dt + 0.5 * dt * dt * u0, v + u0 * dt])])
-            # a pair whose hold-course escape stays above the cap in all three rows is at the cap: nothing to check
-            dp = three[:, None, :d] - np.stack([nb[:, :d], nb1[:, :d], nb1[:, :d]])
-            dv = three[:, None, d:] - np.stack([nb[:, d:], nb1[:, d:], nb1[:, d:]])
-            far = np.all(closest_approach(dp, dv) - self._d_min - _OPTION_BIAS_M >= st.barrier_cap_m, axis=0)
-            far |= np.all(self._turn_lower_bound(three, nb, nb1) >= st.barrier_cap_m, axis=0)
+            # a pair is at the cap (nothing to check) when, in each row, its hold-course escape or a lower bound
+            # of its first backup stays above the cap (scalar arithmetic: a few neighbours, called every cycle)
+            far = np.array(self._pairs_at_cap(three.tolist(), nb.tolist(), nb1.tolist()))
             if not far.all():
                 close = ~far
                 rows = self._sep_batch(three, nb[close], nb1[close], True).max(axis=0)
                 room = need_now * rows[0] - rows[1]
                 sep_ok = bool(np.all(rows[2] >= rows[1] + np.where(room > 0.0, 0.5 * st.share_sum, 0.5) * room - 1e-12))
         quick_obs = not footprints or (st.obstacle_decay == 1.0 and  # then the barrier need only stay >= 0
-                                       self._escape_exists(p + v * dt + 0.5 * dt * dt * u0, v + u0 * dt, footprints))
+                                       self._escape_exists(p + v * dt + 0.5 * dt * dt * u0, v + u0 * dt, footprints,
+                                                           fboxes))
         if sep_ok and quick_obs:
             if rows is not None:
                 self._note(float(np.min(rows[2])))
