@@ -130,7 +130,7 @@ class SafetySettings:
     brake_speed_fraction: float = 0.15
     iterations: int = 3
     backup_horizon_s: float = 5.0
-    backup_samples: int = 20
+    backup_samples: int = 10
     ray_turn_radii: float = 1.0
     obstacle_decay: float = 1.0
     qp_iter_limit: int = 100
