@@ -238,6 +238,9 @@ def safety_op_counts(sc: Any, profile: str) -> dict[str, Any]:
                 + F["closest_approach"] * b * k_nb)
 
     obs_option = n_poly * 10 + verts * (F["polygon_gap_per_vertex"] + F["segment_gap_per_vertex"]) + 40 * n_poly
+    if st.spiral_escapes and lim.speed_min_m_s > st.brake_speed_fraction * lim.speed_max_m_s:
+        # two spiral escapes, each a 16-segment track and a circle: counted as 17 options' worth each
+        opts_obs += 2 * 17
     obs_rows = lambda b: b * opts_obs * obs_option  # noqa: E731
     n_var, rows = d + k_nb + 1, 2 * (k_nb + 1) + 2 * (sides if d == 2 else 32) + 1
     qp_iters = min(rows, st.qp_iter_limit)

@@ -227,3 +227,43 @@ def test_fixed_wing_turns_away_from_a_wall_before_its_buffer(heading_deg: float,
 def test_copter_stops_or_turns_before_the_buffer(heading_deg: float, frac: float) -> None:
     speed = COPTER.speed_min_m_s + frac * (COPTER.speed_max_m_s - COPTER.speed_min_m_s)
     assert _fly_at_wall(COPTER, math.radians(heading_deg), speed, 1500) >= 0.0
+
+
+def _box_keep_out(half_m: float, thick_m: float = 20.0) -> tuple[ConvexPolygon, ...]:
+    h, t = half_m, thick_m
+    walls = [[[-h - t, -h - t], [h + t, -h - t], [h + t, -h], [-h - t, -h]],
+             [[-h - t, h], [h + t, h], [h + t, h + t], [-h - t, h + t]],
+             [[-h - t, -h], [-h, -h], [-h, h], [-h - t, h]],
+             [[h, -h], [h + t, -h], [h + t, h], [h, h]]]
+    return tuple(buffer_polygon(ConvexPolygon(np.array(w)), 4.0) for w in walls)
+
+
+def _fly_in_box(half_m: float, spiral: bool, speed_m_s: float = 30.0, steps: int = 900) -> tuple[float, float]:
+    """A fixed wing at ``speed_m_s`` in the centre of a square room, nominal command zero (straight at the east wall).
+
+    Returns (the least distance to the buffered inner faces, m; the least speed, m/s).
+    """
+    keep = _box_keep_out(half_m)
+    f = SafetyFilter(0, 2, DT, FIXED_WING, SafetySettings(spiral_escapes=spiral))
+    p, v = np.zeros(2), np.array([speed_m_s, 0.0])
+    worst, slowest = math.inf, math.inf
+    for _ in range(steps):
+        u = f.step(np.r_[p, v][None, :], np.zeros(2), keep_out=keep).accel_m_s2
+        p = p + v * DT + 0.5 * DT * DT * u
+        v = v + u * DT
+        worst = min(worst, half_m - 4.0 - abs(p[0]), half_m - 4.0 - abs(p[1]))
+        slowest = min(slowest, float(np.linalg.norm(v)))
+    return worst, slowest
+
+
+@pytest.mark.parametrize("half_m", [180.0, 200.0, 250.0])
+def test_a_room_narrower_than_the_cruise_turn_circle_is_escaped_by_slowing_while_turning(half_m: float) -> None:
+    """30 m/s: a 460 m circle, wider than the room; at v_min (17.9 m/s) 164 m: the spiral escape gets there."""
+    worst, slowest = _fly_in_box(half_m, spiral=True)
+    assert worst >= 0.0, f"{-worst:.2f} m inside the buffer"
+    assert slowest >= FIXED_WING.speed_min_m_s - 0.05
+
+
+def test_without_the_spiral_escape_the_same_room_is_flown_through() -> None:
+    worst, _ = _fly_in_box(180.0, spiral=False)
+    assert worst < -100.0

@@ -109,6 +109,10 @@ class SafetySettings:
         ``gamma`` of the clearance barrier (1: the filter acts only where the MPC's command would leave no
         escape; the MPC's own obstacle constraints and the curvature-limited guidance keep the clearance
         before that).
+    spiral_escapes:
+        Fixed wings faster than ``speed_min_m_s`` also escape obstacles by turning while slowing to it (a
+        spiral into the circle at ``v_min``, the tightest): the escape of a UAV that enters an enclosure at
+        cruise speed.
     barrier_cap_m:
         The separation barriers are saturated at this value, m (``min(h, cap)``: the same safe set; a pair
         whose escapes all keep more than this is not looked at further).
@@ -135,6 +139,7 @@ class SafetySettings:
     obstacle_decay: float = 1.0
     qp_iter_limit: int = 100
     barrier_cap_m: float = 8.0
+    spiral_escapes: bool = True
 
     def __post_init__(self) -> None:
         require_nonnegative(self, "separation_min_m", "margin_m")
@@ -365,6 +370,10 @@ class SafetyFilter:
         self._times = np.linspace(0.0, settings.backup_horizon_s, settings.backup_samples + 1)
         # obstacle backups: turn right, left, hold course (and brake): a full circle at v_max spans 2 R_max
         self._obs_opts: tuple[str, ...] = ("right", "left", "straight") + (("brake",) if self._brake is not None else ())
+        if settings.spiral_escapes and self._brake is None and limits.speed_min_m_s > 0.0:
+            self._obs_opts += ("spiral_right", "spiral_left")
+        # slowing while turning: the rest of the acceleration polygon, with the filter's 10 % reserve
+        self._spiral_decel = 0.9 * math.sqrt(max(limits.accel_max_m_s2**2 - self._turn**2, 0.0))
         # obstacles within reach of any backup: a full circle at v_max spans 2 R_max
         self._obs_range = max(settings.obstacle_range_m, 2.0 * limits.speed_max_m_s**2 / self._turn + 2.0 * settings.margin_m)
         #: steps whose command was modified / that needed the slack (no command kept every barrier)
@@ -447,6 +456,9 @@ class SafetyFilter:
             if only is not None and k != only:
                 out.append(-math.inf)
                 continue
+            if opt.startswith("spiral"):
+                out.append(self._spiral_gap(ph, vh, 1.0 if opt == "spiral_left" else -1.0, footprints, boxes, cap))
+                continue
             if opt in ("brake", "straight"):
                 if opt == "brake":
                     assert self._brake is not None
@@ -510,6 +522,43 @@ class SafetyFilter:
         out: FloatArray = dp - disp - self._d_min
         return out
 
+    def _spiral(self, ph: FloatArray, vh: FloatArray, side: float) -> tuple[FloatArray, FloatArray, float] | None:
+        """The spiral escape: track points while turning to ``side`` (+1 left) and slowing to ``v_min`` (K, 2),
+        and the final circle's centre and radius; None when already at ``v_min`` (the plain circle)."""
+        v0 = float(math.hypot(vh[0], vh[1]))
+        vmin = self.limits.speed_min_m_s
+        if v0 <= 1.02 * vmin or self._spiral_decel <= 0.0:
+            return None
+        a_l, a_d = self._turn, self._spiral_decel
+        t_d = (v0 - vmin) / a_d
+        n = 16
+        h0 = math.atan2(vh[1], vh[0])
+        x, y = float(ph[0]), float(ph[1])
+        pts = [(x, y)]
+        dt = t_d / n
+        for k in range(n):
+            tm = (k + 0.5) * dt
+            vm = v0 - a_d * tm
+            hm = h0 + side * (a_l / a_d) * math.log(v0 / vm)
+            x += vm * math.cos(hm) * dt
+            y += vm * math.sin(hm) * dt
+            pts.append((x, y))
+        he = h0 + side * (a_l / a_d) * math.log(v0 / vmin)
+        r = vmin * vmin / a_l
+        centre = np.array([x - side * r * math.sin(he), y + side * r * math.cos(he)])
+        return np.array(pts), centre, r
+
+    def _spiral_gap(self, ph: FloatArray, vh: FloatArray, side: float, footprints: Sequence[FloatArray],
+                    boxes: FloatArray, cap: float) -> float:
+        """Clearance of the spiral escape (its track and its final circle) from the footprints, capped, m."""
+        sp = self._spiral(ph, vh, side)
+        if sp is None:
+            return -math.inf  # the plain circle stands for it
+        pts, c, r = sp
+        length = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
+        track = _min_gap(partial(_chain_gap, pts), footprints, _box_gap(ph, boxes) - length, cap)
+        return min(track, _min_gap(partial(_circle_gap_of, c, r), footprints, _box_gap(c, boxes) - r, cap))
+
     def _escape_exists(self, p: FloatArray, v: FloatArray, footprints: Sequence[FloatArray],
                        boxes: FloatArray | None = None) -> bool:
         """Whether some obstacle backup from ``p``, ``v`` clears every footprint by the margin (short-circuit,
@@ -524,6 +573,9 @@ class SafetyFilter:
             opt = self._obs_opts[k]
             if sp < 1e-3:
                 ok = all(polygon_gap(ph, f) >= m for f in footprints)
+            elif opt.startswith("spiral"):
+                ok = self._spiral_gap(ph, vh, 1.0 if opt == "spiral_left" else -1.0, footprints, boxes,
+                                      m + 1.0) >= m
             elif opt in ("right", "left"):
                 r = sp * sp / self._turn
                 left = np.array([-vh[1], vh[0]]) / sp
@@ -766,6 +818,11 @@ def _segment_gap_to(a_m: FloatArray, b_m: FloatArray, vertices_m: FloatArray) ->
 
 def _circle_gap_of(centre_m: FloatArray, radius_m: float, vertices_m: FloatArray) -> float:
     return circle_gap(centre_m, radius_m, vertices_m)
+
+
+def _chain_gap(points_m: FloatArray, vertices_m: FloatArray) -> float:
+    """Smallest :func:`segment_gap` of a polyline's segments to a polygon, m."""
+    return min(segment_gap(points_m[k], points_m[k + 1], vertices_m) for k in range(len(points_m) - 1))
 
 
 def _boxes_of(footprints: Sequence[FloatArray]) -> FloatArray:
