@@ -113,7 +113,7 @@ def test_an_unthreatened_command_passes_bit_identical() -> None:
     fleet = np.array([[0.0, 0.0, 25.0, 0.0], [0.0, 40.0, 25.0, 0.0]])
     u = np.array([0.3, -0.7])
     out = f.step(fleet, u)
-    assert not out.changed and out.accel_m_s2 is u or np.array_equal(out.accel_m_s2, u)
+    assert not out.changed and np.array_equal(out.accel_m_s2, u)
     assert f.interventions == 0
 
 

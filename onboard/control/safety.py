@@ -466,15 +466,18 @@ class SafetyFilter:
                 else:
                     end = ph + vh / sp * (self.settings.ray_turn_radii * r + self.settings.margin_m)
                 length = float(np.linalg.norm(end - ph))
-                out.append(_min_gap(partial(_segment_gap_to, ph, end), footprints, _box_gap(ph, boxes) - length, cap))
+                out.append(_min_gap(partial(segment_gap, ph, end), footprints, _box_gap(ph, boxes) - length, cap))
             else:
                 c = ph + (left if opt == "left" else -left) * r
-                out.append(_min_gap(partial(_circle_gap_of, c, r), footprints, _box_gap(c, boxes) - r, cap))
+                out.append(_min_gap(partial(circle_gap, c, r), footprints, _box_gap(c, boxes) - r, cap))
         return np.asarray(out) - self.settings.margin_m
 
     def _pairs_at_cap(self, three: list[list[float]], nb: list[list[float]], nb1: list[list[float]]) -> list[bool]:
         """Per neighbour: whether its pair barrier is at the cap in all three rows (now / coasting / MPC), judged
-        by the hold-course escape (exact) or :meth:`_turn_lower_bound`'s bound of the first backup."""
+        by the hold-course escape (exact) or a lower bound of the first backup: both flying it, the relative
+        displacement after ``t`` is at most ``t |dv|`` plus, for turns at rates ``w = a_turn / |v|``,
+        ``min(|v_i|, |v_j|) |w_i - w_j| t^2 / 2``; the vertical braking and the braking backup are 1-Lipschitz
+        in the velocity."""
         d, t = self.dim, self.settings.backup_horizon_s
         cap = self.settings.barrier_cap_m + self._d_min
         turn, fixed_wing = self._turn, self._brake is None
@@ -500,26 +503,6 @@ class SafetyFilter:
                 ok = False
                 break
             out.append(ok)
-        return out
-
-    def _turn_lower_bound(self, three: FloatArray, nb: FloatArray, nb1: FloatArray) -> FloatArray:
-        """A lower bound of the first backup's pair barrier (turn right, or brake), rows now / coasting / MPC (3, K), m.
-
-        Both flying the backup, the relative displacement after ``t`` is at most ``t |dv|`` plus, for turns at
-        rates ``w = a_turn / |v|``, ``min(|v_i|, |v_j|) |w_i - w_j| t^2 / 2`` (the integral of the difference of two
-        rotations); the vertical braking and the braking backup are 1-Lipschitz in the velocity.
-        """
-        d, t = self.dim, self.settings.backup_horizon_s
-        others = np.stack([nb, nb1, nb1])  # (3, K, 2 dim)
-        dp = np.linalg.norm(three[:, None, :d] - others[:, :, :d], axis=2)
-        dvv = three[:, None, d:] - others[:, :, d:]
-        dv = np.linalg.norm(dvv[:, :, :2], axis=2) + (np.abs(dvv[:, :, 2]) if d == 3 else 0.0)
-        disp = t * dv
-        if self._brake is None:
-            s_own = np.maximum(np.linalg.norm(three[:, None, d:d + 2], axis=2), 1e-3)
-            s_nb = np.maximum(np.linalg.norm(others[:, :, d:d + 2], axis=2), 1e-3)
-            disp = disp + np.minimum(s_own, s_nb) * np.abs(self._turn / s_own - self._turn / s_nb) * t * t / 2.0
-        out: FloatArray = dp - disp - self._d_min
         return out
 
     def _spiral(self, ph: FloatArray, vh: FloatArray, side: float) -> tuple[FloatArray, FloatArray, float] | None:
@@ -557,40 +540,16 @@ class SafetyFilter:
         pts, c, r = sp
         length = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
         track = _min_gap(partial(_chain_gap, pts), footprints, _box_gap(ph, boxes) - length, cap)
-        return min(track, _min_gap(partial(_circle_gap_of, c, r), footprints, _box_gap(c, boxes) - r, cap))
+        return min(track, _min_gap(partial(circle_gap, c, r), footprints, _box_gap(c, boxes) - r, cap))
 
     def _escape_exists(self, p: FloatArray, v: FloatArray, footprints: Sequence[FloatArray],
                        boxes: FloatArray | None = None) -> bool:
-        """Whether some obstacle backup from ``p``, ``v`` clears every footprint by the margin (short-circuit,
-        bounding boxes first; the backup that worked last time is tried first)."""
-        m = self.settings.margin_m
-        vh, ph = v[:2], p[:2]
-        sp = float(np.linalg.norm(vh))
+        """Whether some obstacle backup from ``p``, ``v`` clears every footprint by the margin (one backup at a
+        time, the one that worked last time first)."""
         if boxes is None:
             boxes = _boxes_of(footprints)
-        order = sorted(range(len(self._obs_opts)), key=lambda k: k != self._last_escape)
-        for k in order:
-            opt = self._obs_opts[k]
-            if sp < 1e-3:
-                ok = all(polygon_gap(ph, f) >= m for f in footprints)
-            elif opt.startswith("spiral"):
-                ok = self._spiral_gap(ph, vh, 1.0 if opt == "spiral_left" else -1.0, footprints, boxes,
-                                      m + 1.0) >= m
-            elif opt in ("right", "left"):
-                r = sp * sp / self._turn
-                left = np.array([-vh[1], vh[0]]) / sp
-                c = ph + (left if opt == "left" else -left) * r
-                near = _box_gap(c, boxes) < r + m
-                ok = all(circle_gap(c, r, footprints[j]) >= m for j in np.flatnonzero(near).tolist())
-            else:
-                reach = sp / (2.0 * self._brake) if opt == "brake" and self._brake is not None else (
-                    self.settings.ray_turn_radii * sp * sp / self._turn + m) / sp
-                end = ph + vh * reach
-                seg = np.array([min(ph[0], end[0]), min(ph[1], end[1]), max(ph[0], end[0]), max(ph[1], end[1])])
-                near = ((boxes[:, 0] <= seg[2] + m) & (boxes[:, 2] >= seg[0] - m)
-                        & (boxes[:, 1] <= seg[3] + m) & (boxes[:, 3] >= seg[1] - m))
-                ok = all(segment_gap(ph, end, footprints[j]) >= m for j in np.flatnonzero(near).tolist())
-            if ok:
+        for k in sorted(range(len(self._obs_opts)), key=lambda k: k != self._last_escape):
+            if self._obstacle_options(p, v, footprints, k, boxes)[k] >= 0.0:
                 self._last_escape = k
                 return True
         return False
@@ -810,14 +769,6 @@ class SafetyFilter:
             return u0.copy(), True
         used = bool(np.any(x[d:] > 1e-6))
         return np.asarray(x[:d], dtype=float), used
-
-
-def _segment_gap_to(a_m: FloatArray, b_m: FloatArray, vertices_m: FloatArray) -> float:
-    return segment_gap(a_m, b_m, vertices_m)
-
-
-def _circle_gap_of(centre_m: FloatArray, radius_m: float, vertices_m: FloatArray) -> float:
-    return circle_gap(centre_m, radius_m, vertices_m)
 
 
 def _chain_gap(points_m: FloatArray, vertices_m: FloatArray) -> float:

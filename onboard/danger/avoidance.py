@@ -360,6 +360,17 @@ def _sub(a: list[float], b: list[float]) -> list[float]:
     return [x - y for x, y in zip(a, b, strict=True)]
 
 
+def _clip_climb(vel: list[float], speed: float, climb_max_m_s: float,
+                descent_max_m_s: float) -> tuple[list[float], list[float]]:
+    """A 3-D velocity with its vertical part clipped to the climb/descent limits at the same speed, and its heading."""
+    vz = min(max(vel[2], -descent_max_m_s), climb_max_m_s)
+    h = math.sqrt(vel[0] * vel[0] + vel[1] * vel[1])
+    hs = math.sqrt(max(speed * speed - vz * vz, 0.0))
+    out = [vel[0] * hs / max(h, 1e-9), vel[1] * hs / max(h, 1e-9), vz]
+    nv = max(math.sqrt(_dot(out, out)), 1e-9)
+    return out, [x / nv for x in out]
+
+
 def _rotate_towards_f(u: list[float], w: list[float], max_angle_rad: float) -> list[float]:
     """Unit vector ``u`` turned towards unit vector ``w`` by at most ``max_angle_rad`` (any dimension)."""
     c = min(max(_dot(u, w), -1.0), 1.0)
@@ -693,12 +704,7 @@ class GuidanceReference:
                 heading = _rotate_towards_f(heading, wdir, min(kappa, turn / max(speed * speed, 1e-6)) * speed * dt)
             vel = [speed * x for x in heading]
             if dim == 3 and not -self.descent_max_m_s <= vel[2] <= self.climb_max_m_s:
-                vz = min(max(vel[2], -self.descent_max_m_s), self.climb_max_m_s)
-                h = math.sqrt(vel[0] * vel[0] + vel[1] * vel[1])
-                hs = math.sqrt(max(speed * speed - vz * vz, 0.0))
-                vel = [vel[0] * hs / max(h, 1e-9), vel[1] * hs / max(h, 1e-9), vz]
-                nv = max(math.sqrt(_dot(vel, vel)), 1e-9)
-                heading = [x / nv for x in vel]
+                vel, heading = _clip_climb(vel, speed, self.climb_max_m_s, self.descent_max_m_s)
             p = [a + b * dt for a, b in zip(p, vel, strict=True)]
             e, s = path.project(e, p)
             out[i, :dim] = p
@@ -822,14 +828,9 @@ class GuidanceReference:
             if norm > 1e-9:
                 heading = _rotate_towards_f(heading, [x / norm for x in aim], self.turn_accel_m_s2 / max(speed, 1e-3) * dt)
             vel = [speed * x for x in heading]
+            # the virtual UAV keeps the climb/descent limits too (so the MPC is not asked for more)
             if dim == 3 and not -self.descent_max_m_s <= vel[2] <= self.climb_max_m_s:
-                # the virtual UAV keeps the climb/descent limits too (so the MPC is not asked for more)
-                vz = min(max(vel[2], -self.descent_max_m_s), self.climb_max_m_s)
-                h = math.sqrt(vel[0] * vel[0] + vel[1] * vel[1])
-                hs = math.sqrt(max(speed * speed - vz * vz, 0.0))
-                vel = [vel[0] * hs / max(h, 1e-9), vel[1] * hs / max(h, 1e-9), vz]
-                nv = max(math.sqrt(_dot(vel, vel)), 1e-9)
-                heading = [x / nv for x in vel]
+                vel, heading = _clip_climb(vel, speed, self.climb_max_m_s, self.descent_max_m_s)
             p = [a + b * dt for a, b in zip(p, vel, strict=True)]
             leg = self._advance_f(leg, p)
             out[i, :dim] = p

@@ -117,6 +117,17 @@ class PlanEvent:
     fallback_reason: str = ""
 
 
+def retrace_done(path: object, position_m: FloatArray) -> bool:
+    """True once a UAV at ``position_m`` has passed the end of its retrace path (2-D and 3-D)."""
+    if not isinstance(path, GuidanceReference):
+        return False
+    w = path.waypoints_m
+    if path.leg < len(w) - 2:
+        return False
+    end, d = w[-1], w[-1] - w[-2]
+    return bool(np.dot(position_m - end, d) >= 0.0 or np.linalg.norm(position_m - end) <= path.reach_m)
+
+
 def lane_margin_m(settings: DangerSettings, lane: int) -> float:
     """Planning margin of lane ``lane`` beyond the buffer, metres."""
     return settings.path_margin_m + lane * settings.lane_spacing_m
@@ -403,7 +414,7 @@ class ModeManager:
                         u.path is None or world.version != u.plan_version or threats[i] != u.avoiding
                         or t_s - u.last_plan_s >= st.replan_period_s - 1e-9):
                     self._replan(i, p[i], t_s, world, threats[i], p, v)
-                elif i in self._planned and u.holding == "retrace" and self._retrace_done(u.path, p[i]):
+                elif i in self._planned and u.holding == "retrace" and retrace_done(u.path, p[i]):
                     self._enter_holding(i, p[i], v[i], t_s, world, p)  # the track is flown: fit again, or retrace it back
                 if u.holding is not None:
                     u.clear_since_s = None  # no path: sticky until the map or the goal changes (no chatter)
@@ -490,17 +501,6 @@ class ModeManager:
             log.warning("t=%.1f s: UAV %d: no path; %s", t_s, i, "holding pattern" if kind == "hold" else "retracing")
             self.holding_log.append((t_s, i, kind))
         u.holding, u.hold_version = kind, world.version
-
-    @staticmethod
-    def _retrace_done(path: object, pi: FloatArray) -> bool:
-        """True once the UAV has passed the end of its retrace path."""
-        if not isinstance(path, GuidanceReference):
-            return False
-        w = path.waypoints_m
-        if path.leg < len(w) - 2:
-            return False
-        end, d = w[-1], w[-1] - w[-2]
-        return bool(np.dot(pi - end, d) >= 0.0 or np.linalg.norm(pi - end) <= path.reach_m)
 
     def _space_shared_circles(self, p: FloatArray) -> None:
         """UAVs sharing one holding circle: speeds that spread them evenly without overtaking.

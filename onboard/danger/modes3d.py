@@ -29,7 +29,7 @@ from onboard.danger.holding import (
     ring_ranks,
     spacing_speeds,
 )
-from onboard.danger.modes import PlanEvent, deconflict, lane_margin_m
+from onboard.danger.modes import PlanEvent, deconflict, lane_margin_m, retrace_done
 from onboard.geometry.cuboids import AltitudeLimits, BoxSet, Cuboid, buffer_cuboid, point_in_interior_3d, segments_blocked_3d
 from onboard.geometry.planar import buffer_polygon
 from onboard.planning.planner3d import PlaneOfMotionPlanner, Planner3dSettings
@@ -245,7 +245,7 @@ class ModeManager3d:
                 if u.hold_version != world.version or (
                         not u.hold_sticky and t_s - u.hold_tried_s >= st.replan_period_s - 1e-9):
                     self._plan(i, p[i], v[i], t_s, u, world)  # a new map (or a transient failure): plan again
-                elif u.holding == "retrace" and self._retrace_done(u.path, p[i]):
+                elif u.holding == "retrace" and retrace_done(u.path, p[i]):
                     self._enter_holding(i, p[i], v[i], t_s, world)
                 u.clear_since_s = None  # sticky: no chatter between holding and safe mode
                 all_clear = False
@@ -336,15 +336,6 @@ class ModeManager3d:
             self.holding_log.append((t_s, i, kind))
         u.holding, u.hold_version = kind, world.version
 
-    @staticmethod
-    def _retrace_done(path: object, pi: FloatArray) -> bool:
-        if not isinstance(path, GuidanceReference):
-            return False
-        w = path.waypoints_m
-        if path.leg < len(w) - 2:
-            return False
-        end, d = w[-1], w[-1] - w[-2]
-        return bool(np.dot(pi - end, d) >= 0.0 or np.linalg.norm(pi - end) <= path.reach_m)
 
     def _space_shared_circle(self, p: FloatArray) -> None:
         site = self._site[1] if self._site is not None else None
