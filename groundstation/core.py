@@ -12,7 +12,11 @@ scheduler: commands > map/gains > telemetry within 11,520 B/s), a
 :class:`~groundstation.authority.GainsSender`.  It owns
 
 * **neighbour relay**: each UAV's UAVF_STATE_ENU is offered, latest-wins per
-  source UAV, to every other UAV's scheduler;
+  source UAV, to the schedulers of the other UAVs it is due to by need
+  (:class:`onboard.link.relay.RelayPolicy`: formation neighbours and conflict
+  partners every state, the rest at 2 Hz or when their extrapolation drifts);
+  the ground's links send them quantised, several to a frame (``UAVF_STATE_PACK``,
+  :data:`GROUND_SCHEDULER`);
 * **map**: the :class:`~groundstation.authority.MapAuthority` publishes v1 to
   every UAV (:meth:`GroundCore.begin`); a UAVF_OBSTACLE_REPORT that is not
   already in the map (:func:`onboard.core.identity.holds_obstacle`) makes a new
@@ -49,7 +53,7 @@ scheduler: commands > map/gains > telemetry within 11,520 B/s), a
 
 Events (:attr:`GroundCore.events`): ``{"t_s", "uav", "kind", "text"}``, kinds
 ``command_failed``, ``command_rejected``, ``uav_lost``, ``uav_back``, ``uav_restarted``,
-``rejoin_start``, ``mission_adopted``, ``gains_unconfirmed``.
+``rejoin_start``, ``mission_adopted``, ``gains_unconfirmed``, and ``uav_text`` (a UAV's STATUSTEXT, with ``severity``).
 """
 
 from __future__ import annotations
@@ -68,12 +72,13 @@ from onboard.link.dialect import uavf_mavlink as mavlink
 from onboard.link.endpoint import LinkEndpoint
 from onboard.link.keys import SigningKey
 from onboard.link.mapsync import APPLIED, MapSender
+from onboard.link.relay import RelayPolicy, RelaySettings
 from onboard.link.scheduler import SchedulerSettings
 from onboard.link.tlog import TlogWriter
 from onboard.mission.schema import Scenario
 from onboard.settings import SettingError
 
-__all__ = ["GroundCoreSettings", "GroundCore", "UavState", "CommandState", "OPERATOR_COMMANDS"]
+__all__ = ["GroundCoreSettings", "GroundCore", "UavState", "CommandState", "OPERATOR_COMMANDS", "GROUND_SCHEDULER"]
 
 _log = logging.getLogger(__name__)
 
@@ -82,6 +87,8 @@ OPERATOR_COMMANDS = ("start", "hold", "auto", "safe", "status", "obstacle", "sto
 _MODES = {"hold": mavlink.UAVF_FLIGHT_MODE_HOLD, "auto": mavlink.UAVF_FLIGHT_MODE_AUTO, "safe": mavlink.UAVF_FLIGHT_MODE_SAFE}
 _GCS_COMPONENT = 190
 _UAV_COMPONENT = 191
+#: The ground links' scheduler unless the caller gives one: relayed states quantised, several to a frame.
+GROUND_SCHEDULER = SchedulerSettings(quantise_states=True)
 
 
 @dataclass(frozen=True)
@@ -154,10 +161,12 @@ class CommandState:
     state: str = "pending"
     result: int | None = None
     t_done_s: float | None = None
+    #: the core's running number of the command (an operator's reply names it; 0: not numbered)
+    seq: int = 0
 
     def as_dict(self, now_s: float) -> dict[str, Any]:
         return {"command": self.command, "state": self.state, "attempts": self.attempts, "result": self.result,
-                "age_s": now_s - self.t_first_s}
+                "age_s": now_s - self.t_first_s, "seq": self.seq}
 
 
 @dataclass
@@ -193,6 +202,8 @@ class UavState:
     states_withheld: int = 0
     gains_set_s: float = -math.inf
     gains_warned: bool = False
+    #: its last own UAVF_STATE_ENU: (x, y, z, vx, vy, vz), ENU m and m/s (None before the first)
+    state_enu: tuple[float, ...] | None = None
 
     @property
     def start_acked(self) -> bool:
@@ -228,6 +239,8 @@ class GroundCore:
         The map journal (:class:`groundstation.journal.MapJournal`): the map is rebuilt from it and
         every new version journalled before it is sent; the mission start (and end) is journalled
         too, and a start it holds is restored at :meth:`begin` (None: nothing persisted).
+    relay:
+        Neighbour-state relay rates (default: by need, :class:`onboard.link.relay.RelaySettings`).
 
     Raises
     ------
@@ -246,6 +259,7 @@ class GroundCore:
         tlogs: Mapping[int, TlogWriter] | None = None,
         scheduler: SchedulerSettings | None = None,
         journal: MapJournal | None = None,
+        relay: RelaySettings | None = None,
     ) -> None:
         ids = [v.id for v in mission.vehicles]
         self.uav_ids: tuple[int, ...] = tuple(int(u) for u in uav_ids)
@@ -269,6 +283,10 @@ class GroundCore:
         #: the safe-mode gains (None for ``formation.shape: none``: every UAV holds its own course)
         self.gains = mission_gains(mission) if mission.in_formation else None
         self.gains_version = 1
+        #: which relayed state goes to which UAV
+        self.relay = RelayPolicy.for_mission(mission, None if self.gains is None else self.gains.phi, relay)
+        if scheduler is None:
+            scheduler = GROUND_SCHEDULER
         tlogs = tlogs or {}
         self._uavs: dict[int, UavState] = {}
         for u in self.uav_ids:
@@ -295,6 +313,10 @@ class GroundCore:
         self.events: list[dict[str, Any]] = []
         self._start_sent = False
         self._now_s = 0.0
+        #: numbers the commands sent (:attr:`CommandState.seq`)
+        self.command_seq = 0
+        #: the formation goal the operator set last (ENU m), None if none (the obstacle check keeps it clear)
+        self.goal_m: tuple[float, float] | None = None
 
     # ----------------------------------------------------------- access
     def uav(self, uav_id: int) -> UavState:
@@ -413,18 +435,20 @@ class GroundCore:
 
     def send_command(self, u: UavState, command: int, params: tuple[float, ...], t_s: float) -> CommandState:
         """Send COMMAND_LONG ``command`` to ``u``, retried until acknowledged (replaces a pending one of the same id)."""
-        c = u.commands[command] = CommandState(command, params, t_s, t_s)
+        self.command_seq += 1
+        c = u.commands[command] = CommandState(command, params, t_s, t_s, seq=self.command_seq)
         self._submit_command(u, c)
         return c
 
     def _submit_command(self, u: UavState, c: CommandState) -> None:
         u.link.submit(u.link.mav.command_long_encode(u.system_id, _UAV_COMPONENT, c.command, c.attempts - 1, *c.params))
 
-    def set_flight_mode(self, mode: int, t_s: float | None = None) -> None:
-        """MAV_CMD_UAVF_SET_FLIGHT_MODE to every UAV (acknowledged and retried)."""
+    def set_flight_mode(self, mode: int, t_s: float | None = None, uav_ids: Sequence[int] | None = None) -> None:
+        """MAV_CMD_UAVF_SET_FLIGHT_MODE to every UAV, or to ``uav_ids`` (acknowledged and retried)."""
         t = self._now_s if t_s is None else t_s
         for u in self._uavs.values():
-            self.send_command(u, mavlink.MAV_CMD_UAVF_SET_FLIGHT_MODE, (float(mode), 0, 0, 0, 0, 0, 0), t)
+            if uav_ids is None or u.system_id in uav_ids:
+                self.send_command(u, mavlink.MAV_CMD_UAVF_SET_FLIGHT_MODE, (float(mode), 0, 0, 0, 0, 0, 0), t)
 
     def _event(self, t_s: float, u: UavState | None, kind: str, text: str, *, fleet: bool = False,
                severity: int = mavlink.MAV_SEVERITY_WARNING) -> None:
@@ -505,6 +529,8 @@ class GroundCore:
         own_state = mid == mavlink.MAVLINK_MSG_ID_UAVF_STATE_ENU and int(msg.source_system) == uav_id
         if own_state:
             u.last_state_s = t_s
+            u.state_enu = (float(msg.x_m), float(msg.y_m), float(msg.z_m), float(msg.vx_m_s), float(msg.vy_m_s),
+                           float(msg.vz_m_s))
         if u.lost and (u.lost_why == "silent" or own_state):
             u.lost, u.lost_why = False, ""
             self._event(t_s, u, "uav_back", f"UAV {u.system_id} back", fleet=True, severity=mavlink.MAV_SEVERITY_NOTICE)
@@ -525,14 +551,16 @@ class GroundCore:
                 return
             if int(msg.source_system) == uav_id:
                 self.authority.note_position(uav_id, float(msg.x_m), float(msg.y_m))
-            # one copy for every other link (each link's codec frames it with its own header and signature)
+            # one copy for every other link it is due to (each link's codec frames it with its own header and signature)
             fwd = mavlink.MAVLink_uavf_state_enu_message(
                 msg.time_boot_ms, msg.source_system, msg.x_m, msg.y_m, msg.z_m, msg.vx_m_s, msg.vy_m_s, msg.vz_m_s,
                 msg.ax_m_s2, msg.ay_m_s2, msg.az_m_s2)
             src = int(msg.source_system)
+            relay = self.relay
+            relay.observe(fwd)
             for other in self._uavs.values():
-                if other is not u:
-                    other.link.offer(fwd, source=src)
+                if other is not u and relay.due(other.system_id, src, fwd, t_s):
+                    other.link.offer(fwd, source=src, t_s=t_s)
         elif mid == mavlink.MAVLINK_MSG_ID_UAVF_MAP_ACK:
             u.maps.on_ack(msg, t_s)
             if msg.status == APPLIED:
@@ -588,6 +616,10 @@ class GroundCore:
                     self._event(t_s, u, "command_rejected", f"UAV {u.system_id}: command {c.command} refused ({res})")
         elif mid == mavlink.MAVLINK_MSG_ID_STATUSTEXT:
             _log.info("UAV %d: %s", uav_id, msg.text)
+            text = msg.text.decode(errors="replace") if isinstance(msg.text, (bytes, bytearray)) else str(msg.text)
+            # the UAV's own words (map applied/rejected, flight mode, watchdog, failsafe) for the operator's event log
+            self.events.append({"t_s": t_s, "uav": uav_id, "kind": "uav_text", "text": f"UAV {uav_id}: {text.rstrip(chr(0))}",
+                                "severity": int(msg.severity)})
 
     def on_operator(self, line: str, t_s: float) -> dict[str, Any]:
         """Execute one operator command line; returns the JSON-ready answer (``ok``, and ``error`` when not)."""
@@ -595,6 +627,11 @@ class GroundCore:
         if not words:
             return {"ok": False, "error": "empty command"}
         cmd, rest = words[0].lower(), words[1:]
+        from groundstation.operator import extended_command  # the console's commands (targets, formation, map, events)
+
+        answer = extended_command(self, cmd, rest, t_s)
+        if answer is not None:
+            return answer
         if cmd == "start":
             self.start_mission(t_s)
             return {"ok": True}
@@ -621,7 +658,9 @@ class GroundCore:
                 return {"ok": True, "note": "already known"}
             self.publish_map(t_s)
             return {"ok": True, "map_version": content.version}
-        return {"ok": False, "error": f"unknown command {cmd!r} ({', '.join(OPERATOR_COMMANDS)})"}
+        from groundstation.operator import EXTENDED_COMMANDS
+
+        return {"ok": False, "error": f"unknown command {cmd!r} ({', '.join(OPERATOR_COMMANDS + EXTENDED_COMMANDS)})"}
 
     # ----------------------------------------------------------- reports
     def status(self) -> dict[str, Any]:
@@ -653,6 +692,7 @@ class GroundCore:
             "map_history": self.authority.history,
             "reports": reports,
             "events": [dict(e, t_s=e["t_s"] - t0_s) for e in self.events],
+            "relay": self.relay.counters.as_dict(),
             "links": {
                 str(u.system_id): {
                     "codec": u.link.codec.counters.as_dict(),

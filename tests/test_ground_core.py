@@ -188,8 +188,11 @@ def test_operator_commands() -> None:
     st = core.on_operator("status", t)
     assert st["ok"] and st["status"]["map_version"] == 1 and not st["status"]["started"]
     assert set(st["status"]["uavs"]) == set(IDS) and st["status"]["uavs"][1]["gains_done"]
-    assert core.on_operator("start", t) == {"ok": True} and core.t_start_s == pytest.approx(t + 2.0)
-    assert core.on_operator("hold", t) == {"ok": True}
+    start = core.on_operator("start", t)  # the answer names what was sent, to whom (groundstation.operator)
+    assert start["ok"] and start["sent"]["name"] == "MAV_CMD_MISSION_START" and start["sent"]["uavs"] == list(IDS)
+    assert core.t_start_s == pytest.approx(t + 2.0)
+    hold = core.on_operator("hold", t)
+    assert hold["ok"] and hold["sent"]["name"] == "MAV_CMD_UAVF_SET_FLIGHT_MODE" and hold["sent"]["params"][0] == 3.0
     rig.run(0.5)
     for u in rig.uavs.values():
         assert len(_commands(u, mavlink.MAV_CMD_MISSION_START)) == 1

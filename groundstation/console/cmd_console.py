@@ -1,0 +1,121 @@
+"""``uavf console``: watch and direct the formation from a terminal (attaches to a running ``uavf gcs``).
+
+Interactive (a terminal): the textual UI (UAV table, link gauges, live map, event log, command line
+with history and completion; needs ``pip install 'uav-formation[console]'``).  Without a terminal, or
+with ``--cmd`` / ``--script``, the same commands run one after another and the exit status says how
+they went::
+
+    uavf console --gcs udp:127.0.0.1:14600 --token-file operator.token --cmd status
+    uavf console --cmd "obstacle add rect 400 -20 440 20" --cmd "formation square 30" --yes
+    uavf console --script commands.txt      # one command a line, '#' comments
+
+Exit status: 0 every command done (and acknowledged by every UAV it went to), 1 a command refused by
+a UAV, not acknowledged, not confirmed, or the ground station unreachable, 2 bad input (unknown
+command, wrong argument count, a value out of range: nothing is sent).
+Fleet-wide commands (start, hold, resume, rtl, land, formation, speed, course, goal) ask for
+confirmation; ``--yes`` confirms them in scripts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any, TextIO
+
+__all__ = ["register", "run", "run_lines"]
+
+
+def register(subparsers: Any, name: str, help_text: str) -> argparse.ArgumentParser:
+    """Add the ``console`` sub-command."""
+    p: argparse.ArgumentParser = subparsers.add_parser(
+        name, help=help_text, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--gcs", default="udp:127.0.0.1:14600", metavar="ADDRESS",
+                   help="the ground station's operator port: udp:HOST:PORT, HOST:PORT or PORT (default udp:127.0.0.1:14600)")
+    p.add_argument("--token-file", metavar="FILE", help="the operator token (uavf gcs --command-token-file)")
+    p.add_argument("--insecure-key", action="store_true", help="accept a token file readable by group or others (lab only)")
+    p.add_argument("--cmd", dest="cmds", action="append", default=[], metavar="COMMAND",
+                   help="run this command and exit (repeatable; no terminal UI)")
+    p.add_argument("--script", type=Path, metavar="FILE", help="run the commands of FILE (one a line, # comments) and exit")
+    p.add_argument("--yes", action="store_true", help="confirm fleet-wide commands (scripts)")
+    p.add_argument("--event-log", type=Path, metavar="FILE",
+                   help="append every event to FILE, one JSON object a line (default: console_events.jsonl in the "
+                        "terminal UI, none with --cmd/--script)")
+    p.add_argument("--out", dest="outs", action="append", default=[], metavar="udp:HOST:PORT",
+                   help="forward every UAV's telemetry (HEARTBEAT, GLOBAL_POSITION_INT) with its system id, as MAVProxy's "
+                        "--out (repeatable; e.g. udp:127.0.0.1:14550 for QGroundControl)")
+    p.add_argument("--rate-hz", type=float, default=4.0, metavar="HZ", help="refresh rate of the terminal UI (default 4)")
+    p.add_argument("--ack-timeout", dest="ack_timeout_s", type=float, default=3.0, metavar="S",
+                   help="wait this long for the UAVs' acknowledgements, s (default 3)")
+    p.set_defaults(func=run)
+    return p
+
+
+def run_lines(console: Any, lines: list[str], yes: bool, out: TextIO) -> int:
+    """Run ``lines`` in order; print each reply; the worst status (0, 1, 2). Stops at ``quit``."""
+    worst = 0
+    for line in lines:
+        text = line.strip()
+        if not text or text.startswith("#"):
+            continue
+        print(f"> {text}", file=out)
+        reply = console.execute(text, (lambda q: True) if yes else None)
+        for ln in reply.lines:
+            print(ln, file=out)
+        worst = max(worst, reply.status)
+        if reply.quit:
+            break
+    return worst
+
+
+def run(args: argparse.Namespace) -> int:
+    """Build the console; run the commands (``--cmd``/``--script``) or the terminal UI."""
+    from groundstation.console.client import UdpGroundClient, parse_gcs_address
+    from groundstation.console.console import Console
+    from groundstation.console.forward import parse_out_address
+    from onboard.errors import ConfigError
+
+    parse_gcs_address(args.gcs)  # ConfigError (exit 2) before anything else
+    outs = [parse_out_address(o) for o in args.outs]
+    if not (0.2 <= args.rate_hz <= 20):
+        raise ConfigError("--rate-hz", "", f"expected 0.2..20 Hz, got {args.rate_hz:g}")
+    lines: list[str] = list(args.cmds)
+    if args.script is not None:
+        try:
+            lines += args.script.read_text(encoding="utf-8").splitlines()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ConfigError(str(args.script), "", f"cannot read the script: {getattr(exc, 'strerror', None) or exc}") from None
+    client = UdpGroundClient.open(args.gcs, args.token_file, args.insecure_key)
+    interactive = not lines and sys.stdin.isatty() and sys.stdout.isatty()
+    event_path = args.event_log or (Path("console_events.jsonl") if interactive else None)
+    event_file = open(event_path, "a", encoding="utf-8") if event_path else None  # noqa: SIM115 - closed below
+    try:
+        console = Console(client, event_file=event_file, ack_timeout_s=args.ack_timeout_s)
+        if outs:
+            from groundstation.console.forward import ForwardModule
+
+            fwd = ForwardModule(outs)
+            console.modules.append(fwd)
+            fwd.init(console)
+        if not lines and not interactive:
+            lines = sys.stdin.read().splitlines()
+        if lines:
+            return run_lines(console, lines, args.yes, sys.stdout)
+        return _tui(console, args.rate_hz)
+    finally:
+        client.close()
+        if event_file is not None:
+            event_file.close()
+
+
+def _tui(console: Any, rate_hz: float) -> int:
+    try:
+        from groundstation.console.tui import ConsoleApp
+    except ImportError as exc:
+        from onboard.errors import ConfigError
+
+        raise ConfigError("uavf console", "", f"the terminal UI needs textual ({exc.name}): "
+                          "pip install 'uav-formation[console]', or use --cmd / --script") from None
+    app = ConsoleApp(console, rate_hz=rate_hz)
+    app.run()
+    return 0

@@ -1,0 +1,304 @@
+"""The ground core's operator commands beyond the original seven (issue 14: what the console sends).
+
+:func:`extended_command` is called by :meth:`groundstation.core.GroundCore.on_operator` before its own
+commands; it answers the words of :data:`EXTENDED_COMMANDS` (and a mode word with a target UAV, and an
+``obstacle`` that covers the operator's goal) and returns None for everything else.  It does no I/O and
+reads no clock, like the core.  Every answer is a JSON-ready dict with ``ok``; a refusal has ``error``
+(one line) and sends nothing; a command sent has ``sent``: the MAVLink command (name, id, params), the
+UAVs it went to and, per UAV, the core's command number (:attr:`~groundstation.core.CommandState.seq`),
+by which a client finds the acknowledgement in :func:`snapshot` (``commands``).
+
+Commands (ENU metres, SI units)::
+
+    snapshot                       everything a console shows (see :func:`snapshot`)
+    events [SINCE]                 the core's events from number SINCE on (default 0)
+    map                            obstacles (raw and buffered corners), version, buffer, goal
+    hold|auto|safe [UAV]           MAV_CMD_UAVF_SET_FLIGHT_MODE to every UAV, or to one
+    formation SHAPE [SPACING_M]    MAV_CMD_UAVF_SET_FORMATION (param1 the shape's index in SHAPES, param2 spacing)
+    speed M_S                      MAV_CMD_DO_CHANGE_SPEED (param1 1 = ground speed, param2 m/s, param3 -1)
+    course DEG                     MAV_CMD_CONDITION_YAW (param1 compass deg, param4 0 = absolute)
+    goal X_M Y_M [Z_M]             MAV_CMD_UAVF_SET_GOAL
+    rtl [UAV] / land [UAV]         MAV_CMD_NAV_RETURN_TO_LAUNCH / MAV_CMD_NAV_LAND
+
+Ranges checked here (nothing is sent when one fails): speed within the mission's
+``limits.speed_min_m_s .. speed_max_m_s``, spacing > 0 and finite, course in [0, 360), a known shape that
+fits the fleet (square: 4 UAVs), a UAV the core serves, coordinates finite within the link's limit.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any, get_args
+
+from onboard.link.dialect import uavf_mavlink as mavlink
+from onboard.link.mapcodec import MAX_COORD_M
+from onboard.mission.schema import ShapeName
+
+if TYPE_CHECKING:
+    from groundstation.core import GroundCore
+
+__all__ = ["EXTENDED_COMMANDS", "SHAPES", "MAV_CMD_DO_CHANGE_SPEED", "MAV_CMD_CONDITION_YAW", "extended_command",
+           "snapshot", "map_listing", "parse_uav"]
+
+#: The words :func:`extended_command` adds to the core's.
+EXTENDED_COMMANDS = ("snapshot", "events", "map", "formation", "speed", "course", "goal", "rtl", "land")
+#: Formation shapes, in the order of MAV_CMD_UAVF_SET_FORMATION's param1 (the schema's ``formation.shape``).
+SHAPES: tuple[str, ...] = tuple(get_args(ShapeName))
+#: Shapes an operator may command (``custom`` needs offsets, ``none`` is no formation).
+COMMANDABLE_SHAPES = tuple(s for s in SHAPES if s not in ("custom", "none"))
+#: Standard MAVLink commands outside the ground link's trimmed dialect (the id field carries any uint16).
+MAV_CMD_DO_CHANGE_SPEED = 178
+MAV_CMD_CONDITION_YAW = 115
+_MODE_WORDS = {"hold": mavlink.UAVF_FLIGHT_MODE_HOLD, "auto": mavlink.UAVF_FLIGHT_MODE_AUTO,
+               "safe": mavlink.UAVF_FLIGHT_MODE_SAFE}
+_COMMAND_NAMES = {
+    mavlink.MAV_CMD_UAVF_SET_FLIGHT_MODE: "MAV_CMD_UAVF_SET_FLIGHT_MODE",
+    mavlink.MAV_CMD_UAVF_SET_FORMATION: "MAV_CMD_UAVF_SET_FORMATION",
+    mavlink.MAV_CMD_UAVF_SET_GOAL: "MAV_CMD_UAVF_SET_GOAL",
+    mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: "MAV_CMD_NAV_RETURN_TO_LAUNCH",
+    mavlink.MAV_CMD_NAV_LAND: "MAV_CMD_NAV_LAND",
+    mavlink.MAV_CMD_MISSION_START: "MAV_CMD_MISSION_START",
+    MAV_CMD_DO_CHANGE_SPEED: "MAV_CMD_DO_CHANGE_SPEED",
+    MAV_CMD_CONDITION_YAW: "MAV_CMD_CONDITION_YAW",
+}
+_FLIGHT_MODES = {e: v.name.removeprefix("UAVF_FLIGHT_MODE_").lower() for e, v in mavlink.enums["UAVF_FLIGHT_MODE"].items()
+                 if v.name.startswith("UAVF_FLIGHT_MODE_") and not v.name.endswith("ENUM_END")}
+_RESULTS = {e: v.name.removeprefix("MAV_RESULT_") for e, v in mavlink.enums["MAV_RESULT"].items()}
+#: the UAVs send their own state at this rate (uavf onboard's 10 Hz cycle), Hz
+STATE_RATE_HZ = 10.0
+
+
+class _Refused(Exception):
+    """An operator command refused before anything was sent (the message is the answer's ``error``)."""
+
+
+def command_name(command: int) -> str:
+    """The MAV_CMD name of ``command`` (its number if unknown)."""
+    return _COMMAND_NAMES.get(command, str(command))
+
+
+def result_name(result: int | None) -> str:
+    """MAV_RESULT name (``ACCEPTED``, ``UNSUPPORTED``, ...) or ``-``."""
+    return "-" if result is None else _RESULTS.get(result, str(result))
+
+
+def parse_uav(core: GroundCore, word: str) -> int:
+    """The system id ``word`` names, if the core serves it (else :class:`_Refused`)."""
+    try:
+        uav = int(word)
+    except ValueError:
+        raise _Refused(f"UAV must be a system id, got {word!r}") from None
+    if uav not in core.uav_ids:
+        raise _Refused(f"no UAV {uav} (the UAVs are {', '.join(map(str, core.uav_ids))})")
+    return uav
+
+
+def _number(name: str, word: str) -> float:
+    try:
+        v = float(word)
+    except ValueError:
+        raise _Refused(f"{name} must be a number, got {word!r}") from None
+    if not math.isfinite(v):
+        raise _Refused(f"{name} must be finite, got {word!r}")
+    return v
+
+
+def _targets(core: GroundCore, rest: list[str], usage: str) -> list[int]:
+    if len(rest) > 1:
+        raise _Refused(f"too many arguments; usage: {usage}")
+    return [parse_uav(core, rest[0])] if rest else list(core.uav_ids)
+
+
+def _send(core: GroundCore, command: int, params: tuple[float, ...], uavs: list[int], t_s: float) -> dict[str, Any]:
+    full = tuple(float(p) for p in params) + (0.0,) * (7 - len(params))
+    seq = {str(u): core.send_command(core.uav(u), command, full, t_s).seq for u in uavs}
+    return {"ok": True, "sent": {"name": command_name(command), "command": command, "params": list(full),
+                                 "uavs": uavs, "seq": seq}}
+
+
+def extended_command(core: GroundCore, cmd: str, rest: list[str], t_s: float) -> dict[str, Any] | None:
+    """Answer ``cmd rest...`` if it is one of this module's commands, else None (see the module docstring)."""
+    try:
+        return _dispatch(core, cmd, rest, t_s)
+    except _Refused as exc:
+        return {"ok": False, "error": str(exc)}
+
+
+def _dispatch(core: GroundCore, cmd: str, rest: list[str], t_s: float) -> dict[str, Any] | None:
+    lim = core.mission.limits
+    if cmd == "snapshot":
+        return {"ok": True, "snapshot": snapshot(core, t_s)}
+    if cmd == "events":
+        since = int(_number("SINCE", rest[0])) if rest else 0
+        evs = [dict(e, seq=i) for i, e in enumerate(core.events) if i >= since]
+        return {"ok": True, "events": evs, "next": len(core.events)}
+    if cmd == "map":
+        return {"ok": True, "map": map_listing(core)}
+    if cmd == "start":
+        if rest:
+            raise _Refused("usage: start")
+        before = core.command_seq
+        core.start_mission(t_s)
+        start = mavlink.MAV_CMD_MISSION_START
+        seq = {str(u): core.uav(u).commands[start].seq for u in core.uav_ids
+               if start in core.uav(u).commands and core.uav(u).commands[start].seq > before}
+        return {"ok": True, "sent": {"name": command_name(start), "command": start, "params": [],
+                                     "uavs": [int(u) for u in seq], "seq": seq},
+                **({} if seq else {"note": "every UAV has started already"})}
+    if cmd in _MODE_WORDS:
+        uavs = _targets(core, rest, f"{cmd} [UAV]")
+        return _send(core, mavlink.MAV_CMD_UAVF_SET_FLIGHT_MODE, (float(_MODE_WORDS[cmd]),), uavs, t_s)
+    if cmd == "formation":
+        if not 1 <= len(rest) <= 2:
+            raise _Refused("usage: formation SHAPE [SPACING_M]")
+        shape = rest[0].lower()
+        if shape not in COMMANDABLE_SHAPES:
+            raise _Refused(f"unknown formation shape {rest[0]!r} ({', '.join(COMMANDABLE_SHAPES)})")
+        if shape == "square" and len(core.uav_ids) != 4:
+            raise _Refused(f"a square needs exactly 4 UAVs, the fleet has {len(core.uav_ids)}")
+        spacing = _number("SPACING_M", rest[1]) if len(rest) == 2 else core.mission.formation.spacing_m
+        if spacing <= 0:
+            raise _Refused(f"SPACING_M must be > 0 m, got {spacing:g}")
+        return _send(core, mavlink.MAV_CMD_UAVF_SET_FORMATION, (float(SHAPES.index(shape)), spacing), list(core.uav_ids), t_s)
+    if cmd == "speed":
+        if len(rest) != 1:
+            raise _Refused("usage: speed M_S")
+        v = _number("M_S", rest[0])
+        if not lim.speed_min_m_s <= v <= lim.speed_max_m_s:
+            raise _Refused(f"speed {v:g} m/s outside the band [{lim.speed_min_m_s:g}, {lim.speed_max_m_s:g}] m/s")
+        return _send(core, MAV_CMD_DO_CHANGE_SPEED, (1.0, v, -1.0), list(core.uav_ids), t_s)
+    if cmd == "course":
+        if len(rest) != 1:
+            raise _Refused("usage: course DEG")
+        deg = _number("DEG", rest[0])
+        if not 0.0 <= deg < 360.0:
+            raise _Refused(f"course {deg:g} deg outside [0, 360)")
+        return _send(core, MAV_CMD_CONDITION_YAW, (deg, 0.0, 0.0, 0.0), list(core.uav_ids), t_s)
+    if cmd == "goal":
+        if len(rest) not in (2, 3):
+            raise _Refused("usage: goal X_M Y_M [Z_M]")
+        xyz = [_number(n, w) for n, w in zip(("X_M", "Y_M", "Z_M"), rest, strict=False)]
+        if max(abs(c) for c in xyz) > MAX_COORD_M:
+            raise _Refused(f"goal beyond the link's limit of {MAX_COORD_M:g} m")
+        ans = _send(core, mavlink.MAV_CMD_UAVF_SET_GOAL, tuple(xyz), list(core.uav_ids), t_s)
+        core.goal_m = (xyz[0], xyz[1])
+        return ans
+    if cmd in ("rtl", "land"):
+        uavs = _targets(core, rest, f"{cmd} [UAV]")
+        return _send(core, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH if cmd == "rtl" else mavlink.MAV_CMD_NAV_LAND, (), uavs, t_s)
+    if cmd == "obstacle" and core.goal_m is not None:
+        _check_goal(core, rest)
+    return None
+
+
+def _check_goal(core: GroundCore, rest: list[str]) -> None:
+    """Refuse an operator obstacle whose buffer covers the goal, unless it ends with ``confirm``/``force``."""
+    from onboard.geometry.planar import buffer_polygon, convex_hull, distance_point_polygon
+
+    if rest and rest[-1].lower() in ("confirm", "force"):
+        return
+    try:
+        xy = [float(w) for w in rest]
+    except ValueError:
+        return  # the core's own parser explains
+    if len(xy) < 6 or len(xy) % 2 or not all(map(math.isfinite, xy)):
+        return
+    try:
+        poly = convex_hull([(x, y) for x, y in zip(xy[0::2], xy[1::2], strict=True)])
+        keep = buffer_polygon(poly, core.mission.danger.buffer_m)
+    except Exception:  # noqa: BLE001 - a degenerate polygon: the core's own checks name it
+        return
+    assert core.goal_m is not None
+    if distance_point_polygon(core.goal_m, keep) == 0.0:
+        raise _Refused(f"the obstacle's {core.mission.danger.buffer_m:g} m buffer covers the goal "
+                       f"({core.goal_m[0]:g}, {core.goal_m[1]:g}); repeat with 'confirm' to add it anyway")
+
+
+def map_listing(core: GroundCore) -> dict[str, Any]:
+    """The authority's map: version, buffer, obstacles (id = 1-based index; raw and buffered corners), goal."""
+    world = core.authority.world
+    return {
+        "version": core.authority.version,
+        "buffer_m": core.mission.danger.buffer_m,
+        "obstacles": [{"id": i + 1, "corners_m": o.vertices_m.tolist(), "buffer_m": k.vertices_m.tolist()}
+                      for i, (o, k) in enumerate(zip(world.obstacles, world.keep_out, strict=True))],
+        "goal_m": None if core.goal_m is None else list(core.goal_m),
+    }
+
+
+def _slot_errors_m(core: GroundCore) -> dict[int, float]:
+    """Each UAV's distance to its formation slot, translation removed (the mission's formation), m."""
+    import numpy as np
+
+    if not core.mission.in_formation:
+        return {}
+    pos = {u: core.uav(u).state_enu for u in core.uav_ids}
+    if any(p is None for p in pos.values()):
+        return {}
+    ids = [v.id for v in core.mission.vehicles if v.id in pos]
+    if len(ids) != core.mission.n_vehicles:
+        return {}
+    p = np.array([[pos[u][0], pos[u][1]] for u in ids])  # type: ignore[index]
+    d = core.mission.formation_model().positions_enu_m()[:, :2]
+    e = np.linalg.norm((p - p.mean(axis=0)) - (d - d.mean(axis=0)), axis=1)
+    return {u: float(x) for u, x in zip(ids, e, strict=True)}
+
+
+def snapshot(core: GroundCore, t_s: float) -> dict[str, Any]:
+    """Everything a console shows, JSON-ready (SI units; cumulative counters, the client takes rates).
+
+    Per UAV: ``mode`` (auto/safe/danger/hold from its UAVF_LINK_STATUS, ``-`` before one), ``lost``,
+    ``started``, ``position_m`` / ``velocity_m_s`` (ENU, its last own state), ``speed_m_s``, ``course_deg``
+    (compass), ``formation_error_m`` (distance to its slot of the mission's formation), ``map_acked`` (the
+    version it reports), ``heartbeat_age_s``, ``states_rx``, ``link`` (codec counters, bytes sent by class,
+    queue depth), ``commands`` (by MAV_CMD id: state, result name, seq).
+    """
+    err = _slot_errors_m(core)
+    uavs = []
+    for sid in core.uav_ids:
+        u = core.uav(sid)
+        st = u.state_enu
+        vx, vy = (st[3], st[4]) if st else (0.0, 0.0)
+        c = u.link.codec.counters
+        uavs.append({
+            "id": sid,
+            "mode": _FLIGHT_MODES.get(u.last_status["flight_mode"], "?") if "flight_mode" in u.last_status else "-",
+            "lost": u.lost,
+            "started": u.started,
+            "position_m": None if st is None else [st[0], st[1], st[2]],
+            "velocity_m_s": None if st is None else [st[3], st[4], st[5]],
+            "speed_m_s": None if st is None else math.hypot(vx, vy),
+            "course_deg": None if st is None else math.degrees(math.atan2(vx, vy)) % 360.0,
+            "formation_error_m": err.get(sid),
+            "map_acked": u.last_status.get("map_version"),
+            "map_state": u.maps.state,
+            "heartbeat_age_s": None if u.last_heartbeat_s == -math.inf else t_s - u.last_heartbeat_s,
+            "states_rx": u.states_rx,
+            "link": {
+                "rx_bytes": c.bytes_received, "rx_frames": c.frames_ok, "tx_bytes": c.bytes_sent,
+                "tx_bytes_by_class": dict(u.link.sched.counters.bytes_by_class),
+                "bad_crc": c.bad_crc, "bad_frame": c.bad_frame, "security_rejects": c.security_rejects,
+                "uav_bad_crc": u.last_status.get("bad_crc", 0), "uav_bad_signature": u.last_status.get("bad_signature", 0),
+                "queue": len(u.link.sched._commands) + u.link.sched.pending_telemetry,  # noqa: SLF001 - depth only
+            },
+            "commands": {str(k): {"name": command_name(k), "state": cs.state, "result": result_name(cs.result),
+                                  "seq": cs.seq, "attempts": cs.attempts} for k, cs in u.commands.items()},
+        })
+    f = core.mission.formation
+    return {
+        "t_s": t_s,
+        "mission": core.mission.name,
+        "mission_time_s": None if core.t_start_s is None else t_s - core.t_start_s,
+        "duration_s": core.settings.duration_s or core.mission.duration_s,
+        "started": core.t_start_s is not None,
+        "finished": core.finished,
+        "map_version": core.authority.version,
+        "events_total": len(core.events),
+        "popups": [{"uav": r["from"], "map_version": r["map_version"], "t_s": r["t_rx_s"]} for r in core.reports
+                   if "map_version" in r],
+        "formation": {"shape": f.shape, "spacing_m": f.spacing_m, "course_deg": f.course_deg, "speed_m_s": f.speed_m_s},
+        "limits": {"speed_min_m_s": core.mission.limits.speed_min_m_s, "speed_max_m_s": core.mission.limits.speed_max_m_s},
+        "link_capacity_b_s": core.link(core.uav_ids[0]).sched.settings.rate_b_s,
+        "state_rate_hz": STATE_RATE_HZ,
+        "uavs": uavs,
+    }
