@@ -38,14 +38,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from onboard.errors import GeometryError
 from onboard.geometry.planar import (
-    INTERIOR_TOL_M,
     ConvexPolygon,
     points_on_shared_edges,
     segments_on_shared_edges,
     shared_edges,
 )
+from onboard.planning.sightlines import HalfPlaneTable, visible_from
 
-__all__ = ["StaticGraph", "QueryGraph", "GRAPH_FORMAT_VERSION"]
+__all__ = ["StaticGraph", "QueryGraph", "GRAPH_FORMAT_VERSION", "BUILD_METHODS"]
 
 _log = logging.getLogger(__name__)
 
@@ -58,59 +58,14 @@ BoolArray = NDArray[np.bool_]
 
 #: Upper bound on elements of one (segments x half-planes) work array.
 _CHUNK_ELEMENTS = 1 << 17
-
-
-class _HalfPlanes:
-    """All polygons' half-planes stacked for vectorised margin computations."""
-
-    __slots__ = ("normals", "offsets_m", "starts", "n_polygons")
-
-    def __init__(self, polygons: Sequence[ConvexPolygon]) -> None:
-        self.n_polygons = len(polygons)
-        if polygons:
-            self.normals = np.concatenate([p.normals for p in polygons])
-            self.offsets_m = np.concatenate([p.offsets_m for p in polygons])
-            sizes = np.array([len(p) for p in polygons])
-            self.starts = np.concatenate(([0], np.cumsum(sizes)[:-1])).astype(np.int64)
-        else:
-            self.normals = np.zeros((0, 2))
-            self.offsets_m = np.zeros(0)
-            self.starts = np.zeros(0, dtype=np.int64)
-
-    def margins(self, points_m: FloatArray) -> FloatArray:
-        """``(m, H)`` outside margins (m); interior of polygon iff all its margins < 0."""
-        out: FloatArray = points_m @ self.normals.T - (self.offsets_m - INTERIOR_TOL_M)
-        return out
-
-    def interior_any(self, margins: FloatArray) -> BoolArray:
-        """``(m,)`` True where the point is interior to at least one polygon."""
-        if self.n_polygons == 0:
-            return np.zeros(len(margins), dtype=bool)
-        return np.asarray(np.maximum.reduceat(margins, self.starts, axis=1).min(axis=1) < 0)
-
-    def blocked(self, s0: FloatArray, s1: FloatArray) -> BoolArray:
-        """``(m,)`` True where segment with endpoint margins ``s0``, ``s1`` enters an interior.
-
-        The margin is affine along the segment, so inside the tolerance-shrunk
-        polygon is the parameter interval ``[max entry, min exit]``.
-        """
-        m = max(len(s0), len(s1))
-        if self.n_polygons == 0 or m == 0:
-            return np.zeros(m, dtype=bool)
-        out0 = s0 >= 0
-        out1 = s1 >= 0
-        cross = out0 != out1
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = s0 / np.where(cross, s0 - s1, 1.0)
-        entry = np.where(out0, np.where(out1, np.inf, t), 0.0)
-        exit_ = np.where(out1 & ~out0, t, 1.0)
-        t_in = np.maximum.reduceat(entry, self.starts, axis=1)
-        t_out = np.minimum.reduceat(exit_, self.starts, axis=1)
-        return np.asarray((t_in < t_out).any(axis=1))
+#: Visibility methods of :meth:`StaticGraph.build` and :meth:`StaticGraph.with_endpoints`:
+#: ``"pruned"`` (default; exact angular pruning, :mod:`onboard.planning.sightlines`) and
+#: ``"all_pairs"`` (every segment against every half-plane: the reference it is tested against).
+BUILD_METHODS: tuple[str, ...] = ("pruned", "all_pairs")
 
 
 def _pair_blocked(
-    planes: _HalfPlanes,
+    planes: HalfPlaneTable,
     shared: FloatArray,
     p_m: FloatArray,
     q_m: FloatArray,
@@ -132,6 +87,26 @@ def _pair_blocked(
         p, q = np.broadcast_arrays(np.atleast_2d(p_m), np.atleast_2d(q_m))
         out |= segments_on_shared_edges(p, q, shared)
     return out
+
+
+def _check_method(where: str, method: str) -> None:
+    if method not in BUILD_METHODS:
+        raise GeometryError(f"{where}: unknown method {method!r}; expected one of {', '.join(BUILD_METHODS)}")
+
+
+def _edges_pruned(
+    planes: HalfPlaneTable, shared: FloatArray, pts: FloatArray, margins: FloatArray
+) -> tuple[IntArray, FloatArray]:
+    """Visible edges (i, j), i < j, lexicographic, with lengths: the pruned test of every pair."""
+    n = len(pts)
+    vis = visible_from(planes, pts, margins, pts, margins, exclude_upto=np.arange(n, dtype=np.int64))
+    ii, jj = np.nonzero(vis)
+    if len(shared) and len(ii):
+        on_wall = segments_on_shared_edges(pts[ii], pts[jj], shared)
+        ii, jj = ii[~on_wall], jj[~on_wall]
+    ed = np.column_stack((ii, jj)).astype(np.int64)
+    d = pts[ed[:, 1]] - pts[ed[:, 0]]
+    return ed, np.hypot(d[:, 0], d[:, 1])
 
 
 class StaticGraph:
@@ -177,20 +152,51 @@ class StaticGraph:
         edges: ArrayLike,
         lengths_m: ArrayLike,
     ) -> None:
-        self._polygons = tuple(polygons)
+        polys = tuple(polygons)
+        self._setup(polys, node_obstacle, node_vertex, edges, lengths_m, HalfPlaneTable(polys), shared_edges(polys), None)
+
+    @classmethod
+    def _assemble(
+        cls,
+        polygons: tuple[ConvexPolygon, ...],
+        node_obstacle: ArrayLike,
+        node_vertex: ArrayLike,
+        edges: ArrayLike,
+        lengths_m: ArrayLike,
+        planes: HalfPlaneTable,
+        shared: FloatArray,
+        node_margins: FloatArray | None,
+    ) -> StaticGraph:
+        """A graph from arrays the builder already has (its half-planes, walls and node margins: computed once)."""
+        g = cls.__new__(cls)
+        g._setup(polygons, node_obstacle, node_vertex, edges, lengths_m, planes, shared, node_margins)
+        return g
+
+    def _setup(
+        self,
+        polygons: tuple[ConvexPolygon, ...],
+        node_obstacle: ArrayLike,
+        node_vertex: ArrayLike,
+        edges: ArrayLike,
+        lengths_m: ArrayLike,
+        planes: HalfPlaneTable,
+        shared: FloatArray,
+        node_margins: FloatArray | None,
+    ) -> None:
+        self._polygons = polygons
         self._node_obstacle = np.asarray(node_obstacle, dtype=np.int64).reshape(-1)
         self._node_vertex = np.asarray(node_vertex, dtype=np.int64).reshape(-1)
         self._edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
         self._lengths = np.asarray(lengths_m, dtype=np.float64).reshape(-1)
-        if self._polygons:
-            self._nodes = np.array(
-                [self._polygons[o].vertices_m[v] for o, v in zip(self._node_obstacle, self._node_vertex, strict=False)]
-            ).reshape(-1, 2)
+        if self._polygons and len(self._node_obstacle):
+            verts = np.concatenate([p.vertices_m for p in self._polygons])
+            nodes: FloatArray = verts[planes.starts[self._node_obstacle] + self._node_vertex].reshape(-1, 2)
         else:
-            self._nodes = np.zeros((0, 2))
-        self._planes = _HalfPlanes(self._polygons)
-        self._shared = shared_edges(self._polygons)
-        self._node_margins = self._planes.margins(self._nodes)
+            nodes = np.zeros((0, 2))
+        self._nodes = nodes
+        self._planes = planes
+        self._shared = shared
+        self._node_margins = planes.margins(self._nodes) if node_margins is None else node_margins
         n = len(self._nodes)
         # Symmetric CSR adjacency, rows sorted by column.
         rows = np.concatenate((self._edges[:, 0], self._edges[:, 1]))
@@ -215,13 +221,19 @@ class StaticGraph:
 
     # ------------------------------------------------------------------ build
     @classmethod
-    def build(cls, polygons: Iterable[ConvexPolygon]) -> StaticGraph:
+    def build(cls, polygons: Iterable[ConvexPolygon], *, method: str = "pruned") -> StaticGraph:
         """Full construction from buffered obstacles (ground-station work).
 
         Parameters
         ----------
         polygons:
             Buffered obstacles (see :func:`onboard.geometry.planar.buffer_polygon`).
+        method:
+            ``"pruned"`` (default): each vertex pair is tested only against
+            the polygons in its angular cone (:mod:`onboard.planning.sightlines`).
+            ``"all_pairs"``: every pair against every half-plane, O(n^2 H),
+            the reference.  Both give the same graph (same nodes, edges and
+            lengths, bit for bit; tested on random scenes).
 
         Returns
         -------
@@ -229,15 +241,17 @@ class StaticGraph:
             Nodes are the vertices not strictly inside another buffer, in
             obstacle then vertex order; edges join mutually visible nodes.
 
-        Notes
-        -----
-        Cost is O(n^2 H) for n vertices and H polygon edges (vectorised).
+        Raises
+        ------
+        GeometryError
+            If an obstacle is not a :class:`ConvexPolygon` or the method is unknown.
         """
         polys = tuple(polygons)
         for i, p in enumerate(polys):
             if not isinstance(p, ConvexPolygon):
                 raise GeometryError(f"StaticGraph.build: obstacle {i} is {type(p).__name__}, not ConvexPolygon")
-        planes = _HalfPlanes(polys)
+        _check_method("StaticGraph.build", method)
+        planes = HalfPlaneTable(polys)
         shared = shared_edges(polys)
         obst, vert, pts = cls._candidate_vertices(polys, range(len(polys)))
         usable = ~planes.interior_any(planes.margins(pts))
@@ -245,9 +259,12 @@ class StaticGraph:
             usable &= ~points_on_shared_edges(pts, shared)
         obst, vert, pts = obst[usable], vert[usable], pts[usable]
         margins = planes.margins(pts)
-        edges, lengths = cls._edges_from(planes, shared, pts, margins, np.arange(len(pts)))
+        if method == "all_pairs":
+            edges, lengths = cls._edges_from(planes, shared, pts, margins, np.arange(len(pts)))
+        else:
+            edges, lengths = _edges_pruned(planes, shared, pts, margins)
         _log.debug("built visibility graph: %d obstacles, %d nodes, %d edges", len(polys), len(pts), len(edges))
-        return cls(polys, obst, vert, edges, lengths)
+        return cls._assemble(polys, obst, vert, edges, lengths, planes, shared, margins)
 
     @staticmethod
     def _candidate_vertices(
@@ -267,13 +284,13 @@ class StaticGraph:
 
     @staticmethod
     def _edges_from(
-        planes: _HalfPlanes,
+        planes: HalfPlaneTable,
         shared: FloatArray,
         pts: FloatArray,
         margins: FloatArray,
         sources: IntArray,
     ) -> tuple[IntArray, FloatArray]:
-        """Visible edges (i, j) for i in ``sources`` and every j > i."""
+        """Visible edges (i, j) for i in ``sources`` and every j > i: the all-pairs reference, one row at a time."""
         n = len(pts)
         e_i: list[IntArray] = []
         e_j: list[IntArray] = []
@@ -313,8 +330,8 @@ class StaticGraph:
             raise GeometryError(f"add_obstacle: expected ConvexPolygon, got {type(buffered_poly).__name__}")
         polys = self._polygons + (buffered_poly,)
         new_id = len(polys) - 1
-        planes = _HalfPlanes(polys)
-        one = _HalfPlanes((buffered_poly,))
+        planes = HalfPlaneTable(polys)
+        one = HalfPlaneTable((buffered_poly,))
         shared_all = shared_edges(polys)
         # Shared pieces that involve the new polygon are the new ones.
         old_keys = {tuple(np.round(s, 12).ravel()) for s in self._shared}
@@ -346,28 +363,25 @@ class StaticGraph:
         pts = np.concatenate((self._nodes[keep], pts_n[usable_n]))
         n_old = int(keep.sum())
         margins = planes.margins(pts)
-        # 4. Edges from new nodes to every node (old and new).
-        e_i: list[IntArray] = []
-        e_j: list[IntArray] = []
-        for i in range(n_old, len(pts)):
-            j = np.concatenate((np.arange(0, n_old), np.arange(i + 1, len(pts))))
-            if len(j) == 0:
-                continue
-            blocked = _pair_blocked(planes, shared_all, pts[i][None, :], pts[j], margins[i][None, :], margins[j])
-            kj = j[~blocked]
-            lo = np.minimum(kj, i)
-            hi = np.maximum(kj, i)
-            e_i.append(lo)
-            e_j.append(hi)
-        if e_i:
-            new_edges = np.column_stack((np.concatenate(e_i), np.concatenate(e_j)))
+        # 4. Edges from new nodes to every old node and to the new nodes after them.
+        k_new = len(pts) - n_old
+        if k_new:
+            vis = visible_from(planes, pts[n_old:], margins[n_old:], pts, margins)
+            cols = np.arange(len(pts))
+            vis &= (cols[None, :] < n_old) | (cols[None, :] > (n_old + np.arange(k_new))[:, None])
+            ii, jj = np.nonzero(vis)
+            ii = ii + n_old
+            if len(shared_all) and len(ii):
+                on_wall = segments_on_shared_edges(pts[ii], pts[jj], shared_all)
+                ii, jj = ii[~on_wall], jj[~on_wall]
+            new_edges = np.column_stack((np.minimum(ii, jj), np.maximum(ii, jj))).astype(np.int64)
         else:
             new_edges = np.zeros((0, 2), dtype=np.int64)
         edges = np.concatenate((old_edges.reshape(-1, 2), new_edges))
         d = pts[edges[:, 1]] - pts[edges[:, 0]]
         lengths = np.concatenate((old_lengths, np.hypot(d[len(old_edges):, 0], d[len(old_edges):, 1])))
         order = np.lexsort((edges[:, 1], edges[:, 0]))
-        return StaticGraph(polys, obst, vert, edges[order], lengths[order])
+        return StaticGraph._assemble(polys, obst, vert, edges[order], lengths[order], planes, shared_all, margins)
 
     # ------------------------------------------------------------- accessors
     @property
@@ -528,7 +542,7 @@ class StaticGraph:
         p, q = np.broadcast_arrays(p, q)
         return _pair_blocked(self._planes, self._shared, p, q, self._planes.margins(p), self._planes.margins(q))
 
-    def with_endpoints(self, start_m: ArrayLike, target_m: ArrayLike) -> QueryGraph:
+    def with_endpoints(self, start_m: ArrayLike, target_m: ArrayLike, *, method: str = "pruned") -> QueryGraph:
         """Add the UAV position and the target (cheap onboard part, vectorised).
 
         Parameters
@@ -537,6 +551,10 @@ class StaticGraph:
             ``(2,)`` UAV position (x east, y north), metres.
         target_m:
             ``(2,)`` target point, metres.
+        method:
+            ``"pruned"`` (default): each start/target-node segment is tested
+            only against the polygons in its angular cone; ``"all_pairs"``:
+            against every half-plane (the reference; same answer).
 
         Returns
         -------
@@ -546,11 +564,12 @@ class StaticGraph:
         Raises
         ------
         GeometryError
-            If a point is not a finite ``(2,)`` array.
+            If a point is not a finite ``(2,)`` array, or the method is unknown.
         """
         pts = np.array([start_m, target_m], dtype=np.float64)
         if pts.shape != (2, 2) or not np.all(np.isfinite(pts)):
             raise GeometryError(f"with_endpoints: start_m and target_m must be finite (2,) points, got {pts.tolist()}")
+        _check_method("with_endpoints", method)
         n = self.n_nodes
         mp = self._planes.margins(pts)
         inside = self._planes.interior_any(mp)
@@ -559,7 +578,7 @@ class StaticGraph:
         start_blocked, target_blocked = bool(inside[0]), bool(inside[1])
         vis = np.zeros((2, n), dtype=bool)
         direct = False
-        if not (start_blocked or target_blocked):
+        if not (start_blocked or target_blocked) and method == "all_pairs":
             # One batch: start->nodes, target->nodes, start->target.
             p = np.concatenate((np.repeat(pts[:1], n, 0), np.repeat(pts[1:], n, 0), pts[:1]))
             q = np.concatenate((self._nodes, self._nodes, pts[1:]))
@@ -568,6 +587,12 @@ class StaticGraph:
             blocked = _pair_blocked(self._planes, self._shared, p, q, sp, sq)
             vis = ~blocked[: 2 * n].reshape(2, n)
             direct = not bool(blocked[-1])
+        elif not (start_blocked or target_blocked):
+            vis = visible_from(self._planes, pts, mp, self._nodes, self._node_margins)
+            if len(self._shared):
+                rr, jj = np.nonzero(vis)
+                vis[rr, jj] = ~segments_on_shared_edges(pts[rr], self._nodes[jj], self._shared)
+            direct = not bool(_pair_blocked(self._planes, self._shared, pts[:1], pts[1:], mp[:1], mp[1:])[0])
         d = self._nodes[None, :, :] - pts[:, None, :]
         dist = np.hypot(d[..., 0], d[..., 1])
         return QueryGraph(
