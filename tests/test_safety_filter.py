@@ -267,3 +267,35 @@ def test_a_room_narrower_than_the_cruise_turn_circle_is_escaped_by_slowing_while
 def test_without_the_spiral_escape_the_same_room_is_flown_through() -> None:
     worst, _ = _fly_in_box(180.0, spiral=False)
     assert worst < -100.0
+
+
+@pytest.mark.parametrize("lim", [FIXED_WING, COPTER], ids=["fixed_wing", "copter"])
+def test_a_certified_escape_is_one_the_exact_search_finds_clear(lim: VehicleLimits) -> None:
+    """The escape certificate (a backup shown clear, reused while its shape moved less than its clearance) never
+    claims a backup that the exact evaluation from the new state finds inside a buffer; seeded random rooms and
+    drifting states, the moves well past the clearance so that both outcomes occur."""
+    rng = np.random.default_rng(11)
+    reused = rejected = 0
+    for _ in range(150):
+        f = SafetyFilter(0, 2, DT, lim, SafetySettings())
+        polys = []
+        for _ in range(int(rng.integers(1, 4))):
+            c = rng.uniform(-400.0, 400.0, 2)
+            half = rng.uniform(5.0, 80.0, 2)
+            polys.append(np.array([c - half, [c[0] + half[0], c[1] - half[1]], c + half, [c[0] - half[0], c[1] + half[1]]]))
+        p = rng.uniform(-50.0, 50.0, 2)
+        heading = rng.uniform(0.0, 2.0 * math.pi)
+        v = rng.uniform(lim.speed_min_m_s, lim.speed_max_m_s) * np.array([math.cos(heading), math.sin(heading)])
+        if not f._escape_exists(p, v, polys):
+            continue
+        for _ in range(8):
+            p = p + v * DT * rng.uniform(0.5, 4.0)
+            v = v + rng.normal(0.0, 0.3, 2)
+            if f._escape_still_clear(p, v, polys):
+                reused += 1
+                k = f._escape_cert[0] if f._escape_cert else -1
+                exact = SafetyFilter(0, 2, DT, lim, SafetySettings())._obstacle_options(p, v, polys)
+                assert exact[k] >= 0.0, (p, v, k, exact)
+            else:
+                rejected += 1
+    assert reused > 50 and rejected > 50, (reused, rejected)

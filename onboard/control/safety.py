@@ -383,6 +383,8 @@ class SafetyFilter:
         self.min_barrier = math.inf
         self.last_detail: dict[str, FloatArray] = {}
         self._last_escape = 0
+        #: the backup last shown clear: (option, its shape then, its clearance then, the polygons)
+        self._escape_cert: tuple[int, tuple[float, ...], float, list[FloatArray]] | None = None
         self._keep: Sequence[ConvexPolygon] | None = None
         self._keep_boxes = np.zeros((0, 4))
 
@@ -545,14 +547,67 @@ class SafetyFilter:
     def _escape_exists(self, p: FloatArray, v: FloatArray, footprints: Sequence[FloatArray],
                        boxes: FloatArray | None = None) -> bool:
         """Whether some obstacle backup from ``p``, ``v`` clears every footprint by the margin (one backup at a
-        time, the one that worked last time first)."""
+        time, the one that worked last time first).
+
+        A backup shown clear earlier is shown clear again without a search while its geometry has moved less
+        than its clearance then (:meth:`_escape_still_clear`)."""
+        if self._escape_still_clear(p, v, footprints):
+            return True
         if boxes is None:
             boxes = _boxes_of(footprints)
         for k in sorted(range(len(self._obs_opts)), key=lambda k: k != self._last_escape):
-            if self._obstacle_options(p, v, footprints, k, boxes)[k] >= 0.0:
+            g = float(self._obstacle_options(p, v, footprints, k, boxes)[k])
+            if g >= 0.0:
                 self._last_escape = k
+                geom = self._escape_geometry(p, v, k)
+                if geom is not None and len(geom) == 3 and bool(np.any(_box_gap(np.array(geom[:2]), boxes) <= 0.0)):
+                    geom = None  # a circle around a polygon: its clearance is not the outside distance (circle_gap)
+                self._escape_cert = None if geom is None else (k, geom, g, list(footprints))
                 return True
+        self._escape_cert = None
         return False
+
+    def _escape_geometry(self, p: FloatArray, v: FloatArray, k: int) -> tuple[float, ...] | None:
+        """Backup ``k``'s shape from ``p``, ``v``: a circle ``(x, y, r)`` or a segment ``(x0, y0, x1, y1)`` (None:
+        the spirals and a UAV at rest, which are not certified)."""
+        opt = self._obs_opts[k]
+        vx, vy = float(v[0]), float(v[1])
+        sp = math.hypot(vx, vy)
+        if sp < 1e-3 or opt.startswith("spiral"):
+            return None
+        x, y = float(p[0]), float(p[1])
+        r = sp * sp / self._turn
+        if opt == "brake":
+            assert self._brake is not None
+            f = sp / (2.0 * self._brake)
+            return (x, y, x + vx * f, y + vy * f)
+        if opt == "straight":
+            f = (self.settings.ray_turn_radii * r + self.settings.margin_m) / sp
+            return (x, y, x + vx * f, y + vy * f)
+        side = 1.0 if opt == "left" else -1.0
+        return (x - side * vy / sp * r, y + side * vx / sp * r, r)
+
+    def _escape_still_clear(self, p: FloatArray, v: FloatArray, footprints: Sequence[FloatArray]) -> bool:
+        """Whether the backup certified last (:meth:`_escape_exists`) is still clear, by a bound: the clearance of a
+        circle from a polygon is 1-Lipschitz in its centre and its radius, that of a segment in its farther-moved
+        end, and a minimum over polygons and the cap keep that.  So a backup whose clearance was ``g`` (capped,
+        minus the margin) is still clear while its shape has moved by less than ``g``, against the same polygons.
+        (A circle is certified only with its centre outside every polygon's bounding box: then each polygon's
+        :func:`circle_gap` is its outside distance, which the bound covers.)"""
+        cert = self._escape_cert
+        if cert is None:
+            return False
+        k, geom, g, fps = cert
+        if len(fps) != len(footprints) or any(a is not b for a, b in zip(fps, footprints, strict=True)):
+            return False
+        now = self._escape_geometry(p, v, k)
+        if now is None:
+            return False
+        if len(geom) == 3:
+            moved = math.hypot(now[0] - geom[0], now[1] - geom[1]) + abs(now[2] - geom[2])
+        else:
+            moved = max(math.hypot(now[0] - geom[0], now[1] - geom[1]), math.hypot(now[2] - geom[2], now[3] - geom[3]))
+        return g - moved > 1e-9
 
     # ------------------------------------------------------------------ the step
     def step(
@@ -583,13 +638,12 @@ class SafetyFilter:
         d, st = self.dim, self.settings
         fleet = np.asarray(fleet_state, dtype=float)
         p, v = fleet[self.index, :d], fleet[self.index, d:]
-        others = [j for j in range(fleet.shape[0]) if j != self.index and (active is None or active[j])]
-        if others:
-            nb = fleet[others]
-            near = np.linalg.norm(nb[:, :d] - p, axis=1) <= st.neighbour_range_m
-            nb = nb[near]
-        else:
-            nb = np.zeros((0, 2 * d))
+        rel = fleet[:, :d] - p
+        near = np.einsum("ij,ij->i", rel, rel) <= st.neighbour_range_m * st.neighbour_range_m
+        near[self.index] = False
+        if active is not None:
+            near &= np.asarray(active, dtype=bool)
+        nb = fleet[near]
         if keep_out:
             if self._keep is not keep_out:  # the map's polygons, stacked once per map
                 self._keep = keep_out
@@ -617,8 +671,18 @@ class SafetyFilter:
         # (1 - gamma) h_now - h_bar, measured with the neighbour at zero acceleration.  The two shares sum
         # to share_sum >= 1 where the pair must act, to exactly 1 where it has room.
         dt = self.dt_s
-        nb1 = np.concatenate([nb[:, :d] + nb[:, d:] * dt, nb[:, d:]], axis=1)
-        x0 = np.concatenate([p, v])
+        # the neighbours coasting one step, and this UAV now / coasting / under the MPC's command, as lists first
+        # (the common case below is scalar arithmetic: the same operations in the same order as on the arrays)
+        nb_l = nb.tolist()
+        nb1_l = [[q[i] + q[d + i] * dt for i in range(d)] + q[d:] for q in nb_l]
+        x0_l = fleet[self.index].tolist()
+        u_l = u0.tolist()
+        half_dt2 = 0.5 * dt * dt
+        three_l = [x0_l, [x0_l[i] + x0_l[d + i] * dt for i in range(d)] + x0_l[d:],
+                   [x0_l[i] + x0_l[d + i] * dt + half_dt2 * u_l[i] for i in range(d)]
+                   + [x0_l[d + i] + u_l[i] * dt for i in range(d)]]
+        nb1 = np.array(nb1_l).reshape(-1, 2 * d)
+        x0 = np.array(x0_l)
 
         def values(us: FloatArray, with_now: bool = False,
                    option: NDArray[np.intp] | None = None) -> tuple[FloatArray, FloatArray, NDArray[np.intp]]:
@@ -648,19 +712,17 @@ class SafetyFilter:
         rows = None
         sep_ok = True
         if nb.shape[0]:
-            three = np.stack([x0, np.concatenate([p + v * dt, v]),
-                              np.concatenate([p + v * dt + 0.5 * dt * dt * u0, v + u0 * dt])])
             # a pair is at the cap (nothing to check) when, in each row, its hold-course escape or a lower bound
             # of its first backup stays above the cap (scalar arithmetic: a few neighbours, called every cycle)
-            far = np.array(self._pairs_at_cap(three.tolist(), nb.tolist(), nb1.tolist()))
+            far = np.array(self._pairs_at_cap(three_l, nb_l, nb1_l))
             if not far.all():
                 close = ~far
-                rows = self._sep_batch(three, nb[close], nb1[close], True).max(axis=0)
+                rows = self._sep_batch(np.array(three_l), nb[close], nb1[close], True).max(axis=0)
                 room = need_now * rows[0] - rows[1]
                 sep_ok = bool(np.all(rows[2] >= rows[1] + np.where(room > 0.0, 0.5 * st.share_sum, 0.5) * room - 1e-12))
         quick_obs = not footprints or (st.obstacle_decay == 1.0 and  # then the barrier need only stay >= 0
-                                       self._escape_exists(p + v * dt + 0.5 * dt * dt * u0, v + u0 * dt, footprints,
-                                                           fboxes))
+                                       self._escape_exists(np.array(three_l[2][:d]), np.array(three_l[2][d:]),
+                                                           footprints, fboxes))
         if sep_ok and quick_obs:
             if rows is not None:
                 self._note(float(np.min(rows[2])))
