@@ -46,7 +46,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser], name: str
                    help="fly K times faster than real time (built-in vehicles, links, ground station and onboard programs "
                         "on a K times faster clock, as ArduPilot SITL's --speedup) [1]")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
-    p.add_argument("--quiet", action="store_true", help="no summary")
+    p.add_argument("--quiet", action="store_true", help="no summary and no progress line")
+    p.add_argument("--console", action="store_true",
+                   help="run `uavf console` on this terminal, attached to the run's ground station (needs the console extra); "
+                        "without it a terminal shows a live progress line, anything else a status line every 10 s")
     p.set_defaults(func=run)
     return p
 
@@ -64,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
         scenario=args.scenario, out=args.out, duration_s=args.duration_s, personality=args.personality,
         airframe=args.airframe, autopilots=tuple(args.autopilots), profile=args.profile,
         startup_timeout_s=args.startup_timeout_s, connect_timeout_s=args.connect_timeout_s, plots=not args.no_plots,
-        speedup=args.speedup,
+        speedup=args.speedup, progress=not args.quiet, console=args.console,
     )
     runner = ScenarioRun(opts)  # the scenario and options first (exit 2), then --out, before anything starts
     check_out_dir(args.out)

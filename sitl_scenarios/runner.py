@@ -29,6 +29,7 @@ import math
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -164,6 +165,10 @@ class RunOptions:
     connect_timeout_s: float = 10.0
     plots: bool = True
     speedup: float = 1.0
+    #: the progress line on stderr (a live line on a terminal, else a status line every 10 s)
+    progress: bool = False
+    #: ``uavf console`` attached to the ground station in this terminal (instead of the progress line)
+    console: bool = False
 
 
 def profile_for(personality: str, airframe: str) -> str:
@@ -225,6 +230,8 @@ class _Processes(ProcessRun):
         self.profile = profile
         self.bringups = bringups
         self.log_dir = log_dir
+        #: more ``uavf gcs`` options (the operator port)
+        self.gcs_extra: list[str] = []
 
     def start(self) -> None:
         """Start the link relay, the ground station and one onboard process per UAV."""
@@ -241,7 +248,7 @@ class _Processes(ProcessRun):
                           "--speedup", repr(self.speedup)]
         for sid, lk in zip(self.ids, self.links.links, strict=False):
             gcs_cmd += ["--link", f"{lk['ground']}:{sid}"]
-        self.gcs = self._spawn(gcs_cmd, self.log_dir / "gcs.log")
+        self.gcs = self._spawn(gcs_cmd + self.gcs_extra, self.log_dir / "gcs.log")
         for sid, lk, addr, b in zip(self.ids, self.links.links, self.autopilots, self.bringups, strict=False):
             # exactly the program deploy/ starts: uavf onboard --config FILE (deploy/onboard.example.yaml)
             cfg = wd / f"onboard{sid}.yaml"
@@ -395,6 +402,7 @@ class ScenarioRun:
         root.setLevel(min(root.level, logging.INFO))
         old = {s: signal.signal(s, self._request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
         procs: _Processes | None = None
+        progress = None
         failure: str | None = None
         t_wall0 = time.monotonic()
         try:
@@ -416,6 +424,8 @@ class ScenarioRun:
             procs = _Processes(proc_dir, mission, ids, self.duration_s, self.opt.startup_timeout_s, addrs, self.profile,
                                bring, log_dir,
                                speedup=self.opt.speedup)
+            operator = self._operator_port(proc_dir)
+            procs.gcs_extra = operator
             procs.start()
             assert procs.gcs is not None and procs.links is not None
             self.children.append(_Child("link", None, procs.links.process, None))
@@ -425,10 +435,13 @@ class ScenarioRun:
             _log.info("started %d processes: %s", len(self.children), [(c.role, c.uav, c.proc.pid) for c in self.children])
             deadline = time.monotonic() + (self.opt.startup_timeout_s + self.duration_s) / self.opt.speedup + 30.0
             start_file = proc_dir / "gcs_metrics.json"
+            progress = self._start_watching(operator)
             while True:
                 if self._stop_reason:
                     raise RunInterruptedError(self._stop_reason)
                 time.sleep(0.2)
+                if progress is not None and (self._console is None or self._console.poll() is not None):
+                    progress.poll()
                 self._poll_cpu()
                 failure = self._check_children(procs)
                 if failure:
@@ -450,6 +463,9 @@ class ScenarioRun:
                         pass
             self._poll_cpu()
         finally:
+            if progress is not None:
+                progress.finish()
+            self._stop_console()
             self._stop_all(procs)
             for s, h in old.items():
                 signal.signal(s, h)
@@ -463,6 +479,48 @@ class ScenarioRun:
         assert failure is None
         gcs_m = json.loads(start_file.read_text()) if start_file.exists() else {}
         return self._finish_report(work, out, proc_dir, gcs_m, t_wall0)
+
+    def _operator_port(self, proc_dir: Path) -> list[str]:
+        """A free UDP port and a fresh token file for the ground station's operator commands (console, progress)."""
+        import secrets
+
+        from sitl_scenarios.builtin_vehicle.testing import free_port
+
+        self._command_port = free_port(socket.SOCK_DGRAM)
+        self._token_file = proc_dir / "operator.token"
+        fd = os.open(self._token_file, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        with os.fdopen(fd, "w") as f:
+            f.write(secrets.token_hex(16) + "\n")
+        _log.info("operator port udp:127.0.0.1:%d (token %s): uavf console --gcs udp:127.0.0.1:%d --token-file %s",
+                  self._command_port, self._token_file, self._command_port, self._token_file)
+        return ["--command-port", str(self._command_port), "--command-token-file", str(self._token_file)]
+
+    def _start_watching(self, operator: list[str]) -> Any:
+        """``--console``: start ``uavf console`` on this terminal; the progress reporter (None without --progress)."""
+        self._console = None
+        gcs = f"udp:127.0.0.1:{self._command_port}"
+        if self.opt.console:
+            events = self._token_file.parent.parent / "logs" / "console_events.jsonl"
+            self._console = subprocess.Popen([sys.executable, "-m", "onboard.program.cli", "console", "--gcs", gcs,
+                                              "--token-file", str(self._token_file), "--event-log", str(events)])
+            self.children.append(_Child("console", None, self._console, None))
+        if not self.opt.progress:
+            return None
+        from groundstation.console.client import UdpGroundClient
+        from groundstation.console.progress import ProgressReporter
+
+        client = UdpGroundClient.open(gcs, self._token_file, timeout_s=0.3)
+        return ProgressReporter(client, sys.stderr, live=sys.stderr.isatty())
+
+    def _stop_console(self) -> None:
+        c = getattr(self, "_console", None)
+        if c is not None and c.poll() is None:
+            c.terminate()
+            try:
+                c.wait(5.0)
+            except subprocess.TimeoutExpired:
+                c.kill()
+                c.wait(5.0)
 
     def _run_info(self) -> dict[str, Any]:
         return {

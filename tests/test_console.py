@@ -478,3 +478,27 @@ def test_tui_shows_the_fleet_runs_commands_and_degrades_on_a_small_terminal(rig:
 
     asyncio.run(drive())
     assert layout_for(120, 40) == "full" and layout_for(80, 20) == "compact" and layout_for(40, 10) == "tiny"
+
+
+def test_progress_line_and_reporter(rig: Rig) -> None:
+    from groundstation.console.progress import ProgressReporter, progress_line
+
+    rig.do("start")
+    rig.run(3.0)
+    out = io.StringIO()
+    rep = ProgressReporter(rig.client, out, live=False, period_s=2.0, sample_s=1.0, clock=rig.clock.now_s)
+    for _ in range(50):  # 5 s
+        rep.poll()
+        rig.run(0.1)
+    lines = out.getvalue().splitlines()
+    assert len(lines) == 2  # one every 2 s of the clock, none at once
+    assert lines[-1].startswith("t ") and "/120 s" in lines[-1] and "modes 1:auto 2:auto 3:auto 4:auto" in lines[-1]
+    assert "link " in lines[-1] and "link -" not in lines[-1] and "form err " in lines[-1]
+    live = io.StringIO()
+    rep = ProgressReporter(rig.client, live, live=True, clock=rig.clock.now_s)
+    rep.poll()
+    rig.run(1.0)
+    rep.poll()
+    rep.finish()
+    assert live.getvalue().count("\r") == 2 and live.getvalue().endswith("\n")
+    assert progress_line({"mission_time_s": None, "uavs": [], "map_version": 1}).startswith("waiting for the start")

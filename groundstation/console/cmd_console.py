@@ -8,6 +8,7 @@ they went::
     uavf console --gcs udp:127.0.0.1:14600 --token-file operator.token --cmd status
     uavf console --cmd "obstacle add rect 400 -20 440 20" --cmd "formation square 30" --yes
     uavf console --script commands.txt      # one command a line, '#' comments
+    uavf console --watch 0 --out udp:127.0.0.1:14550   # headless: forward the fleet to QGroundControl
 
 Exit status: 0 every command done (and acknowledged by every UAV it went to), 1 a command refused by
 a UAV, not acknowledged, not confirmed, or the ground station unreachable, 2 bad input (unknown
@@ -23,7 +24,7 @@ import sys
 from pathlib import Path
 from typing import Any, TextIO
 
-__all__ = ["register", "run", "run_lines"]
+__all__ = ["register", "run", "run_lines", "watch"]
 
 
 def register(subparsers: Any, name: str, help_text: str) -> argparse.ArgumentParser:
@@ -44,6 +45,9 @@ def register(subparsers: Any, name: str, help_text: str) -> argparse.ArgumentPar
     p.add_argument("--out", dest="outs", action="append", default=[], metavar="udp:HOST:PORT",
                    help="forward every UAV's telemetry (HEARTBEAT, GLOBAL_POSITION_INT) with its system id, as MAVProxy's "
                         "--out (repeatable; e.g. udp:127.0.0.1:14550 for QGroundControl)")
+    p.add_argument("--watch", dest="watch_s", type=float, metavar="S",
+                   help="no terminal UI: refresh at --rate-hz for S seconds (0: until interrupted), keeping the event log "
+                        "and the --out forwarding; then exit 0 (1 if the ground station never answered)")
     p.add_argument("--rate-hz", type=float, default=4.0, metavar="HZ", help="refresh rate of the terminal UI (default 4)")
     p.add_argument("--ack-timeout", dest="ack_timeout_s", type=float, default=3.0, metavar="S",
                    help="wait this long for the UAVs' acknowledgements, s (default 3)")
@@ -97,6 +101,8 @@ def run(args: argparse.Namespace) -> int:
             fwd = ForwardModule(outs)
             console.modules.append(fwd)
             fwd.init(console)
+        if args.watch_s is not None:
+            return watch(console, args.watch_s, args.rate_hz)
         if not lines and not interactive:
             lines = sys.stdin.read().splitlines()
         if lines:
@@ -106,6 +112,24 @@ def run(args: argparse.Namespace) -> int:
         client.close()
         if event_file is not None:
             event_file.close()
+
+
+def watch(console: Any, duration_s: float, rate_hz: float) -> int:
+    """Refresh for ``duration_s`` (0: forever) at ``rate_hz``; 0 if the ground station answered at least once."""
+    import time
+
+    if not (duration_s >= 0):
+        from onboard.errors import ConfigError
+
+        raise ConfigError("--watch", "", f"expected S >= 0 s, got {duration_s:g}")
+    end = time.monotonic() + duration_s if duration_s > 0 else float("inf")
+    answered = False
+    while time.monotonic() < end:
+        t0 = time.monotonic()
+        console.tick()
+        answered = answered or console.connected
+        time.sleep(max(0.0, 1.0 / rate_hz - (time.monotonic() - t0)))
+    return 0 if answered else 1
 
 
 def _tui(console: Any, rate_hz: float) -> int:
