@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from groundstation.core import GROUND_SCHEDULER
 from onboard.link.batch import BATCH_MAX, expand, pack_states
+from onboard.link.budget import steady_budget
 from onboard.link.codec import MavCodec
 from onboard.link.dialect import uavf_mavlink as mavlink
 from onboard.link.endpoint import LinkEndpoint
@@ -13,6 +15,7 @@ from onboard.link.keys import SigningKey
 from onboard.link.mapcodec import GroundMap
 from onboard.link.mapsync import MapSender
 from onboard.link.scheduler import LinkScheduler, MessageClass, SchedulerSettings
+from onboard.settings import SettingError
 
 KEY = SigningKey(bytes(range(32)))
 RATE = 11_520.0
@@ -24,7 +27,7 @@ def _codec() -> MavCodec:
 
 def _state(src: int, t_ms: int) -> object:
     # with the commanded acceleration (2-D: az = 0 is truncated, 62 B signed)
-    return mavlink.MAVLink_uavf_state_enu_message(t_ms, src, 1.0, 2.0, 3.0, 0.1, 0.2, 0.3, 0.01, 0.02, 0.0)
+    return mavlink.MAVLink_uavf_state_enu_message(t_ms, src, 1.0, 2.0, 0.0, 0.1, 0.2, 0.0, 0.01, 0.02, 0.0)
 
 
 def _big_map() -> GroundMap:
@@ -127,11 +130,13 @@ def test_command_queue_is_bounded() -> None:
     assert sch.counters.commands_refused == 1
 
 
-def test_steady_formation_link_budget_4_uavs() -> None:
+@pytest.mark.parametrize("quantised", [True, False])
+def test_steady_formation_link_budget_4_uavs(quantised: bool) -> None:
     """Ground->UAV: 3 neighbour states at 10 Hz + HEARTBEAT, TIMESYNC 1 Hz; UAV->ground: own state 10 Hz,
-    HEARTBEAT, UAVF_LINK_STATUS 1 Hz.  Signed frames; target <= 50 % of 11,520 B/s."""
+    HEARTBEAT, UAVF_LINK_STATUS 1 Hz.  Signed frames; target <= 50 % of 11,520 B/s.  The ground's
+    scheduler (quantised packs) and the float batch before it; both against the analytic budget."""
     g, a = _codec(), MavCodec(1, 191, KEY, clock=lambda: 1.7e9)
-    up = LinkScheduler(g.encode)
+    up = LinkScheduler(g.encode, GROUND_SCHEDULER if quantised else None)
     down = LinkScheduler(a.encode)
     t, dt = 0.0, 0.1
     for k in range(100):  # 10 s
@@ -153,3 +158,36 @@ def test_steady_formation_link_budget_4_uavs() -> None:
         assert rate <= 0.5 * RATE
     assert up.counters.superseded == 0  # at this rate nothing waits
     assert MessageClass.TELEMETRY.name in up.counters.bytes_by_class
+    ana = steady_budget(3, 0, quantised=quantised)
+    states = sum(v for k, v in up.counters.bytes_by_type.items() if k.startswith("UAVF_STATE")) / 10.0
+    assert states == pytest.approx(ana.states_b_s, abs=15.0)  # MAVLink 2 trims a frame's trailing zero bytes
+    assert down.counters.bytes_total / 10.0 == pytest.approx(ana.uav_to_ground_b_s, abs=1.0)
+
+
+def test_the_state_hold_gathers_one_period_of_states_into_one_frame() -> None:
+    # 8 UAVs' states reach the ground a few ms apart; without a hold each poll sends what has come,
+    # with a 30 ms hold they share a frame; a frame's worth, or the hold's end, sends at once
+    def run(hold_s: float) -> list[list[int]]:
+        sch = LinkScheduler(_codec().encode, SchedulerSettings(quantise_states=True, state_hold_s=hold_s))
+        rx = LinkEndpoint(MavCodec(1, 191, KEY, clock=lambda: 1.7e9))
+        out = []
+        for k in range(100):  # 10 ms polls, 1 s
+            t = k * 0.01
+            cyc, tick = divmod(k, 10)
+            if tick < 7:
+                src = 2 + tick  # one state per 10 ms tick, 7 neighbours
+                sch.offer(_state(src, cyc * 100), source=src, t_s=t)
+            got = rx.receive(b"".join(sch.poll(t)))
+            if got:
+                out.append([int(m.source_system) for m in got])
+        return out
+
+    assert all(len(f) == 1 for f in run(0.0))  # every state alone
+    held = run(0.065)
+    assert held[:10] == [list(range(2, 9))] * 10  # the whole period together, once a period
+    with pytest.raises(SettingError, match="state_hold_s"):
+        SchedulerSettings(state_hold_s=-0.1)
+    full = LinkScheduler(_codec().encode, SchedulerSettings(quantise_states=True, state_hold_s=1.0))
+    for src in range(2, 2 + 15):
+        full.offer(_state(src, 0), source=src, t_s=0.0)
+    assert len(full.poll(0.0)) == 1  # a full frame does not wait

@@ -209,3 +209,45 @@ def test_operator_token_file_rules(tmp_path: Path) -> None:
     with pytest.raises(KeyFileError, match="chmod 600"):
         load_token(p)
     assert load_token(p, insecure=True) == "0123456789abcdef0123"
+
+
+# ------------------------------------------------------------------ issue 13: the quantised state pack
+def _pack_frame(codec: MavCodec, n: int = 5) -> bytes:
+    from onboard.link.statepack import pack
+
+    states = [mavlink.MAVLink_uavf_state_enu_message(100, 2 + k, 10.0 * k, 5.0, 0.0, 25.0, 0.0, 0.0, 0.1, -0.2, 0.0)
+              for k in range(n)]
+    msg, used = pack(states)
+    assert len(used) == n
+    return codec.encode(msg)
+
+
+def test_state_packs_are_signed_verified_and_replay_checked(key: SigningKey) -> None:
+    from onboard.link.endpoint import LinkEndpoint
+
+    clock = Clock()
+    g = MavCodec(255, 190, key, link_id=3, clock=clock)
+    uav = LinkEndpoint(MavCodec(3, 191, key, link_id=3, clock=clock))
+    first = _pack_frame(g)
+    assert first[2] & mavlink.MAVLINK_IFLAG_SIGNED and len(uav.receive(first)) == 5
+    assert uav.receive(first) == []  # replayed: none of its states
+    # forged (another key), tampered (a state's byte flipped), unsigned even where the receiver allows unsigned ids
+    assert uav.receive(_pack_frame(MavCodec(255, 190, SigningKey(os.urandom(32)), link_id=3, clock=clock))) == []
+    bad = bytearray(_pack_frame(g))
+    bad[40] ^= 0x10  # a state's byte flipped and the CRC made good again: only the signature catches it
+    from pymavlink.generator.mavcrc import x25crc
+
+    crc = x25crc(bytes(bad[1 : 10 + bad[1]]))
+    crc.accumulate(bytes([mavlink.MAVLink_uavf_state_pack_message.crc_extra]))
+    bad[10 + bad[1] : 12 + bad[1]] = crc.crc.to_bytes(2, "little")
+    assert uav.receive(bytes(bad)) == []
+    lax = LinkEndpoint(MavCodec(3, 191, key, link_id=3, clock=clock, allow_unsigned={
+        mavlink.MAVLINK_MSG_ID_UAVF_STATE_PACK, mavlink.MAVLINK_MSG_ID_UAVF_STATE_BATCH}))
+    plain = MavCodec(255, 190, None)
+    assert lax.receive(_pack_frame(plain)) == []
+    # recorded on UAV 3's link, replayed on UAV 4's: refused (the link id is signed)
+    other = LinkEndpoint(MavCodec(4, 191, key, link_id=4, clock=clock))
+    assert other.receive(first) == []
+    c = uav.codec.counters
+    assert c.replayed == 1 and c.bad_signature == 2 and lax.codec.counters.unsigned_rejected == 1
+    assert other.codec.counters.replayed == 1

@@ -14,6 +14,11 @@ checks and the CRC cover the batch frame as any other.
 
 A single waiting state is sent as a plain ``UAVF_STATE_ENU``: a fleet of two,
 or a ground whose states arrive one at a time, sends the same bytes as before.
+
+The ground now relays quantised states (``UAVF_STATE_PACK``,
+:mod:`onboard.link.statepack`; :attr:`SchedulerSettings.quantise_states`); this
+float batch is what ``quantise_states=False`` sends, and :func:`expand` opens
+both, so tlogs recorded before the pack replay as they did.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from collections.abc import Iterable
 from typing import Any
 
 from onboard.link.dialect import uavf_mavlink as mavlink
+from onboard.link.statepack import unpack as unpack_quantised
 
 __all__ = ["BATCH_MAX", "ENTRY_BYTES", "pack_states", "expand", "batchable"]
 
@@ -33,6 +39,7 @@ ENTRY_BYTES = _ENTRY.size
 BATCH_MAX = 246 // ENTRY_BYTES
 _STATE = mavlink.MAVLINK_MSG_ID_UAVF_STATE_ENU
 _BATCH = mavlink.MAVLINK_MSG_ID_UAVF_STATE_BATCH
+_PACK = mavlink.MAVLINK_MSG_ID_UAVF_STATE_PACK
 
 
 def batchable(msg: Any) -> bool:
@@ -69,11 +76,14 @@ def _unpack(batch: Any) -> list[Any]:
 
 
 def expand(messages: Iterable[Any]) -> list[Any]:
-    """``messages`` with every ``UAVF_STATE_BATCH`` replaced, in place, by the states it carries."""
+    """``messages`` with every ``UAVF_STATE_BATCH`` and ``UAVF_STATE_PACK`` replaced, in place, by the states it carries."""
     out: list[Any] = []
     for m in messages:
-        if m.get_msgId() == _BATCH:
+        mid = m.get_msgId()
+        if mid == _BATCH:
             out.extend(_unpack(m))
+        elif mid == _PACK:
+            out.extend(unpack_quantised(m))
         else:
             out.append(m)
     return out

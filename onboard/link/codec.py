@@ -86,6 +86,8 @@ NEVER_UNSIGNED: frozenset[int] = frozenset(
         mavlink.MAVLINK_MSG_ID_UAVF_GAINS,
         mavlink.MAVLINK_MSG_ID_UAVF_OBSTACLE_REPORT,
         mavlink.MAVLINK_MSG_ID_UAVF_STATE_ENU,
+        mavlink.MAVLINK_MSG_ID_UAVF_STATE_BATCH,
+        mavlink.MAVLINK_MSG_ID_UAVF_STATE_PACK,
     }
 )
 

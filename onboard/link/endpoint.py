@@ -41,8 +41,8 @@ class LinkEndpoint:
     def receive(self, data: bytes) -> list[Any]:
         """Parse ``data``; returns the accepted messages (bad CRC, bad signature, replays dropped).
 
-        A ``UAVF_STATE_BATCH`` comes out as the ``UAVF_STATE_ENU`` messages it carries
-        (:mod:`onboard.link.batch`).
+        A ``UAVF_STATE_BATCH`` or ``UAVF_STATE_PACK`` comes out as the ``UAVF_STATE_ENU``
+        messages it carries (:mod:`onboard.link.batch`, :mod:`onboard.link.statepack`).
         """
         return expand(self.codec.feed(data)) if data else []
 
@@ -54,9 +54,9 @@ class LinkEndpoint:
         """Queue a command-class message (never dropped while the queue has room)."""
         return self.sched.submit(msg)
 
-    def offer(self, msg: Any, source: int | None = None) -> None:
-        """Offer telemetry: latest wins per (message type, ``source``)."""
-        self.sched.offer(msg, source=source)
+    def offer(self, msg: Any, source: int | None = None, t_s: float | None = None) -> None:
+        """Offer telemetry: latest wins per (message type, ``source``); ``t_s``: now, on :meth:`transmit`'s clock."""
+        self.sched.offer(msg, source=source, t_s=t_s)
 
     def add_source(self, pull: Callable[[float], Any | None]) -> None:
         """Add a pull source (map fragments, gains, acks) asked for its next message when there is room."""

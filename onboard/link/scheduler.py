@@ -21,7 +21,13 @@ Service order, each time there are tokens:
    (:meth:`offer`): a new value replaces the unsent old one in place (counted
    as ``superseded``); slots are served oldest-first.  With ``batch_states``,
    relayed neighbour states waiting together leave as one ``UAVF_STATE_BATCH``
-   frame in the oldest one's turn (:mod:`onboard.link.batch`).
+   frame in the oldest one's turn (:mod:`onboard.link.batch`), or, with
+   ``quantise_states``, as ``UAVF_STATE_PACK`` frames of up to 15 quantised
+   states (:mod:`onboard.link.statepack`; the ground's links).  With
+   ``state_hold_s`` > 0 the first state to wait is held that long (unless a
+   frame's worth waits), so that the states of one control period, arriving
+   from N UAVs a few milliseconds apart, share a frame instead of each paying
+   a header and a signature.
 
 Frames are encoded (and signed) only when chosen, by the ``encode`` callable
 (:meth:`onboard.link.codec.MavCodec.encode`).
@@ -43,13 +49,16 @@ nothing that a later poll computes (the fast-time simulator uses this).
 from __future__ import annotations
 
 import logging
+import math
 from collections import OrderedDict, deque
 from collections.abc import Callable, Hashable
 from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Any
 
+from onboard.link import statepack
 from onboard.link.batch import BATCH_MAX, batchable, pack_states
+from onboard.settings import SettingError
 
 __all__ = ["MessageClass", "SchedulerSettings", "SchedulerCounters", "LinkScheduler"]
 
@@ -81,6 +90,13 @@ class SchedulerSettings:
     batch_states:
         Send the ``UAVF_STATE_ENU`` waiting together as one ``UAVF_STATE_BATCH`` (up to
         :data:`onboard.link.batch.BATCH_MAX` to a frame); False: one frame each.
+    quantise_states:
+        With ``batch_states``: send them quantised, as ``UAVF_STATE_PACK`` (up to 15 in 2-D, 11 in
+        3-D to a frame, even a lone one; a state a pack cannot represent goes as a plain
+        ``UAVF_STATE_ENU``), instead of the float ``UAVF_STATE_BATCH``.
+    state_hold_s:
+        How long the first waiting ``UAVF_STATE_ENU`` may wait for others to share its frame, s
+        (0: sent at once; a frame's worth waiting is sent at once too).
     """
 
     rate_b_s: float = 11_520.0
@@ -88,6 +104,13 @@ class SchedulerSettings:
     telemetry_reserve: float = 0.25
     max_commands: int = 32
     batch_states: bool = True
+    quantise_states: bool = False
+    state_hold_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        h = self.state_hold_s
+        if isinstance(h, bool) or not isinstance(h, (int, float)) or not math.isfinite(h) or not 0 <= h <= 1.0:
+            raise SettingError("state_hold_s", f"must be a number in [0, 1] s, got {h!r}")
 
 
 @dataclass
@@ -129,6 +152,9 @@ class LinkScheduler:
         self._tokens = 0.0
         self._reserve = 0.0
         self._last_s: float | None = None
+        #: when the oldest waiting state was offered (None: no state waits); for ``state_hold_s``
+        self._states_since_s: float | None = None
+        self._frame_states = (statepack.MAX_ENTRIES_2D if self.settings.quantise_states else BATCH_MAX)
         self.counters = SchedulerCounters()
 
     # ------------------------------------------------------------- inputs
@@ -177,7 +203,7 @@ class LinkScheduler:
                 return False
         return True
 
-    def offer(self, msg: Any, source: int | None = None) -> None:
+    def offer(self, msg: Any, source: int | None = None, t_s: float | None = None) -> None:
         """Offer telemetry, latest-wins per (source, message type).
 
         Parameters
@@ -186,10 +212,16 @@ class LinkScheduler:
             The message.
         source:
             Whose data it is (e.g. the relayed UAV's sysid); default the message's type alone.
+        t_s:
+            When it is offered, on the clock of :meth:`poll` (default: the last poll's time); only
+            ``state_hold_s`` uses it.
         """
         key = (source, msg.get_msgId())
         if key in self._telemetry:
             self.counters.superseded += 1
+        elif self._states_since_s is None and self.settings.state_hold_s > 0 and batchable(msg):
+            now = t_s if t_s is not None else self._last_s
+            self._states_since_s = now if now is not None else -math.inf
         self._telemetry[key] = msg  # replaces in place: keeps its turn
 
     @property
@@ -230,22 +262,56 @@ class LinkScheduler:
         c.bytes_by_type[t] = c.bytes_by_type.get(t, 0) + n
         return frame
 
-    def _pop_telemetry(self) -> Any:
-        _, msg = self._telemetry.popitem(last=False)
-        if self.settings.batch_states and batchable(msg):
-            # the other waiting states go with it, in their turn order, as one UAVF_STATE_BATCH
-            more = [k for k, m in self._telemetry.items() if batchable(m)][: BATCH_MAX - 1]
-            if more:
-                return pack_states([msg] + [self._telemetry.pop(k) for k in more])
+    def _states_held(self, now_s: float) -> bool:
+        """The waiting states wait for more (``state_hold_s``)."""
+        since = self._states_since_s
+        if since is None or now_s - since >= self.settings.state_hold_s:
+            return False
+        return sum(1 for m in self._telemetry.values() if batchable(m)) < self._frame_states
+
+    def _pop_telemetry(self, now_s: float) -> Any | None:
+        """The next telemetry message to send (states held back: the next other one; None: nothing)."""
+        s = self.settings
+        held = self._states_since_s is not None and self._states_held(now_s)
+        key = None
+        for k, m in self._telemetry.items():
+            if not (held and batchable(m)):
+                key = k
+                break
+        if key is None:
+            return None
+        msg = self._telemetry.pop(key)
+        if s.batch_states and batchable(msg):
+            if s.quantise_states:
+                msg = self._pack_quantised(msg)
+            else:
+                # the other waiting states go with it, in their turn order, as one UAVF_STATE_BATCH
+                more = [k for k, m in self._telemetry.items() if batchable(m)][: BATCH_MAX - 1]
+                if more:
+                    msg = pack_states([msg] + [self._telemetry.pop(k) for k in more])
+        if self._states_since_s is not None and not any(batchable(m) for m in self._telemetry.values()):
+            self._states_since_s = None
+        return msg
+
+    def _pack_quantised(self, first: Any) -> Any:
+        """``first`` and the waiting states that fit with it as one ``UAVF_STATE_PACK`` (or ``first`` alone, plain)."""
+        if not statepack.packable(first):
+            return first  # never clipped: a plain float frame
+        keys = [k for k, m in self._telemetry.items() if batchable(m)]
+        msg, used = statepack.pack([first] + [self._telemetry[k] for k in keys])
+        for i in used[1:]:
+            del self._telemetry[keys[i - 1]]
         return msg
 
     def _next(self, now_s: float) -> bytes | None:
         if self._commands:
             return self._emit(self._commands.popleft(), MessageClass.COMMAND)
         if self._telemetry and self._reserve > 0:
-            frame = self._emit(self._pop_telemetry(), MessageClass.TELEMETRY)
-            self._reserve -= len(frame)
-            return frame
+            msg = self._pop_telemetry(now_s)
+            if msg is not None:
+                frame = self._emit(msg, MessageClass.TELEMETRY)
+                self._reserve -= len(frame)
+                return frame
         for k, (pull, _) in enumerate(self._sources):
             msg = pull(now_s)
             if msg is not None:
@@ -253,5 +319,7 @@ class LinkScheduler:
                 self._sources.append(self._sources.pop(k))
                 return self._emit(msg, MessageClass.MAP)
         if self._telemetry:
-            return self._emit(self._pop_telemetry(), MessageClass.TELEMETRY)
+            msg = self._pop_telemetry(now_s)
+            if msg is not None:
+                return self._emit(msg, MessageClass.TELEMETRY)
         return None

@@ -1,7 +1,7 @@
 <?xml version="1.0"?>
 <!--
   uavf: MAVLink 2 dialect of the ground link (paper Sec. IV-F; issue 6).
-  Only what standard messages do not carry.  Message ids 43000-43006 are free in
+  Only what standard messages do not carry.  Message ids 43000-43008 are free in
   common.xml, ardupilotmega.xml and every dialect shipped with pymavlink 2.4.50
   (icarous uses 42000-42001, cubepilot 50001-50005, csAirLink 52000-52001).
   MAV_CMD extensions 43100-43102 are free too (common/ardupilot use 43000-43005).
@@ -184,6 +184,16 @@
       <description>Ground to UAV: several relayed UAVF_STATE_ENU in one frame (one header and one signature instead of one each). Entries are packed little-endian, 41 bytes each: time_boot_ms uint32, source_system uint8, then x, y, z, vx, vy, vz, ax, ay, az as float32 (the UAVF_STATE_ENU fields, in its order and units). The receiver's link layer hands each entry on as a UAVF_STATE_ENU with this frame's header.</description>
       <field type="uint8_t" name="count">Entries in this batch (at most 6).</field>
       <field type="uint8_t[246]" name="entries">count packed entries; the rest zero (truncated on the wire).</field>
+    </message>
+    <message id="43008" name="UAVF_STATE_PACK">
+      <description>Ground to UAV: relayed neighbour states, quantised, up to 15 (2-D) or 11 (3-D) to a frame. Each entry is packed little-endian: source_system uint8, time offset int16 (ms, added to time_boot_ms), then int16 position x, y[, z] (cm, added to origin_*_cm), velocity vx, vy[, vz] (cm/s) and commanded acceleration ax, ay[, az] (cm/s/s): 15 bytes in 2-D, 21 bytes when flags bit 0 (3-D) is set. Rounding to the centimetre grid bounds the quantisation error by 0.5 cm, 0.5 cm/s and 0.5 cm/s/s per axis. The receiver's link layer hands each entry on as a UAVF_STATE_ENU with this frame's header.</description>
+      <field type="uint32_t" name="time_boot_ms" units="ms">Reference time; each entry's time is this plus its offset.</field>
+      <field type="int32_t" name="origin_x_cm" units="cm">Fleet origin x, east, of this frame.</field>
+      <field type="int32_t" name="origin_y_cm" units="cm">Fleet origin y, north, of this frame.</field>
+      <field type="int32_t" name="origin_z_cm" units="cm">Fleet origin z, up, of this frame (0 in 2-D).</field>
+      <field type="uint8_t" name="count">Entries in this frame.</field>
+      <field type="uint8_t" name="flags">Bit 0: 3-D entries (with z, vz, az); other bits 0.</field>
+      <field type="uint8_t[237]" name="entries">count packed entries; the rest zero (truncated on the wire).</field>
     </message>
   </messages>
 </mavlink>

@@ -937,6 +937,7 @@ MAVLINK_MSG_ID_UAVF_OBSTACLE_REPORT = 43004
 MAVLINK_MSG_ID_UAVF_STATE_ENU = 43005
 MAVLINK_MSG_ID_UAVF_LINK_STATUS = 43006
 MAVLINK_MSG_ID_UAVF_STATE_BATCH = 43007
+MAVLINK_MSG_ID_UAVF_STATE_PACK = 43008
 MAVLINK_MSG_ID_HEARTBEAT = 0
 MAVLINK_MSG_ID_SET_MODE = 11
 MAVLINK_MSG_ID_MISSION_COUNT = 44
@@ -1317,6 +1318,59 @@ class MAVLink_uavf_state_batch_message(MAVLink_message):
 # Define name on the class for backwards compatibility (it is now msgname).
 # Done with setattr to hide the class variable from mypy.
 setattr(MAVLink_uavf_state_batch_message, "name", mavlink_msg_deprecated_name_property())
+
+
+class MAVLink_uavf_state_pack_message(MAVLink_message):
+    """
+    Ground to UAV: relayed neighbour states, quantised, up to 15 (2-D)
+    or 11 (3-D) to a frame. Each entry is packed little-endian:
+    source_system uint8, time offset int16 (ms, added to
+    time_boot_ms), then int16 position x, y[, z] (cm, added to
+    origin_*_cm), velocity vx, vy[, vz] (cm/s) and commanded
+    acceleration ax, ay[, az] (cm/s/s): 15 bytes in 2-D, 21 bytes when
+    flags bit 0 (3-D) is set. Rounding to the centimetre grid bounds
+    the quantisation error by 0.5 cm, 0.5 cm/s and 0.5 cm/s/s per
+    axis. The receiver's link layer hands each entry on as a
+    UAVF_STATE_ENU with this frame's header.
+    """
+
+    id = MAVLINK_MSG_ID_UAVF_STATE_PACK
+    msgname = "UAVF_STATE_PACK"
+    fieldnames = ["time_boot_ms", "origin_x_cm", "origin_y_cm", "origin_z_cm", "count", "flags", "entries"]
+    ordered_fieldnames = ["time_boot_ms", "origin_x_cm", "origin_y_cm", "origin_z_cm", "count", "flags", "entries"]
+    fieldtypes = ["uint32_t", "int32_t", "int32_t", "int32_t", "uint8_t", "uint8_t", "uint8_t"]
+    fielddisplays_by_name: Dict[str, str] = {}
+    fieldenums_by_name: Dict[str, str] = {}
+    fieldunits_by_name: Dict[str, str] = {"time_boot_ms": "ms", "origin_x_cm": "cm", "origin_y_cm": "cm", "origin_z_cm": "cm"}
+    native_format = bytearray(b"<IiiiBBB")
+    orders = [0, 1, 2, 3, 4, 5, 6]
+    lengths = [1, 1, 1, 1, 1, 1, 237]
+    array_lengths = [0, 0, 0, 0, 0, 0, 237]
+    crc_extra = 135
+    unpacker = struct.Struct("<IiiiBB237B")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, time_boot_ms: int, origin_x_cm: int, origin_y_cm: int, origin_z_cm: int, count: int, flags: int, entries: Sequence[int]):
+        MAVLink_message.__init__(self, MAVLink_uavf_state_pack_message.id, MAVLink_uavf_state_pack_message.msgname)
+        self._fieldnames = MAVLink_uavf_state_pack_message.fieldnames
+        self._instance_field = MAVLink_uavf_state_pack_message.instance_field
+        self._instance_offset = MAVLink_uavf_state_pack_message.instance_offset
+        self.time_boot_ms = time_boot_ms
+        self.origin_x_cm = origin_x_cm
+        self.origin_y_cm = origin_y_cm
+        self.origin_z_cm = origin_z_cm
+        self.count = count
+        self.flags = flags
+        self.entries = entries
+
+    def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_boot_ms, self.origin_x_cm, self.origin_y_cm, self.origin_z_cm, self.count, self.flags, self.entries[0], self.entries[1], self.entries[2], self.entries[3], self.entries[4], self.entries[5], self.entries[6], self.entries[7], self.entries[8], self.entries[9], self.entries[10], self.entries[11], self.entries[12], self.entries[13], self.entries[14], self.entries[15], self.entries[16], self.entries[17], self.entries[18], self.entries[19], self.entries[20], self.entries[21], self.entries[22], self.entries[23], self.entries[24], self.entries[25], self.entries[26], self.entries[27], self.entries[28], self.entries[29], self.entries[30], self.entries[31], self.entries[32], self.entries[33], self.entries[34], self.entries[35], self.entries[36], self.entries[37], self.entries[38], self.entries[39], self.entries[40], self.entries[41], self.entries[42], self.entries[43], self.entries[44], self.entries[45], self.entries[46], self.entries[47], self.entries[48], self.entries[49], self.entries[50], self.entries[51], self.entries[52], self.entries[53], self.entries[54], self.entries[55], self.entries[56], self.entries[57], self.entries[58], self.entries[59], self.entries[60], self.entries[61], self.entries[62], self.entries[63], self.entries[64], self.entries[65], self.entries[66], self.entries[67], self.entries[68], self.entries[69], self.entries[70], self.entries[71], self.entries[72], self.entries[73], self.entries[74], self.entries[75], self.entries[76], self.entries[77], self.entries[78], self.entries[79], self.entries[80], self.entries[81], self.entries[82], self.entries[83], self.entries[84], self.entries[85], self.entries[86], self.entries[87], self.entries[88], self.entries[89], self.entries[90], self.entries[91], self.entries[92], self.entries[93], self.entries[94], self.entries[95], self.entries[96], self.entries[97], self.entries[98], self.entries[99], self.entries[100], self.entries[101], self.entries[102], self.entries[103], self.entries[104], self.entries[105], self.entries[106], self.entries[107], self.entries[108], self.entries[109], self.entries[110], self.entries[111], self.entries[112], self.entries[113], self.entries[114], self.entries[115], self.entries[116], self.entries[117], self.entries[118], self.entries[119], self.entries[120], self.entries[121], self.entries[122], self.entries[123], self.entries[124], self.entries[125], self.entries[126], self.entries[127], self.entries[128], self.entries[129], self.entries[130], self.entries[131], self.entries[132], self.entries[133], self.entries[134], self.entries[135], self.entries[136], self.entries[137], self.entries[138], self.entries[139], self.entries[140], self.entries[141], self.entries[142], self.entries[143], self.entries[144], self.entries[145], self.entries[146], self.entries[147], self.entries[148], self.entries[149], self.entries[150], self.entries[151], self.entries[152], self.entries[153], self.entries[154], self.entries[155], self.entries[156], self.entries[157], self.entries[158], self.entries[159], self.entries[160], self.entries[161], self.entries[162], self.entries[163], self.entries[164], self.entries[165], self.entries[166], self.entries[167], self.entries[168], self.entries[169], self.entries[170], self.entries[171], self.entries[172], self.entries[173], self.entries[174], self.entries[175], self.entries[176], self.entries[177], self.entries[178], self.entries[179], self.entries[180], self.entries[181], self.entries[182], self.entries[183], self.entries[184], self.entries[185], self.entries[186], self.entries[187], self.entries[188], self.entries[189], self.entries[190], self.entries[191], self.entries[192], self.entries[193], self.entries[194], self.entries[195], self.entries[196], self.entries[197], self.entries[198], self.entries[199], self.entries[200], self.entries[201], self.entries[202], self.entries[203], self.entries[204], self.entries[205], self.entries[206], self.entries[207], self.entries[208], self.entries[209], self.entries[210], self.entries[211], self.entries[212], self.entries[213], self.entries[214], self.entries[215], self.entries[216], self.entries[217], self.entries[218], self.entries[219], self.entries[220], self.entries[221], self.entries[222], self.entries[223], self.entries[224], self.entries[225], self.entries[226], self.entries[227], self.entries[228], self.entries[229], self.entries[230], self.entries[231], self.entries[232], self.entries[233], self.entries[234], self.entries[235], self.entries[236]), force_mavlink1=force_mavlink1)
+
+
+# Define name on the class for backwards compatibility (it is now msgname).
+# Done with setattr to hide the class variable from mypy.
+setattr(MAVLink_uavf_state_pack_message, "name", mavlink_msg_deprecated_name_property())
 
 
 class MAVLink_heartbeat_message(MAVLink_message):
@@ -1947,6 +2001,7 @@ mavlink_map: Dict[int, Type[MAVLink_message]] = {
     MAVLINK_MSG_ID_UAVF_STATE_ENU: MAVLink_uavf_state_enu_message,
     MAVLINK_MSG_ID_UAVF_LINK_STATUS: MAVLink_uavf_link_status_message,
     MAVLINK_MSG_ID_UAVF_STATE_BATCH: MAVLink_uavf_state_batch_message,
+    MAVLINK_MSG_ID_UAVF_STATE_PACK: MAVLink_uavf_state_pack_message,
     MAVLINK_MSG_ID_HEARTBEAT: MAVLink_heartbeat_message,
     MAVLINK_MSG_ID_SET_MODE: MAVLink_set_mode_message,
     MAVLINK_MSG_ID_MISSION_COUNT: MAVLink_mission_count_message,
@@ -2623,6 +2678,54 @@ class MAVLink(object):
 
         """
         self.send(self.uavf_state_batch_encode(count, entries), force_mavlink1=force_mavlink1)
+
+    def uavf_state_pack_encode(self, time_boot_ms: int, origin_x_cm: int, origin_y_cm: int, origin_z_cm: int, count: int, flags: int, entries: Sequence[int]) -> MAVLink_uavf_state_pack_message:
+        """
+        Ground to UAV: relayed neighbour states, quantised, up to 15 (2-D) or
+        11 (3-D) to a frame. Each entry is packed little-endian:
+        source_system uint8, time offset int16 (ms, added to
+        time_boot_ms), then int16 position x, y[, z] (cm, added to
+        origin_*_cm), velocity vx, vy[, vz] (cm/s) and commanded
+        acceleration ax, ay[, az] (cm/s/s): 15 bytes in 2-D, 21 bytes
+        when flags bit 0 (3-D) is set. Rounding to the centimetre grid
+        bounds the quantisation error by 0.5 cm, 0.5 cm/s and 0.5
+        cm/s/s per axis. The receiver's link layer hands each entry on
+        as a UAVF_STATE_ENU with this frame's header.
+
+        time_boot_ms              : Reference time; each entry's time is this plus its offset. [ms] (type:uint32_t)
+        origin_x_cm               : Fleet origin x, east, of this frame. [cm] (type:int32_t)
+        origin_y_cm               : Fleet origin y, north, of this frame. [cm] (type:int32_t)
+        origin_z_cm               : Fleet origin z, up, of this frame (0 in 2-D). [cm] (type:int32_t)
+        count                     : Entries in this frame. (type:uint8_t)
+        flags                     : Bit 0: 3-D entries (with z, vz, az); other bits 0. (type:uint8_t)
+        entries                   : count packed entries; the rest zero (truncated on the wire). (type:uint8_t)
+
+        """
+        return MAVLink_uavf_state_pack_message(time_boot_ms, origin_x_cm, origin_y_cm, origin_z_cm, count, flags, entries)
+
+    def uavf_state_pack_send(self, time_boot_ms: int, origin_x_cm: int, origin_y_cm: int, origin_z_cm: int, count: int, flags: int, entries: Sequence[int], force_mavlink1: bool = False) -> None:
+        """
+        Ground to UAV: relayed neighbour states, quantised, up to 15 (2-D) or
+        11 (3-D) to a frame. Each entry is packed little-endian:
+        source_system uint8, time offset int16 (ms, added to
+        time_boot_ms), then int16 position x, y[, z] (cm, added to
+        origin_*_cm), velocity vx, vy[, vz] (cm/s) and commanded
+        acceleration ax, ay[, az] (cm/s/s): 15 bytes in 2-D, 21 bytes
+        when flags bit 0 (3-D) is set. Rounding to the centimetre grid
+        bounds the quantisation error by 0.5 cm, 0.5 cm/s and 0.5
+        cm/s/s per axis. The receiver's link layer hands each entry on
+        as a UAVF_STATE_ENU with this frame's header.
+
+        time_boot_ms              : Reference time; each entry's time is this plus its offset. [ms] (type:uint32_t)
+        origin_x_cm               : Fleet origin x, east, of this frame. [cm] (type:int32_t)
+        origin_y_cm               : Fleet origin y, north, of this frame. [cm] (type:int32_t)
+        origin_z_cm               : Fleet origin z, up, of this frame (0 in 2-D). [cm] (type:int32_t)
+        count                     : Entries in this frame. (type:uint8_t)
+        flags                     : Bit 0: 3-D entries (with z, vz, az); other bits 0. (type:uint8_t)
+        entries                   : count packed entries; the rest zero (truncated on the wire). (type:uint8_t)
+
+        """
+        self.send(self.uavf_state_pack_encode(time_boot_ms, origin_x_cm, origin_y_cm, origin_z_cm, count, flags, entries), force_mavlink1=force_mavlink1)
 
     def heartbeat_encode(self, type: int, autopilot: int, base_mode: int, custom_mode: int, system_status: int, mavlink_version: int = 3) -> MAVLink_heartbeat_message:
         """
