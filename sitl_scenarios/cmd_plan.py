@@ -84,8 +84,9 @@ def run(args: argparse.Namespace) -> int:
     out = {
         "planner": planner,
         "status": str(result.status),
-        "waypoints_m": [[round(float(x), 3), round(float(y), 3)] for x, y in result.waypoints_m],
-        "length_m": round(float(result.length_m), 3) if result.ok else None,
+        # full precision (JSON floats round-trip): a waypoint rounded to 1 mm can sit inside a buffer
+        "waypoints_m": [[float(x), float(y)] for x, y in result.waypoints_m],
+        "length_m": float(result.length_m) if result.ok else None,
         "plan_ms": round((t2 - t1) * 1e3, 3),
         "graph_build_ms": round((t1 - t0) * 1e3, 3),
         "from_m": [float(start[0]), float(start[1])],
@@ -120,7 +121,7 @@ def _run3d(args: argparse.Namespace, s: Scenario) -> int:
     t1 = time.perf_counter()
     out = {"planner": f"plane-of-motion-{s.danger.planner3d_variant}+{planner}", **res.to_dict(),
            "plan_ms": round((t1 - t0) * 1e3, 3), "from_m": start.tolist(), "to_m": target.tolist(), "obstacles": len(buffered)}
-    out["waypoints_m"] = [[round(v, 3) for v in w] for w in out["waypoints_m"]]
+    out["waypoints_m"] = [[float(v) for v in w] for w in out["waypoints_m"]]  # full precision, as in 2-D
     out["detail"] = str(out.get("detail", "")).replace("obstacles[", "space_matrix_m[")
     print(json.dumps(out))
     return 0 if out["status"] == "ok" else 1

@@ -193,6 +193,39 @@ def test_shared_wall_blocks_segment_along_it() -> None:
     assert segment_clear([-1, 0], [4, 0], [a, c])
 
 
+@pytest.mark.parametrize("overlap_m", [-0.5e-6, 0.0, 0.5e-6, 1.0e-6, 1.5e-6, 1.9e-6])
+def test_buffers_overlapping_by_microns_form_a_wall(overlap_m: float) -> None:
+    # Issue 13: overlapping by 1-2 um, the strip down the middle is interior to neither buffer
+    # (depth <= INTERIOR_TOL_M in both) and used to be no wall either, so a segment down it was "clear".
+    from onboard.planning.visibility import StaticGraph
+
+    a = ConvexPolygon.from_rectangle([0, 0], [10, 10])
+    b = ConvexPolygon.from_rectangle([10 - overlap_m, 0], [20, 10])
+    x = 10 - overlap_m / 2
+    assert not point_in_interior([x, 5], a) and not point_in_interior([x, 5], b)
+    assert len(shared_edges([a, b])) == 1
+    assert not segment_clear([x, -5], [x, 15], [a, b])
+    g = StaticGraph.build([a, b])
+    assert not g.with_endpoints([x, -5], [x, 15]).direct_visible
+    assert g.point_blocked([x, 5])
+    assert not g.segments_blocked([x, 10], [x, 15])[0]  # beyond the wall: free
+
+
+@pytest.mark.parametrize("overlap_m", [3e-6, 1e-3])
+def test_buffers_overlapping_more_block_by_interior(overlap_m: float) -> None:
+    a = ConvexPolygon.from_rectangle([0, 0], [10, 10])
+    b = ConvexPolygon.from_rectangle([10 - overlap_m, 0], [20, 10])
+    for x in np.linspace(10 - overlap_m, 10, 7):  # every line down the overlap enters an interior
+        assert not segment_clear([x, -5], [x, 15], [a, b])
+
+
+def test_buffers_with_a_gap_wider_than_the_tolerance_leave_it_free() -> None:
+    a = ConvexPolygon.from_rectangle([0, 0], [10, 10])
+    b = ConvexPolygon.from_rectangle([10 + 3e-6, 0], [20, 10])
+    assert len(shared_edges([a, b])) == 0
+    assert segment_clear([10 + 1.5e-6, -5], [10 + 1.5e-6, 15], [a, b])
+
+
 def test_corner_touching_obstacles_leave_pinch_point_free() -> None:
     a = ConvexPolygon.from_rectangle([0, 0], [1, 1])
     b = ConvexPolygon.from_rectangle([1, 1], [2, 2])

@@ -1,7 +1,9 @@
 """`uavf plan`: JSON output, statuses for blocked/enclosed cases, bad input."""
 
 import json
+import math
 
+import numpy as np
 import pytest
 import yaml
 
@@ -77,3 +79,19 @@ def test_bad_polygon_is_refused_with_its_key(tmp_path, capsys) -> None:
     p = _scenario(tmp_path, [{"id": "L", "polygon_m": [[0, 0], [20, 0], [20, 5], [5, 5], [5, 20], [0, 20]], "hull": True}])
     code, out = _run(capsys, ["plan", str(p), "--from=-50,10", "--to", "80,10"])
     assert code == 0 and out["status"] == "ok"
+
+
+def test_printed_waypoints_stay_clear_of_the_buffers(tmp_path, capsys) -> None:
+    # Issue 13: rounded to 1 mm, the printed corners (96.0, -54.0) and (204.0, -54.0) put the bottom leg
+    # 0.4 mm inside the buffer, and the printed path failed the project's own segment_clear.
+    rect = [100.0004, -50.0004, 200.0004, 50.0004]
+    p = _scenario(tmp_path, [{"id": "a", "rectangle_m": rect}])
+    code, out = _run(capsys, ["plan", str(p), "--from", "0,-10", "--to", "300,-10"])
+    assert code == 0 and out["status"] == "ok"
+    w = out["waypoints_m"]
+    assert len(w) == 4 and w[0] == [0.0, -10.0] and w[-1] == [300.0, -10.0]
+    buffered = [buffer_polygon(ConvexPolygon.from_rectangle(rect[:2], rect[2:]), 4.0)]
+    assert all(segment_clear(a, b, buffered) for a, b in zip(w, w[1:], strict=False))
+    np.testing.assert_array_equal(w[1], buffered[0].vertices_m[0])  # the buffer's corner itself
+    length = sum(math.dist(a, b) for a, b in zip(w, w[1:], strict=False))
+    assert out["length_m"] == pytest.approx(length, rel=1e-12)

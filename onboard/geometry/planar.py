@@ -670,6 +670,17 @@ def shared_edges(polygons: Sequence[ConvexPolygon]) -> FloatArray:
     interior to neither, so a segment running along it must be blocked and a
     point on it (other than its end points) is inside the obstacles.
 
+    Two antiparallel edges form a wall when the other edge's line lies within
+    ``[-2 INTERIOR_TOL_M, +INTERIOR_TOL_M]`` of this edge's line (negative:
+    the polygons overlap).  The bound matches the interior rule: a strip
+    where two polygons overlap by ``w`` has points interior to neither
+    (depth at most :data:`INTERIOR_TOL_M` in both) exactly when
+    ``w <= 2 INTERIOR_TOL_M``, and all of them lie within
+    :data:`INTERIOR_TOL_M` of the piece, which :func:`segments_on_shared_edges`
+    and :func:`points_on_shared_edges` test.  Wider overlaps are interior to
+    one polygon or the other everywhere; a gap wider than the tolerance is
+    free space.
+
     Parameters
     ----------
     polygons:
@@ -678,9 +689,9 @@ def shared_edges(polygons: Sequence[ConvexPolygon]) -> FloatArray:
     Returns
     -------
     numpy.ndarray
-        ``(s, 2, 2)`` pieces ``[[ax, ay], [bx, by]]``, metres (usually ``s = 0``).
+        ``(s, 2, 2)`` pieces ``[[ax, ay], [bx, by]]``, metres (usually ``s = 0``),
+        ordered by polygon pair, then by the edges of each.
     """
-    pieces: list[FloatArray] = []
     if len(polygons) < 2:
         return np.zeros((0, 2, 2))
     bb = np.array([p.bbox_m for p in polygons])
@@ -692,30 +703,46 @@ def shared_edges(polygons: Sequence[ConvexPolygon]) -> FloatArray:
         & (bb[None, :, 1] <= bb[:, None, 3] + tol)
     )
     ii, jj = np.nonzero(np.triu(touch, 1))
-    for i, j in zip(ii.tolist(), jj.tolist(), strict=True):
-        a_poly, b_poly = polygons[i], polygons[j]
-        av, bv = a_poly.vertices_m, b_poly.vertices_m
-        for ha in range(len(av)):
-            na = a_poly.normals[ha]
-            for hb in range(len(bv)):
-                nb = b_poly.normals[hb]
-                if float(np.dot(na, nb)) > -1.0 + 1e-12:
-                    continue
-                a0, a1 = av[ha], av[(ha + 1) % len(av)]
-                b0, b1 = bv[hb], bv[(hb + 1) % len(bv)]
-                if abs(float(np.dot(na, b0)) - float(a_poly.offsets_m[ha])) > tol:
-                    continue
-                if abs(float(np.dot(na, b1)) - float(a_poly.offsets_m[ha])) > tol:
-                    continue
-                u = (a1 - a0) / float(np.hypot(*(a1 - a0)))
-                t_b = sorted((float(np.dot(b0 - a0, u)), float(np.dot(b1 - a0, u))))
-                lo = max(0.0, t_b[0])
-                hi = min(float(np.dot(a1 - a0, u)), t_b[1])
-                if hi - lo > tol:
-                    pieces.append(np.array([a0 + lo * u, a0 + hi * u]))
-    if not pieces:
+    if not len(ii):
         return np.zeros((0, 2, 2))
-    return np.array(pieces)
+    sizes = np.array([len(p) for p in polygons])
+    k = int(sizes.max())
+    idx = np.minimum(np.arange(k)[None, :], sizes[:, None] - 1)
+    valid = np.arange(k)[None, :] < sizes[:, None]
+    start = np.concatenate(([0], np.cumsum(sizes)[:-1]))[:, None] + idx
+    nxt = np.concatenate(([0], np.cumsum(sizes)[:-1]))[:, None] + (idx + 1) % sizes[:, None]
+    verts = np.concatenate([p.vertices_m for p in polygons])
+    normals = np.concatenate([p.normals for p in polygons])
+    offsets = np.concatenate([p.offsets_m for p in polygons])
+    v0, v1, nn, cc = verts[start], verts[nxt], normals[start], offsets[start]
+    na = nn[ii][:, :, None, :]  # (q, k, 1, 2): this polygon's edges
+    nb = nn[jj][:, None, :, :]  # (q, 1, k, 2): the other polygon's edges
+    ca = cc[ii][:, :, None]
+    b0 = v0[jj][:, None, :, :]
+    b1 = v1[jj][:, None, :, :]
+    e0 = na[..., 0] * b0[..., 0] + na[..., 1] * b0[..., 1] - ca
+    e1 = na[..., 0] * b1[..., 0] + na[..., 1] * b1[..., 1] - ca
+    wall = (
+        ((na[..., 0] * nb[..., 0] + na[..., 1] * nb[..., 1]) <= -1.0 + 1e-12)
+        & (e0 >= -2.0 * tol) & (e0 <= tol) & (e1 >= -2.0 * tol) & (e1 <= tol)
+        & valid[ii][:, :, None] & valid[jj][:, None, :]
+    )
+    q, ha, hb = np.nonzero(wall)
+    if not len(q):
+        return np.zeros((0, 2, 2))
+    a0, a1 = v0[ii[q], ha], v1[ii[q], ha]
+    p0, p1 = v0[jj[q], hb], v1[jj[q], hb]
+    length = np.hypot(a1[:, 0] - a0[:, 0], a1[:, 1] - a0[:, 1])
+    u = (a1 - a0) / length[:, None]
+    t0 = np.einsum("ij,ij->i", p0 - a0, u)
+    t1 = np.einsum("ij,ij->i", p1 - a0, u)
+    lo = np.maximum(0.0, np.minimum(t0, t1))
+    hi = np.minimum(length, np.maximum(t0, t1))
+    keep = hi - lo > tol
+    if not keep.any():
+        return np.zeros((0, 2, 2))
+    a0, u, lo, hi = a0[keep], u[keep], lo[keep], hi[keep]
+    return np.stack((a0 + lo[:, None] * u, a0 + hi[:, None] * u), axis=1)
 
 
 def segments_on_shared_edges(starts_m: FloatArray, ends_m: FloatArray, shared: FloatArray) -> NDArray[np.bool_]:
