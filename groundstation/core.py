@@ -317,6 +317,9 @@ class GroundCore:
         self.command_seq = 0
         #: the formation goal the operator set last (ENU m), None if none (the obstacle check keeps it clear)
         self.goal_m: tuple[float, float] | None = None
+        #: the mission with the formation (shape, spacing, course, speed) the operator commanded last: the gains'
+        #: source (``formation``/``speed``/``course``, :mod:`groundstation.operator`); ``mission`` until then
+        self.commanded: Scenario = mission
 
     # ----------------------------------------------------------- access
     def uav(self, uav_id: int) -> UavState:

@@ -6,7 +6,8 @@ commands; it answers the words of :data:`EXTENDED_COMMANDS` (and a mode word wit
 reads no clock, like the core.  Every answer is a JSON-ready dict with ``ok``; a refusal has ``error``
 (one line) and sends nothing; a command sent has ``sent``: the MAVLink command (name, id, params), the
 UAVs it went to and, per UAV, the core's command number (:attr:`~groundstation.core.CommandState.seq`),
-by which a client finds the acknowledgement in :func:`snapshot` (``commands``).
+by which a client finds the acknowledgement in :func:`snapshot` (``commands``); for a formation change
+(``kind: gains``) the gains version, acknowledged by the UAV's UAVF_LINK_STATUS (``gains_acked``).
 
 Commands (ENU metres, SI units)::
 
@@ -14,9 +15,9 @@ Commands (ENU metres, SI units)::
     events [SINCE]                 the core's events from number SINCE on (default 0)
     map                            obstacles (raw and buffered corners), version, buffer, goal
     hold|auto|safe [UAV]           MAV_CMD_UAVF_SET_FLIGHT_MODE to every UAV, or to one
-    formation SHAPE [SPACING_M]    MAV_CMD_UAVF_SET_FORMATION (param1 the shape's index in SHAPES, param2 spacing)
-    speed M_S                      MAV_CMD_DO_CHANGE_SPEED (param1 1 = ground speed, param2 m/s, param3 -1)
-    course DEG                     MAV_CMD_CONDITION_YAW (param1 compass deg, param4 0 = absolute)
+    formation SHAPE [SPACING_M]    new safe-mode gains (the next UAVF_GAINS version) for that formation
+    speed M_S                      the same for the formation's speed
+    course DEG                     the same for its compass course
     goal X_M Y_M [Z_M]             MAV_CMD_UAVF_SET_GOAL
     rtl [UAV] / land [UAV]         MAV_CMD_NAV_RETURN_TO_LAUNCH / MAV_CMD_NAV_LAND
 
@@ -30,6 +31,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING, Any, get_args
 
+from onboard.errors import UavfError
 from onboard.link.dialect import uavf_mavlink as mavlink
 from onboard.link.mapcodec import MAX_COORD_M
 from onboard.mission.schema import ShapeName
@@ -37,7 +39,7 @@ from onboard.mission.schema import ShapeName
 if TYPE_CHECKING:
     from groundstation.core import GroundCore
 
-__all__ = ["EXTENDED_COMMANDS", "SHAPES", "MAV_CMD_DO_CHANGE_SPEED", "MAV_CMD_CONDITION_YAW", "extended_command",
+__all__ = ["EXTENDED_COMMANDS", "SHAPES", "COMMANDABLE_SHAPES", "extended_command", "command_name", "result_name",
            "snapshot", "map_listing", "parse_uav"]
 
 #: The words :func:`extended_command` adds to the core's.
@@ -46,9 +48,6 @@ EXTENDED_COMMANDS = ("snapshot", "events", "map", "formation", "speed", "course"
 SHAPES: tuple[str, ...] = tuple(get_args(ShapeName))
 #: Shapes an operator may command (``custom`` needs offsets, ``none`` is no formation).
 COMMANDABLE_SHAPES = tuple(s for s in SHAPES if s not in ("custom", "none"))
-#: Standard MAVLink commands outside the ground link's trimmed dialect (the id field carries any uint16).
-MAV_CMD_DO_CHANGE_SPEED = 178
-MAV_CMD_CONDITION_YAW = 115
 _MODE_WORDS = {"hold": mavlink.UAVF_FLIGHT_MODE_HOLD, "auto": mavlink.UAVF_FLIGHT_MODE_AUTO,
                "safe": mavlink.UAVF_FLIGHT_MODE_SAFE}
 _COMMAND_NAMES = {
@@ -58,8 +57,6 @@ _COMMAND_NAMES = {
     mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: "MAV_CMD_NAV_RETURN_TO_LAUNCH",
     mavlink.MAV_CMD_NAV_LAND: "MAV_CMD_NAV_LAND",
     mavlink.MAV_CMD_MISSION_START: "MAV_CMD_MISSION_START",
-    MAV_CMD_DO_CHANGE_SPEED: "MAV_CMD_DO_CHANGE_SPEED",
-    MAV_CMD_CONDITION_YAW: "MAV_CMD_CONDITION_YAW",
 }
 _FLIGHT_MODES = {e: v.name.removeprefix("UAVF_FLIGHT_MODE_").lower() for e, v in mavlink.enums["UAVF_FLIGHT_MODE"].items()
                  if v.name.startswith("UAVF_FLIGHT_MODE_") and not v.name.endswith("ENUM_END")}
@@ -156,24 +153,24 @@ def _dispatch(core: GroundCore, cmd: str, rest: list[str], t_s: float) -> dict[s
             raise _Refused(f"unknown formation shape {rest[0]!r} ({', '.join(COMMANDABLE_SHAPES)})")
         if shape == "square" and len(core.uav_ids) != 4:
             raise _Refused(f"a square needs exactly 4 UAVs, the fleet has {len(core.uav_ids)}")
-        spacing = _number("SPACING_M", rest[1]) if len(rest) == 2 else core.mission.formation.spacing_m
+        spacing = _number("SPACING_M", rest[1]) if len(rest) == 2 else core.commanded.formation.spacing_m
         if spacing <= 0:
             raise _Refused(f"SPACING_M must be > 0 m, got {spacing:g}")
-        return _send(core, mavlink.MAV_CMD_UAVF_SET_FORMATION, (float(SHAPES.index(shape)), spacing), list(core.uav_ids), t_s)
+        return _new_formation(core, t_s, shape=shape, spacing_m=spacing)
     if cmd == "speed":
         if len(rest) != 1:
             raise _Refused("usage: speed M_S")
         v = _number("M_S", rest[0])
         if not lim.speed_min_m_s <= v <= lim.speed_max_m_s:
             raise _Refused(f"speed {v:g} m/s outside the band [{lim.speed_min_m_s:g}, {lim.speed_max_m_s:g}] m/s")
-        return _send(core, MAV_CMD_DO_CHANGE_SPEED, (1.0, v, -1.0), list(core.uav_ids), t_s)
+        return _new_formation(core, t_s, speed_m_s=v)
     if cmd == "course":
         if len(rest) != 1:
             raise _Refused("usage: course DEG")
         deg = _number("DEG", rest[0])
         if not 0.0 <= deg < 360.0:
             raise _Refused(f"course {deg:g} deg outside [0, 360)")
-        return _send(core, MAV_CMD_CONDITION_YAW, (deg, 0.0, 0.0, 0.0), list(core.uav_ids), t_s)
+        return _new_formation(core, t_s, course_deg=deg)
     if cmd == "goal":
         if len(rest) not in (2, 3):
             raise _Refused("usage: goal X_M Y_M [Z_M]")
@@ -189,6 +186,39 @@ def _dispatch(core: GroundCore, cmd: str, rest: list[str], t_s: float) -> dict[s
     if cmd == "obstacle" and core.goal_m is not None:
         _check_goal(core, rest)
     return None
+
+
+def _new_formation(core: GroundCore, t_s: float, **changes: Any) -> dict[str, Any]:
+    """New safe-mode gains for the commanded formation with ``changes``, sent to every UAV as the next gains version.
+
+    The paper's safe-mode law ``u = -K x + u_ff`` carries the formation: its offsets, course and speed
+    are the LQR's desired state (:func:`onboard.control.lqr.safe_mode_gains`), so a UAV that applies
+    the new version flies the new formation (:class:`~groundstation.authority.GainsSender` repeats it
+    until the UAV's UAVF_LINK_STATUS reports it: the acknowledgement).
+    """
+    from dataclasses import replace
+
+    from groundstation.authority import mission_gains
+
+    if not core.mission.in_formation or core.gains is None:
+        raise _Refused("the mission flies no formation (formation.shape: none): there are no formation gains to change")
+    try:
+        formation = replace(core.commanded.formation, **changes)
+        mission = replace(core.commanded, formation=formation)
+        gains = mission_gains(mission)
+    except (ValueError, UavfError) as exc:
+        raise _Refused(f"cannot fly that formation: {exc}") from None
+    core.commanded, core.gains = mission, gains
+    core.gains_version += 1
+    for sid in core.uav_ids:
+        u = core.uav(sid)
+        u.gains.set_gains(core.gains_version, gains)
+        u.gains_set_s, u.gains_warned = t_s, False
+    f = formation
+    return {"ok": True, "sent": {"name": "UAVF_GAINS", "kind": "gains", "version": core.gains_version,
+                                 "uavs": list(core.uav_ids),
+                                 "formation": {"shape": f.shape, "spacing_m": f.spacing_m, "course_deg": f.course_deg,
+                                               "speed_m_s": f.speed_m_s}}}
 
 
 def _check_goal(core: GroundCore, rest: list[str]) -> None:
@@ -239,7 +269,7 @@ def _slot_errors_m(core: GroundCore) -> dict[int, float]:
     if len(ids) != core.mission.n_vehicles:
         return {}
     p = np.array([[pos[u][0], pos[u][1]] for u in ids])  # type: ignore[index]
-    d = core.mission.formation_model().positions_enu_m()[:, :2]
+    d = core.commanded.formation_model().positions_enu_m()[:, :2]
     e = np.linalg.norm((p - p.mean(axis=0)) - (d - d.mean(axis=0)), axis=1)
     return {u: float(x) for u, x in zip(ids, e, strict=True)}
 
@@ -271,6 +301,7 @@ def snapshot(core: GroundCore, t_s: float) -> dict[str, Any]:
             "course_deg": None if st is None else math.degrees(math.atan2(vx, vy)) % 360.0,
             "formation_error_m": err.get(sid),
             "map_acked": u.last_status.get("map_version"),
+            "gains_acked": u.last_status.get("gains_version"),
             "map_state": u.maps.state,
             "heartbeat_age_s": None if u.last_heartbeat_s == -math.inf else t_s - u.last_heartbeat_s,
             "states_rx": u.states_rx,
@@ -284,7 +315,7 @@ def snapshot(core: GroundCore, t_s: float) -> dict[str, Any]:
             "commands": {str(k): {"name": command_name(k), "state": cs.state, "result": result_name(cs.result),
                                   "seq": cs.seq, "attempts": cs.attempts} for k, cs in u.commands.items()},
         })
-    f = core.mission.formation
+    f = core.commanded.formation
     return {
         "t_s": t_s,
         "mission": core.mission.name,
@@ -293,6 +324,7 @@ def snapshot(core: GroundCore, t_s: float) -> dict[str, Any]:
         "started": core.t_start_s is not None,
         "finished": core.finished,
         "map_version": core.authority.version,
+        "gains_version": core.gains_version,
         "events_total": len(core.events),
         "popups": [{"uav": r["from"], "map_version": r["map_version"], "t_s": r["t_rx_s"]} for r in core.reports
                    if "map_version" in r],

@@ -23,7 +23,6 @@ from groundstation.console.modules.link import LinkModule
 from groundstation.console.modules.mapmod import MapModule
 from groundstation.console.rates import link_gauges
 from groundstation.core import GroundCore, GroundCoreSettings
-from groundstation.operator import MAV_CMD_CONDITION_YAW, MAV_CMD_DO_CHANGE_SPEED, SHAPES
 from onboard.errors import ConfigError
 from onboard.link.codec import MavCodec
 from onboard.link.content import GainsAssembler
@@ -229,10 +228,6 @@ def test_start_is_acknowledged(rig: Rig) -> None:
 
 
 @pytest.mark.parametrize("line, command, params", [
-    ("formation wedge 30", mavlink.MAV_CMD_UAVF_SET_FORMATION, (SHAPES.index("wedge"), 30.0)),
-    ("formation square", mavlink.MAV_CMD_UAVF_SET_FORMATION, (SHAPES.index("square"), 20.0)),
-    ("speed 30", MAV_CMD_DO_CHANGE_SPEED, (1.0, 30.0, -1.0)),
-    ("course 45", MAV_CMD_CONDITION_YAW, (45.0, 0.0, 0.0, 0.0)),
     ("goal 2000 -50", mavlink.MAV_CMD_UAVF_SET_GOAL, (2000.0, -50.0, 0.0)),
     ("rtl", mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, ()),
     ("land 2", mavlink.MAV_CMD_NAV_LAND, ()),
@@ -252,6 +247,37 @@ def test_commands_reach_the_uavs_and_the_reply_names_who_refused(rig: Rig, line:
     plural = 's' if len(targets) > 1 else ''
     assert r.lines[0].startswith('sent ') and f"to UAV{plural} {', '.join(map(str, targets))}" in r.lines[0]
     assert r.lines[1:] == [f"  UAV {sid}: refused (UNSUPPORTED)" for sid in targets]
+
+
+@pytest.mark.parametrize("line, changes, what", [
+    ("formation wedge 30", {"shape": "wedge", "spacing_m": 30.0}, "shape wedge, spacing 30 m"),
+    ("formation line_abreast", {"shape": "line_abreast"}, "shape line_abreast"),
+    ("speed 30", {"speed_m_s": 30.0}, "speed 30 m/s"),
+    ("course 45", {"course_deg": 45.0}, "course 45 deg"),
+])
+def test_formation_speed_course_are_new_safe_mode_gains(rig: Rig, line: str, changes: dict[str, Any], what: str) -> None:
+    """The safe-mode law carries the formation (offsets, course, speed): a change is the next gains version."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from groundstation.authority import mission_gains
+
+    r = rig.do(line)
+    assert r.ok, r.lines
+    assert r.lines == [f"sent safe-mode gains v2 ({what}) to UAVs 1, 2, 3, 4", "  applied by 1, 2, 3, 4"]
+    want = mission_gains(replace(rig.mission, formation=replace(rig.mission.formation, **changes)))
+    for u in rig.uavs.values():
+        g = u.gains.current
+        assert g is not None and g.version == 2
+        assert np.allclose(g.u_ff, want.u_ff.astype(np.float32), rtol=1e-6, atol=1e-6)
+        assert np.allclose(g.k_w, want.k_w.astype(np.float32), rtol=1e-6, atol=1e-6)
+        assert not u.commands  # no COMMAND_LONG: the gains are the command
+    snap = rig.console.snapshot or {}
+    assert snap["formation"] == {**{"shape": "square", "spacing_m": 20.0, "course_deg": 90.0, "speed_m_s": 25.0}, **changes}
+    # a second change builds on the first
+    assert rig.do("speed 20").lines[0].startswith("sent safe-mode gains v3 (speed 20 m/s)")
+    assert (rig.console.snapshot or {})["formation"] == {**snap["formation"], "speed_m_s": 20.0}
 
 
 def test_no_answer_is_reported(rig: Rig) -> None:

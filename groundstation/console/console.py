@@ -191,6 +191,8 @@ class Console:
         sent = answer.get("sent")
         if isinstance(sent, dict) and not sent.get("uavs"):
             return Reply.fine(f"{what}: nothing sent ({answer.get('note', 'no UAV to send it to')})")
+        if isinstance(sent, dict) and sent.get("kind") == "gains":
+            return self.wait_gains(sent, what)
         if isinstance(sent, dict):
             return self.wait_acks(sent, what)
         if "map_version" in answer:
@@ -246,6 +248,23 @@ class Console:
                 lines.append(f"  UAV {u}: superseded by a newer command of the same kind")
         ok = len(acked) == len(uavs)
         return Reply(ok, lines, 0 if ok else 1)
+
+    def wait_gains(self, sent: dict[str, Any], what: str) -> Reply:
+        """Wait until every UAV reports the gains version ``sent`` carries (its UAVF_LINK_STATUS)."""
+        version, uavs = int(sent["version"]), [int(u) for u in sent["uavs"]]
+
+        def applied(s: dict[str, Any]) -> list[int]:
+            return [int(r["id"]) for r in s.get("uavs", []) if int(r["id"]) in uavs and (r.get("gains_acked") or 0) >= version]
+
+        snap = self._wait(lambda s: len(applied(s)) == len(uavs))
+        have = applied(snap) if snap else []
+        lines = [f"sent safe-mode gains v{version} ({what}) to UAV{'s' if len(uavs) > 1 else ''} {_ids(uavs)}"]
+        if have:
+            lines.append(f"  applied by {_ids(have)}")
+        missing = [u for u in uavs if u not in have]
+        if missing:
+            lines.append(f"  not yet applied by {_ids(missing)} after {self.ack_timeout_s:g} s (the ground keeps sending them)")
+        return Reply(not missing, lines, 0 if not missing else 1)
 
     def wait_map(self, version: int, what: str) -> Reply:
         """Wait until every UAV reports map ``version`` (or a newer one); say who applied it."""
