@@ -597,7 +597,9 @@ class AutonomyCore:
 
     def _set_controller(self, gains: SafeModeGains | None) -> None:
         m = self.mission
-        obstacle_rows = bool(m.obstacles) or bool(m.space_matrix_m) or not m.in_formation
+        world = getattr(self, "world", None)
+        obstacle_rows = bool(m.obstacles) or bool(m.space_matrix_m) or not m.in_formation or bool(world and world.obstacles)
+        self._controller_gains, self._obstacle_rows = gains, obstacle_rows
         if gains is not None:
             ctl = FlightController(self.index, gains, m.limits, self.mpc_settings, obstacle_constraints=obstacle_rows)
         else:
@@ -740,6 +742,10 @@ class AutonomyCore:
                     self.world = self._worlds.get(ev.map.version) or obstacle_map_from_ground_map(
                         ev.map, self.mission.danger, self.mission.danger.buffer_m, self.n)
                     self._worlds = {ev.map.version: self.world}
+                    if self.world.obstacles and self.controller is not None and not self._obstacle_rows:
+                        # an obstacle in a mission that had none (an operator's, issue 14): the MPC was built
+                        # without obstacle rows; rebuild it with them (it raised ValueError and ended the process)
+                        self._set_controller(self._controller_gains)
                     kind = "delta" if ev.kind else "full"
                     self._statustext(mavlink.MAV_SEVERITY_INFO, f"map v{ev.map.version} applied ({kind}, {ev.blob_bytes} B)", t_s)
                 elif isinstance(ev, MapRejected):
