@@ -87,8 +87,10 @@ OPERATOR_COMMANDS = ("start", "hold", "auto", "safe", "status", "obstacle", "sto
 _MODES = {"hold": mavlink.UAVF_FLIGHT_MODE_HOLD, "auto": mavlink.UAVF_FLIGHT_MODE_AUTO, "safe": mavlink.UAVF_FLIGHT_MODE_SAFE}
 _GCS_COMPONENT = 190
 _UAV_COMPONENT = 191
-#: The ground links' scheduler unless the caller gives one: relayed states quantised, several to a frame.
-GROUND_SCHEDULER = SchedulerSettings(quantise_states=True)
+#: The ground links' scheduler unless the caller gives one: relayed states quantised, several to a frame, the
+#: first of a control period held up to 30 ms for the others (the UAVs' states reach the ground a few ms apart:
+#: 8 real processes, 10 state frames a second per link with the hold, 15-28 without).
+GROUND_SCHEDULER = SchedulerSettings(quantise_states=True, state_hold_s=0.03)
 
 
 @dataclass(frozen=True)
@@ -284,7 +286,7 @@ class GroundCore:
         self.gains = mission_gains(mission) if mission.in_formation else None
         self.gains_version = 1
         #: which relayed state goes to which UAV
-        self.relay = RelayPolicy.for_mission(mission, None if self.gains is None else self.gains.phi, relay)
+        self.relay = RelayPolicy.for_mission(mission, self.gains, relay)
         if scheduler is None:
             scheduler = GROUND_SCHEDULER
         tlogs = tlogs or {}
@@ -560,6 +562,8 @@ class GroundCore:
                 msg.ax_m_s2, msg.ay_m_s2, msg.az_m_s2)
             src = int(msg.source_system)
             relay = self.relay
+            if relay.gains is not self.gains:  # the operator commanded another formation: its neighbours
+                relay = self.relay = relay.retarget(self.commanded, self.gains)
             relay.observe(fwd)
             for other in self._uavs.values():
                 if other is not u and relay.due(other.system_id, src, fwd, t_s):

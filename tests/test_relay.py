@@ -41,7 +41,7 @@ def _mission(n: int, shape: str = "line_abreast", spacing_m: float = 20.0, dim: 
 def _spread(doc: dict[str, Any], n: int, spacing_m: float, dim: int) -> dict[str, Any]:
     # start in the formation's slots (a steady formation), so the mission passes its own start checks
     for i, v in enumerate(doc["vehicles"]):
-        v["position_m"] = [0.0, spacing_m * (i - (n - 1) / 2)] + ([50.0] if dim == 3 else [])
+        v["position_m"] = [0.0, spacing_m * ((n - 1) / 2 - i)] + ([50.0] if dim == 3 else [])
     return doc
 
 
@@ -98,7 +98,7 @@ def test_formation_neighbours_of_a_32_line_are_the_adjacent_slots_and_the_refere
 
 
 def _policy(sc: Scenario, **kw: Any) -> RelayPolicy:
-    return RelayPolicy.for_mission(sc, mission_gains(sc).phi if sc.in_formation else None, RelaySettings(**kw))
+    return RelayPolicy.for_mission(sc, mission_gains(sc) if sc.in_formation else None, RelaySettings(**kw))
 
 
 def _fly_line(policy: RelayPolicy, n: int, seconds: float, accel: Any = None) -> dict[tuple[int, int], list[int]]:
@@ -109,7 +109,7 @@ def _fly_line(policy: RelayPolicy, n: int, seconds: float, accel: Any = None) ->
         for i in range(n):
             src = i + 1
             a = (0.0, 0.0, 0.0) if accel is None else accel(src, t)
-            msg = _msg(src, t, (SPEED_M_S * t, 20.0 * (i - (n - 1) / 2), 0.0), (SPEED_M_S, 0.0, 0.0), a)
+            msg = _msg(src, t, (SPEED_M_S * t, 20.0 * ((n - 1) / 2 - i), 0.0), (SPEED_M_S, 0.0, 0.0), a)
             policy.observe(msg)
             for j in range(n):
                 if j != i and policy.due(j + 1, src, msg, t):
@@ -153,7 +153,7 @@ def test_an_unexpected_manoeuvre_is_relayed_at_once() -> None:
             src = i + 1
             turning = src == 3 and t > 1.0
             tt = max(0.0, t - 1.0) if turning else 0.0
-            p = (SPEED_M_S * t, 20.0 * (i - 3.5) + (0.5 * 3.0 * tt * tt if turning else 0.0), 0.0)
+            p = (SPEED_M_S * t, 20.0 * (3.5 - i) + (0.5 * 3.0 * tt * tt if turning else 0.0), 0.0)
             v = (SPEED_M_S, 3.0 * tt if turning else 0.0, 0.0)
             msg = _msg(src, t, p, v)  # the states carry no acceleration: the worst case for the predictor
             pol.observe(msg)
@@ -337,3 +337,23 @@ def test_the_old_full_float_relay_would_not_fit_32() -> None:
     assert steady_budget(31, 0).ground_to_uav_fraction > 0.5
     assert steady_budget(3, 28).ground_to_uav_fraction < 0.2
     assert steady_budget(3, 28, dim=3).ground_to_uav_fraction < 0.25
+
+
+def test_a_new_formation_gives_new_neighbours() -> None:
+    # the operator commands another formation (new gains, groundstation/operator.py): the ground's relay follows
+    from dataclasses import replace
+
+    sc = _mission(8)
+    t = [0.0]
+    core = GroundCore(sc, KEY, [v.id for v in sc.vehicles], signing_clock=lambda: UNIX0 + t[0])
+    assert core.relay.neighbours[1] == frozenset({2, 8})
+    wedge = replace(sc, formation=replace(sc.formation, shape="wedge"))
+    core.commanded, core.gains = wedge, mission_gains(wedge)
+    air = _Air(3, t)
+    core.receive(3, air.end.codec.encode(air.end.mav.uavf_state_enu_encode(100, 3, 0, 0, 0, 25, 0, 0, 0, 0, 0)), 0.1)
+    assert core.relay.gains is core.gains
+    nb = core.relay.neighbours[1]
+    slots = wedge.formation_model().positions_enu_m(np.zeros(2))
+    d = np.linalg.norm(slots - slots[0], axis=1)
+    # the wedge's closest slots are 20 m apart: its neighbours within 30 m, and the reference vehicle (UAV 8)
+    assert nb == frozenset({8} | {j + 1 for j in range(1, 8) if d[j] <= 30.0}) and nb != frozenset({2, 8})

@@ -119,12 +119,14 @@ def test_unrepresentable_states_go_as_plain_float_frames() -> None:
         statepack.pack([fast])
 
 
-def test_a_planar_frame_takes_no_3d_state() -> None:
+def test_planar_and_3d_states_share_a_3d_frame() -> None:
     flat = _state(2, 1, (1.0, 2.0, 0.0), (1, 1, 0), (0, 0, 0))
     lifted = _state(3, 1, (1.0, 2.0, 5.0), (1, 1, 0), (0, 0, 0))
-    assert statepack.pack([flat, lifted])[1] == [0]
-    msg, used = statepack.pack([lifted, flat])  # a 3-D frame takes planar states
-    assert used == [0, 1] and msg.flags == 1
+    for order in ([flat, lifted], [lifted, flat]):
+        msg, used = statepack.pack(order)
+        assert used == [0, 1] and msg.flags == 1
+    msg, used = statepack.pack([flat, flat])
+    assert msg.flags == 0
 
 
 def test_malformed_packs_yield_nothing() -> None:

@@ -194,10 +194,16 @@ class RelayPolicy:
         #: per (dst, src): the quantised state last relayed and the ground time it was relayed
         self._sent: dict[tuple[int, int], tuple[_State, float]] = {}
         self.counters = RelayCounters()
+        #: the safe-mode gains the neighbour sets were computed from (:meth:`for_mission`; None: none)
+        self.gains: Any | None = None
 
     @classmethod
-    def for_mission(cls, mission: Any, phi: Any | None, settings: RelaySettings | None = None) -> RelayPolicy:
-        """The policy of ``mission`` (a :class:`onboard.mission.schema.Scenario`) with closed-loop transition ``phi``.
+    def for_mission(cls, mission: Any, gains: Any | None, settings: RelaySettings | None = None) -> RelayPolicy:
+        """The policy of ``mission`` (a :class:`onboard.mission.schema.Scenario`) flown with ``gains``.
+
+        ``gains``: its :class:`onboard.control.lqr.SafeModeGains` (their closed-loop transition ``phi``
+        says whose states a reference uses), or None (no formation).  The policy remembers them
+        (:attr:`gains`): when the ground flies other gains, :meth:`retarget` builds the new policy.
 
         Unset distances come from the mission: ``near_distance_m`` = 2 (safety separation + margin +
         barrier cap), ``conflict_distance_m`` = 1.5 danger ``collision_distance_m``,
@@ -220,12 +226,24 @@ class RelayPolicy:
         n, dim = len(ids), mission.dimension
         if mission.in_formation:
             slots = mission.formation_model().positions_enu_m(np.zeros(dim))
-            nb = formation_neighbours(phi, dim, slots, st.slot_factor)
+            nb = formation_neighbours(None if gains is None else gains.phi, dim, slots, st.slot_factor)
             groups = {u: 0 for u in ids}
         else:
             nb = [frozenset() for _ in range(n)]
             groups = {u: k for k, u in enumerate(ids)}
-        return cls(ids, st, {ids[i]: frozenset(ids[j] for j in nb[i]) for i in range(n)}, groups)
+        policy = cls(ids, st, {ids[i]: frozenset(ids[j] for j in nb[i]) for i in range(n)}, groups)
+        policy.gains = gains
+        return policy
+
+    def retarget(self, mission: Any, gains: Any | None) -> RelayPolicy:
+        """The policy for another formation of the same fleet (new gains): same settings and counters.
+
+        What each UAV holds is forgotten, so every pair's next state is relayed (as at the start).
+        """
+        policy = RelayPolicy.for_mission(mission, gains, self.settings)
+        policy.counters = self.counters
+        policy._latest = dict(self._latest)
+        return policy
 
     # ------------------------------------------------------------------ inputs
     def observe(self, msg: Any) -> None:

@@ -150,8 +150,8 @@ def pack(states: Sequence[Any]) -> tuple[Any, list[int]]:
     (message, used):
         The frame's message and the indices into ``states`` it holds, in order (always
         starting with 0).  A state is left out if it is not packable, if the frame is full,
-        if it would stretch the frame's box beyond 655.35 m or its time span beyond 65.535 s,
-        or (a 2-D frame: the first state is planar) if it is not planar.
+        or if it would stretch the frame's box beyond 655.35 m or its time span beyond 65.535 s.
+        The frame is 3-D (21-byte entries) if any of the states is not planar.
 
     Raises
     ------
@@ -161,7 +161,8 @@ def pack(states: Sequence[Any]) -> tuple[Any, list[int]]:
     if not states or not packable(states[0]):
         raise ValueError("pack needs a packable first state")
     first = quantise_state(states[0])
-    three_d = not first.planar
+    # a 3-D frame if any state that could go in it is not planar (one frame rather than a 2-D and a 3-D one)
+    three_d = not first.planar or any(packable(m) and not quantise_state(m).planar for m in states[1:])
     cap = MAX_ENTRIES_3D if three_d else MAX_ENTRIES_2D
     spans = [_Span(c) for c in first.pos_cm]
     t_span = _Span(first.time_boot_ms)
@@ -174,8 +175,6 @@ def pack(states: Sequence[Any]) -> tuple[Any, list[int]]:
         if not packable(m):
             continue
         s = quantise_state(m)
-        if not three_d and not s.planar:
-            continue
         if not t_span.admits(s.time_boot_ms) or not all(sp.admits(c) for sp, c in zip(spans, s.pos_cm, strict=True)):
             continue
         t_span.add(s.time_boot_ms)
