@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Callable, Iterator
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -9,9 +12,27 @@ from hypothesis import strategies as st
 
 from onboard.errors import GeometryError
 from onboard.geometry.planar import ConvexPolygon, buffer_polygon, convex_hull
+from onboard.planning import visibility
 from onboard.planning.sightlines import HalfPlaneTable, cone_candidates, triples_blocked
 from onboard.planning.visibility import StaticGraph
 from sitl_scenarios.scenes import random_scene
+
+
+@contextlib.contextmanager
+def cones_always() -> Iterator[None]:
+    """Use the cone pruning at every size (small problems are otherwise one dense batch)."""
+    saved = visibility._DENSE_ELEMENTS, visibility._DENSE_QUERY_ELEMENTS
+    visibility._DENSE_ELEMENTS = visibility._DENSE_QUERY_ELEMENTS = 0
+    try:
+        yield
+    finally:
+        visibility._DENSE_ELEMENTS, visibility._DENSE_QUERY_ELEMENTS = saved
+
+
+def both_ways(check: Callable[[], None]) -> None:
+    check()
+    with cones_always():
+        check()
 
 
 def rect(x0: float, y0: float, x1: float, y1: float) -> ConvexPolygon:
@@ -43,21 +64,31 @@ def scene(seed: int, n: int, constant_density: bool):
 def test_pruned_build_equals_all_pairs_on_seeded_scenes(n: int, constant_density: bool) -> None:
     for seed in range(3 if n >= 100 else 8):
         sc = scene(seed * 7919 + n, n, constant_density)
-        pruned = StaticGraph.build(sc.buffered)
-        assert_same_graph(pruned, StaticGraph.build(sc.buffered, method="all_pairs"))
-        assert len(pruned.edges) > 0
-        assert_same_query(pruned, sc.start_m, sc.target_m)
+        reference = StaticGraph.build(sc.buffered, method="all_pairs")
+        assert len(reference.edges) > 0
+
+        def check(sc=sc, reference=reference) -> None:
+            pruned = StaticGraph.build(sc.buffered)
+            assert_same_graph(pruned, reference)
+            assert_same_query(pruned, sc.start_m, sc.target_m)
+
+        both_ways(check)
 
 
 @settings(max_examples=60, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.integers(1, 40), st.booleans())
 def test_pruned_build_equals_all_pairs_property(seed: int, n: int, constant_density: bool) -> None:
     sc = scene(seed, n, constant_density)
-    g = StaticGraph.build(sc.buffered)
-    assert_same_graph(g, StaticGraph.build(sc.buffered, method="all_pairs"))
-    rng = np.random.default_rng(seed)
-    for _ in range(3):  # endpoints anywhere, also inside and beside the obstacles
-        assert_same_query(g, rng.uniform((-50, -50), (1100, 700)), rng.uniform((-50, -50), (1100, 700)))
+    reference = StaticGraph.build(sc.buffered, method="all_pairs")
+
+    def check() -> None:
+        g = StaticGraph.build(sc.buffered)
+        assert_same_graph(g, reference)
+        rng = np.random.default_rng(seed)
+        for _ in range(3):  # endpoints anywhere, also inside and beside the obstacles
+            assert_same_query(g, rng.uniform((-50, -50), (1100, 700)), rng.uniform((-50, -50), (1100, 700)))
+
+    both_ways(check)
 
 
 @settings(max_examples=40, deadline=None)
@@ -71,11 +102,17 @@ def test_pruned_equals_all_pairs_general_convex(seed: int, n: int) -> None:
             polys.append(buffer_polygon(convex_hull(pts), 4.0))
         except GeometryError:
             continue
-    g = StaticGraph.build(polys)
-    assert_same_graph(g, StaticGraph.build(polys, method="all_pairs"))
-    assert_same_graph(StaticGraph.build(polys[:-1]).add_obstacle(polys[-1]), g)
-    for _ in range(4):
-        assert_same_query(g, rng.uniform((-20, -20), (320, 220)), rng.uniform((-20, -20), (320, 220)))
+    reference = StaticGraph.build(polys, method="all_pairs")
+    ends = [(rng.uniform((-20, -20), (320, 220)), rng.uniform((-20, -20), (320, 220))) for _ in range(4)]
+
+    def check() -> None:
+        g = StaticGraph.build(polys)
+        assert_same_graph(g, reference)
+        assert_same_graph(StaticGraph.build(polys[:-1]).add_obstacle(polys[-1]), g)
+        for start, target in ends:
+            assert_same_query(g, start, target)
+
+    both_ways(check)
 
 
 def test_pruned_equals_all_pairs_on_degenerate_geometry() -> None:
@@ -86,12 +123,18 @@ def test_pruned_equals_all_pairs_on_degenerate_geometry() -> None:
         [rect(0, 0, 1, 1), rect(3, 0, 4, 1), rect(6, 0, 7, 1)],
         [rect(0, 0, 10, 10), rect(2, 2, 4, 4), rect(5, 5, 15, 15)],
     ]
+    ends = [((-1, 0.5), (5, 1.5)), ((1, 0), (1, 2)), ((0, 1), (7, 1)), ((1, -1), (1, 3)), ((-1, 0), (9, 0))]
     for polys in cases:
-        g = StaticGraph.build(polys)
-        assert_same_graph(g, StaticGraph.build(polys, method="all_pairs"))
-        # endpoints on vertices, on edges, on a wall, along an edge line
-        for start, target in [((-1, 0.5), (5, 1.5)), ((1, 0), (1, 2)), ((0, 1), (7, 1)), ((1, -1), (1, 3)), ((-1, 0), (9, 0))]:
-            assert_same_query(g, np.array(start, float), np.array(target, float))
+        reference = StaticGraph.build(polys, method="all_pairs")
+
+        def check(polys=polys, reference=reference) -> None:
+            g = StaticGraph.build(polys)
+            assert_same_graph(g, reference)
+            # endpoints on vertices, on edges, on a wall, along an edge line
+            for start, target in ends:
+                assert_same_query(g, np.array(start, float), np.array(target, float))
+
+        both_ways(check)
 
 
 def test_candidates_contain_every_blocking_polygon() -> None:

@@ -510,6 +510,8 @@ def _entry_exit(s0: FloatArray, s1: FloatArray) -> tuple[FloatArray, FloatArray]
 
 #: Up to this many segments, :func:`segments_blocked` picks each polygon's candidates on floats.
 _FEW_SEGMENTS = 16
+#: Above this many polygons, :func:`segments_blocked` finds every (polygon, segment) box overlap in one array pass.
+_MANY_POLYGONS = 16
 
 
 def segments_blocked(
@@ -537,13 +539,16 @@ def segments_blocked(
     blocked = np.zeros(len(p), dtype=bool)
     if not len(p):
         return blocked
+    polys = polygons if isinstance(polygons, (list, tuple)) else list(polygons)
+    if len(polys) > _MANY_POLYGONS:
+        return _segments_blocked_many(p, q, polys, blocked)
     # the segments' joint bounding box, as floats: a polygon outside it costs no array work
     lo_x, hi_x = float(min(p[:, 0].min(), q[:, 0].min())), float(max(p[:, 0].max(), q[:, 0].max()))
     lo_y, hi_y = float(min(p[:, 1].min(), q[:, 1].min())), float(max(p[:, 1].max(), q[:, 1].max()))
     few = len(p) <= _FEW_SEGMENTS
     if few:  # each segment's bounding box as floats: the same comparisons as the array form, without its cost
         seg_box = [(min(a, c), max(a, c), min(b, d), max(b, d)) for (a, b), (c, d) in zip(p.tolist(), q.tolist(), strict=True)]
-    for poly in polygons:
+    for poly in polys:
         bb = poly.bbox_m
         if hi_x <= bb[0] or lo_x >= bb[2] or hi_y <= bb[1] or lo_y >= bb[3]:
             continue
@@ -565,6 +570,26 @@ def segments_blocked(
             if not cand.any():
                 continue
             idx = np.flatnonzero(cand)
+        blocked[idx] = _blocked_from_margins(outside_margins(p[idx], poly), outside_margins(q[idx], poly))
+    return blocked
+
+
+def _segments_blocked_many(
+    p: FloatArray, q: FloatArray, polys: Sequence[ConvexPolygon], blocked: NDArray[np.bool_]
+) -> NDArray[np.bool_]:
+    """:func:`segments_blocked` for many polygons: the same candidates and tests, the box checks in one pass."""
+    # every (polygon, segment) bounding-box overlap at once; the polygons that overlap none cost nothing more
+    bb = np.array([poly.bbox_floats_m for poly in polys])
+    x0, x1 = np.minimum(p[:, 0], q[:, 0]), np.maximum(p[:, 0], q[:, 0])
+    y0, y1 = np.minimum(p[:, 1], q[:, 1]), np.maximum(p[:, 1], q[:, 1])
+    overlap = ~(
+        (x1[None, :] <= bb[:, 0:1]) | (x0[None, :] >= bb[:, 2:3]) | (y1[None, :] <= bb[:, 1:2]) | (y0[None, :] >= bb[:, 3:4])
+    )
+    for i in np.flatnonzero(overlap.any(axis=1)).tolist():
+        idx = np.flatnonzero(overlap[i] & ~blocked)
+        if not len(idx):
+            continue
+        poly = polys[i]
         blocked[idx] = _blocked_from_margins(outside_margins(p[idx], poly), outside_margins(q[idx], poly))
     return blocked
 

@@ -297,25 +297,26 @@ def exact_potentials_m(query: QueryGraph, settings: GnnExactSettings) -> tuple[F
     converged:
         No activity changed in the last iteration.
     """
-    n = query.n_static
     indptr, indices, lengths = query.static.csr
     # Input from the clamped target neuron (x_T = 1, u_T = 0).
     u_target = np.where(query.target_visible, query.target_dist_m, np.inf)
     u = u_target.copy()
     nonempty = np.flatnonzero(np.diff(indptr) > 0)
+    if len(nonempty) == 0:
+        return u, 1, True
     starts = indptr[nonempty]
+    u_target_nonempty = u_target[nonempty]
+    inputs = np.empty(len(indices))
     converged = False
     it = 0
-    if len(starts) == 0:
-        return u, 1, True
     for it in range(1, settings.max_iterations + 1):  # noqa: B007  (it is read after the loop)
-        best = np.full(n, np.inf)
-        best[nonempty] = np.minimum.reduceat(lengths + u[indices], starts)
-        u_new = np.minimum(u_target, best)
-        if np.array_equal(u_new, u):
+        # x_i <- max_j w_ij x_j, in u = -ln(x)/lambda: u_i <- min(u_target_i, min_j d_ij + u_j)
+        np.add(lengths, u.take(indices), out=inputs)
+        u_new = np.minimum(u_target_nonempty, np.minimum.reduceat(inputs, starts))
+        if np.array_equal(u_new, u[nonempty]):
             converged = True
             break
-        u = u_new
+        u[nonempty] = u_new
     return u, it, converged
 
 

@@ -62,6 +62,11 @@ _CHUNK_ELEMENTS = 1 << 17
 #: ``"pruned"`` (default; exact angular pruning, :mod:`onboard.planning.sightlines`) and
 #: ``"all_pairs"`` (every segment against every half-plane: the reference it is tested against).
 BUILD_METHODS: tuple[str, ...] = ("pruned", "all_pairs")
+#: Below this many (segment x half-plane) elements ``"pruned"`` tests every pair in one dense batch:
+#: cheaper than finding the cones, and the same verdicts (measured crossovers, docs/planning.md).
+_DENSE_ELEMENTS = 1 << 14
+#: The same for :meth:`StaticGraph.with_endpoints` (its 2 n segments).
+_DENSE_QUERY_ELEMENTS = 1 << 13
 
 
 def _pair_blocked(
@@ -97,10 +102,18 @@ def _check_method(where: str, method: str) -> None:
 def _edges_pruned(
     planes: HalfPlaneTable, shared: FloatArray, pts: FloatArray, margins: FloatArray
 ) -> tuple[IntArray, FloatArray]:
-    """Visible edges (i, j), i < j, lexicographic, with lengths: the pruned test of every pair."""
+    """Visible edges (i, j), i < j, lexicographic, with lengths: the pruned test of every pair.
+
+    Small problems are one dense batch of every pair against every half-plane.
+    """
     n = len(pts)
-    vis = visible_from(planes, pts, margins, pts, margins, exclude_upto=np.arange(n, dtype=np.int64))
-    ii, jj = np.nonzero(vis)
+    if n * (n - 1) // 2 * planes.n_planes <= _DENSE_ELEMENTS:
+        ii, jj = np.triu_indices(n, 1)
+        free = ~_pair_blocked(planes, np.zeros((0, 2, 2)), pts[ii], pts[jj], margins[ii], margins[jj])
+        ii, jj = ii[free], jj[free]
+    else:
+        vis = visible_from(planes, pts, margins, pts, margins, exclude_upto=np.arange(n, dtype=np.int64))
+        ii, jj = np.nonzero(vis)
     if len(shared) and len(ii):
         on_wall = segments_on_shared_edges(pts[ii], pts[jj], shared)
         ii, jj = ii[~on_wall], jj[~on_wall]
@@ -142,6 +155,7 @@ class StaticGraph:
         "_indptr",
         "_indices",
         "_weights",
+        "_edge_keys",
     )
 
     def __init__(
@@ -206,6 +220,8 @@ class StaticGraph:
         self._indices = cols[order]
         self._weights = w[order]
         self._indptr = np.concatenate(([0], np.cumsum(np.bincount(rows, minlength=n)))).astype(np.int64)
+        # i * n + j for every edge i < j: has_edge is a set look-up (the read-outs ask it per hop)
+        self._edge_keys = frozenset((self._edges[:, 0] * n + self._edges[:, 1]).tolist())
         for arr in (
             self._nodes,
             self._node_obstacle,
@@ -431,9 +447,8 @@ class StaticGraph:
 
     def has_edge(self, i: int, j: int) -> bool:
         """True if static nodes ``i`` and ``j`` see each other."""
-        a, b = int(self._indptr[i]), int(self._indptr[i + 1])
-        k = int(np.searchsorted(self._indices[a:b], j))
-        return k < b - a and int(self._indices[a + k]) == j
+        a, b = (i, j) if i < j else (j, i)
+        return a * len(self._nodes) + b in self._edge_keys
 
     def edge_set(self) -> set[tuple[int, int]]:
         """Edges as a set of ``(i, j)`` tuples, ``i < j`` (for tests and debugging)."""
@@ -578,7 +593,8 @@ class StaticGraph:
         start_blocked, target_blocked = bool(inside[0]), bool(inside[1])
         vis = np.zeros((2, n), dtype=bool)
         direct = False
-        if not (start_blocked or target_blocked) and method == "all_pairs":
+        dense = method == "all_pairs" or 2 * n * self._planes.n_planes <= _DENSE_QUERY_ELEMENTS
+        if not (start_blocked or target_blocked) and dense:
             # One batch: start->nodes, target->nodes, start->target.
             p = np.concatenate((np.repeat(pts[:1], n, 0), np.repeat(pts[1:], n, 0), pts[:1]))
             q = np.concatenate((self._nodes, self._nodes, pts[1:]))
