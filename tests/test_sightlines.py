@@ -13,25 +13,40 @@ from hypothesis import strategies as st
 from onboard.errors import GeometryError
 from onboard.geometry.planar import ConvexPolygon, buffer_polygon, convex_hull
 from onboard.planning import visibility
-from onboard.planning.sightlines import HalfPlaneTable, cone_candidates, triples_blocked
+from onboard.planning.sightlines import HalfPlaneTable, box_candidates, cone_candidates, triples_blocked
 from onboard.planning.visibility import StaticGraph
 from sitl_scenarios.scenes import random_scene
 
 
 @contextlib.contextmanager
 def cones_always() -> Iterator[None]:
-    """Use the cone pruning at every size (small problems are otherwise one dense batch)."""
-    saved = visibility._DENSE_ELEMENTS, visibility._DENSE_QUERY_ELEMENTS
-    visibility._DENSE_ELEMENTS = visibility._DENSE_QUERY_ELEMENTS = 0
+    """Use the cone pruning at every size (small problems otherwise use the box pruning or one dense batch)."""
+    saved = visibility._DENSE_ELEMENTS, visibility._DENSE_QUERY_ELEMENTS, visibility._TINY_QUERY_ELEMENTS
+    visibility._DENSE_ELEMENTS = visibility._DENSE_QUERY_ELEMENTS = visibility._TINY_QUERY_ELEMENTS = 0
     try:
         yield
     finally:
-        visibility._DENSE_ELEMENTS, visibility._DENSE_QUERY_ELEMENTS = saved
+        visibility._DENSE_ELEMENTS, visibility._DENSE_QUERY_ELEMENTS, visibility._TINY_QUERY_ELEMENTS = saved
+
+
+@contextlib.contextmanager
+def boxes_always() -> Iterator[None]:
+    """Use the bounding-box pruning at every size."""
+    saved = visibility._DENSE_ELEMENTS, visibility._DENSE_QUERY_ELEMENTS, visibility._TINY_QUERY_ELEMENTS
+    visibility._DENSE_ELEMENTS = visibility._DENSE_QUERY_ELEMENTS = 1 << 60
+    visibility._TINY_QUERY_ELEMENTS = 0
+    try:
+        yield
+    finally:
+        visibility._DENSE_ELEMENTS, visibility._DENSE_QUERY_ELEMENTS, visibility._TINY_QUERY_ELEMENTS = saved
 
 
 def both_ways(check: Callable[[], None]) -> None:
+    """The check with the sizes' own choice, with the cones everywhere and with the boxes everywhere."""
     check()
     with cones_always():
+        check()
+    with boxes_always():
         check()
 
 
@@ -153,6 +168,10 @@ def test_candidates_contain_every_blocking_polygon() -> None:
     candidates = set(zip(cs.tolist(), cn.tolist(), cp.tolist(), strict=True))
     assert blocked <= candidates
     assert len(candidates) < 0.2 * n * n * p  # and the pruning prunes
+    seg, bp = box_candidates(table, pts[src[::p]], pts[node[::p]])  # every (source, node) segment against every box
+    boxes = set(zip(src[::p][seg].tolist(), node[::p][seg].tolist(), bp.tolist(), strict=True))
+    assert blocked <= boxes
+    assert len(boxes) < 0.5 * n * n * p
 
 
 def test_unknown_method_is_refused() -> None:

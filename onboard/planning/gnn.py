@@ -161,6 +161,11 @@ class GnnExactSettings:
         check_bool(self, "shortcut")
 
 
+#: Default settings objects (frozen, validated once).
+_PAPER_DEFAULTS = GnnPaperSettings()
+_EXACT_DEFAULTS = GnnExactSettings()
+
+
 def _rows(indptr: IntArray) -> IntArray:
     return np.repeat(np.arange(len(indptr) - 1), np.diff(indptr))
 
@@ -241,7 +246,7 @@ def gnn_paper(query: QueryGraph, settings: GnnPaperSettings | None = None) -> Pl
         ``"ok"``, ``"no_path"``, ``"start_blocked"``, ``"target_blocked"``,
         ``"not_converged"`` or ``"cycle"`` (the greedy walk revisited a vertex).
     """
-    st = settings or GnnPaperSettings()
+    st = settings or _PAPER_DEFAULTS
     name = "gnn-paper"
     early = trivial_result(query, name)
     if early is not None:
@@ -349,7 +354,7 @@ def gnn_exact(query: QueryGraph, settings: GnnExactSettings | None = None) -> Pl
         to rounding), or ``"no_path"`` / ``"start_blocked"`` /
         ``"target_blocked"`` / ``"not_converged"``.
     """
-    st = settings or GnnExactSettings()
+    st = settings or _EXACT_DEFAULTS
     name = "gnn"
     early = trivial_result(query, name)
     if early is not None:

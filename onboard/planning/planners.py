@@ -81,6 +81,9 @@ DEFAULT_PLANNER: str = "gnn"
 #: The planner :func:`plan` falls back on when another one's read-out fails.
 EXACT_PLANNER: str = "dijkstra"
 
+#: One default settings object per planner (frozen dataclasses: shared, validated once).
+_DEFAULT_SETTINGS: dict[str, Any] = {name: entry[0]() for name, entry in _REGISTRY.items()}
+
 #: Relative tolerance of the length check in :func:`path_defect`.
 _LENGTH_RTOL = 1e-9
 
@@ -150,7 +153,7 @@ def plan(
         raise ConfigError("planner", "planner", f"unknown planner {planner!r}; expected one of {', '.join(PLANNERS)}")
     settings_type, func = _REGISTRY[planner]
     if settings is None:
-        settings = settings_type()
+        settings = _DEFAULT_SETTINGS[planner]
     elif not isinstance(settings, settings_type):
         raise ConfigError(
             "planner", "settings", f"planner {planner!r} takes {settings_type.__name__}, got {type(settings).__name__}"

@@ -41,6 +41,7 @@ from onboard.geometry.planar import INTERIOR_TOL_M, ConvexPolygon
 __all__ = [
     "PRUNE_PAD_M",
     "HalfPlaneTable",
+    "box_candidates",
     "cone_candidates",
     "triples_blocked",
     "visible_from",
@@ -81,7 +82,7 @@ class HalfPlaneTable:
         ``(P, 2)`` vertex centroids (inside each convex polygon) and ``(P, 4)`` bounding boxes, metres.
     """
 
-    __slots__ = ("normals", "offsets_m", "starts", "n_polygons", "cols", "vertices_m", "centroids_m", "bboxes_m")
+    __slots__ = ("normals", "offsets_m", "starts", "n_polygons", "cols", "cols_t", "vertices_m", "centroids_m", "bboxes_m")
 
     def __init__(self, polygons: Sequence[ConvexPolygon]) -> None:
         self.n_polygons = len(polygons)
@@ -95,8 +96,9 @@ class HalfPlaneTable:
             self.cols = self.starts[:, None] + step
             verts = np.concatenate([p.vertices_m for p in polygons])
             self.vertices_m = verts[self.cols]
-            self.centroids_m = np.array([p.vertices_m.mean(axis=0) for p in polygons])
-            self.bboxes_m = np.array([p.bbox_m for p in polygons])
+            # mean of the padded vertices: a convex combination with positive weights, so inside
+            self.centroids_m = self.vertices_m.mean(axis=1)
+            self.bboxes_m = np.concatenate((self.vertices_m.min(axis=1), self.vertices_m.max(axis=1)), axis=1)
         else:
             self.normals = np.zeros((0, 2))
             self.offsets_m = np.zeros(0)
@@ -105,6 +107,8 @@ class HalfPlaneTable:
             self.vertices_m = np.zeros((0, 1, 2))
             self.centroids_m = np.zeros((0, 2))
             self.bboxes_m = np.zeros((0, 4))
+        #: :attr:`cols` transposed, one contiguous row per padded edge column.
+        self.cols_t = np.ascontiguousarray(self.cols.T)
 
     @property
     def n_planes(self) -> int:
@@ -170,7 +174,6 @@ def triples_blocked(
     if t_count == 0:
         return np.zeros(0, dtype=bool)
     h = table.n_planes
-    cols = table.cols[poly]
     base0 = src * h
     base1 = node * h
     m0 = source_margins.ravel()
@@ -179,8 +182,8 @@ def triples_blocked(
     t_in = np.zeros(t_count)
     t_out = np.ones(t_count)
     with np.errstate(divide="ignore", invalid="ignore"):
-        for k in range(cols.shape[1]):
-            c = cols[:, k]
+        for col in table.cols_t:
+            c = col[poly]
             s0 = m0[base0 + c]
             s1 = m1[base1 + c]
             out0 = s0 >= 0
@@ -268,26 +271,42 @@ def cone_candidates(
         theta = np.where(np.arange(n)[None, :] > exclude_upto[:, None], theta, _EXCLUDED)
     row = (np.arange(m, dtype=np.float64) * _ROW_STRIDE + _ROW_OFFSET)[:, None]
     keys = (theta + row).ravel()
-    order = np.argsort(keys, kind="stable")
+    order = np.argsort(keys)
     sorted_keys = keys[order]
-    lo = np.concatenate((np.searchsorted(sorted_keys, (a1 + row).ravel(), "left"),
-                         np.searchsorted(sorted_keys, (a2 + row).ravel(), "left")))
-    hi = np.concatenate((np.searchsorted(sorted_keys, (b1 + row).ravel(), "right"),
-                         np.searchsorted(sorted_keys, (b2 + row).ravel(), "right")))
-    cnt = np.maximum(hi - lo, 0)
-    total = int(cnt.sum())
-    if total == 0:
+    lo = np.searchsorted(sorted_keys, np.concatenate(((a1 + row).ravel(), (a2 + row).ravel())), "left")
+    hi = np.searchsorted(sorted_keys, np.concatenate(((b1 + row).ravel(), (b2 + row).ravel())), "right")
+    busy = np.flatnonzero(hi > lo)
+    if len(busy) == 0:
         e = np.zeros(0, dtype=np.int64)
         return e, e, e
+    lo, cnt = lo[busy], hi[busy] - lo[busy]
+    cells = busy % (m * p_count)
+    total = int(cnt.sum())
     first = np.cumsum(cnt) - cnt
-    pos = np.arange(total, dtype=np.int64) + np.repeat(lo - first, cnt)
-    flat = order[pos]
-    cell = np.repeat(np.tile(np.arange(m * p_count, dtype=np.int64), 2), cnt)
+    flat = order[np.arange(total, dtype=np.int64) + np.repeat(lo - first, cnt)]
+    cell = np.repeat(cells, cnt)
+    keep = dist.ravel()[flat] >= (near_m.ravel() - PRUNE_PAD_M)[cell]
+    flat, cell = flat[keep], cell[keep]
     src = cell // p_count
-    poly = cell - src * p_count
-    node = flat - src * n
-    keep = dist.ravel()[flat] >= near_m.ravel()[cell] - PRUNE_PAD_M
-    return src[keep], node[keep], poly[keep]
+    return src, flat - src * n, cell - src * p_count
+
+
+def box_candidates(table: HalfPlaneTable, starts_m: FloatArray, ends_m: FloatArray) -> tuple[IntArray, IntArray]:
+    """(segment, polygon) pairs whose bounding boxes overlap, each polygon's box widened by :data:`PRUNE_PAD_M`.
+
+    The small-problem form of the pruning: every segment against every box
+    (``m x P`` comparisons, no sorting).  A segment whose box misses a
+    polygon's widened box stays at least ``PRUNE_PAD_M`` away from it.
+    """
+    bb = table.bboxes_m
+    x0 = np.minimum(starts_m[:, 0], ends_m[:, 0])[:, None]
+    x1 = np.maximum(starts_m[:, 0], ends_m[:, 0])[:, None]
+    y0 = np.minimum(starts_m[:, 1], ends_m[:, 1])[:, None]
+    y1 = np.maximum(starts_m[:, 1], ends_m[:, 1])[:, None]
+    pad = PRUNE_PAD_M
+    near = (x1 >= bb[:, 0] - pad) & (x0 <= bb[:, 2] + pad) & (y1 >= bb[:, 1] - pad) & (y0 <= bb[:, 3] + pad)
+    seg, poly = np.nonzero(near)
+    return seg.astype(np.int64), poly.astype(np.int64)
 
 
 def visible_from(

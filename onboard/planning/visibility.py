@@ -43,7 +43,7 @@ from onboard.geometry.planar import (
     segments_on_shared_edges,
     shared_edges,
 )
-from onboard.planning.sightlines import HalfPlaneTable, visible_from
+from onboard.planning.sightlines import HalfPlaneTable, box_candidates, triples_blocked, visible_from
 
 __all__ = ["StaticGraph", "QueryGraph", "GRAPH_FORMAT_VERSION", "BUILD_METHODS"]
 
@@ -62,11 +62,14 @@ _CHUNK_ELEMENTS = 1 << 17
 #: ``"pruned"`` (default; exact angular pruning, :mod:`onboard.planning.sightlines`) and
 #: ``"all_pairs"`` (every segment against every half-plane: the reference it is tested against).
 BUILD_METHODS: tuple[str, ...] = ("pruned", "all_pairs")
-#: Below this many (segment x half-plane) elements ``"pruned"`` tests every pair in one dense batch:
-#: cheaper than finding the cones, and the same verdicts (measured crossovers, docs/planning.md).
-_DENSE_ELEMENTS = 1 << 14
-#: The same for :meth:`StaticGraph.with_endpoints` (its 2 n segments).
-_DENSE_QUERY_ELEMENTS = 1 << 13
+#: Up to this many (pair x half-plane) elements the ``"pruned"`` build tests each pair only against the
+#: polygons whose (widened) bounding box its own box overlaps, found by comparing every pair with every
+#: box; above it, the angular cones.  Same verdicts either way; the crossover is measured (docs/planning.md).
+_DENSE_ELEMENTS = 1 << 17
+#: The same choice for :meth:`StaticGraph.with_endpoints` (its 2 n segments) ...
+_DENSE_QUERY_ELEMENTS = 1 << 15
+#: ... which below this many elements tests every segment against every half-plane in one batch.
+_TINY_QUERY_ELEMENTS = 1 << 12
 
 
 def _pair_blocked(
@@ -109,7 +112,11 @@ def _edges_pruned(
     n = len(pts)
     if n * (n - 1) // 2 * planes.n_planes <= _DENSE_ELEMENTS:
         ii, jj = np.triu_indices(n, 1)
-        free = ~_pair_blocked(planes, np.zeros((0, 2, 2)), pts[ii], pts[jj], margins[ii], margins[jj])
+        ii, jj = ii.astype(np.int64), jj.astype(np.int64)
+        seg, poly = box_candidates(planes, pts[ii], pts[jj])
+        hit = triples_blocked(planes, margins, margins, ii[seg], jj[seg], poly)
+        free = np.ones(len(ii), dtype=bool)
+        free[seg[hit]] = False
         ii, jj = ii[free], jj[free]
     else:
         vis = visible_from(planes, pts, margins, pts, margins, exclude_upto=np.arange(n, dtype=np.int64))
@@ -593,8 +600,9 @@ class StaticGraph:
         start_blocked, target_blocked = bool(inside[0]), bool(inside[1])
         vis = np.zeros((2, n), dtype=bool)
         direct = False
-        dense = method == "all_pairs" or 2 * n * self._planes.n_planes <= _DENSE_QUERY_ELEMENTS
-        if not (start_blocked or target_blocked) and dense:
+        work = 2 * n * self._planes.n_planes
+        small = work <= _DENSE_QUERY_ELEMENTS
+        if not (start_blocked or target_blocked) and (method == "all_pairs" or work <= _TINY_QUERY_ELEMENTS):
             # One batch: start->nodes, target->nodes, start->target.
             p = np.concatenate((np.repeat(pts[:1], n, 0), np.repeat(pts[1:], n, 0), pts[:1]))
             q = np.concatenate((self._nodes, self._nodes, pts[1:]))
@@ -604,7 +612,16 @@ class StaticGraph:
             vis = ~blocked[: 2 * n].reshape(2, n)
             direct = not bool(blocked[-1])
         elif not (start_blocked or target_blocked):
-            vis = visible_from(self._planes, pts, mp, self._nodes, self._node_margins)
+            if small:  # every segment against every (widened) box, then the exact test of the overlaps
+                ends = np.concatenate((self._nodes, self._nodes))
+                src = np.repeat(np.arange(2, dtype=np.int64), n)
+                seg, poly = box_candidates(self._planes, pts[src], ends)
+                node = seg % n if n else seg
+                hit = triples_blocked(self._planes, mp, self._node_margins, src[seg], node, poly)
+                vis = np.ones((2, n), dtype=bool)
+                vis[src[seg[hit]], node[hit]] = False
+            else:
+                vis = visible_from(self._planes, pts, mp, self._nodes, self._node_margins)
             if len(self._shared):
                 rr, jj = np.nonzero(vis)
                 vis[rr, jj] = ~segments_on_shared_edges(pts[rr], self._nodes[jj], self._shared)
