@@ -63,11 +63,23 @@ def scenario(n: int, duration_s: float, seed: int = 0) -> Scenario:
     return parse_scenario(doc, "<bench_relay>")
 
 
-def fly(sc: Scenario, mode: str) -> dict[str, Any]:
+#: The two relays compared: (relay settings, the ground links' scheduler; None: the ground's default).
+MODES: dict[str, tuple[RelaySettings, SchedulerSettings | None]] = {
+    "full": (RelaySettings(mode="full", align_clocks=False), SchedulerSettings()),  # every state, float batches: as before
+    "need": (RelaySettings(), None),
+}
+
+
+def fly(sc: Scenario, mode: str, modes: dict[str, tuple[RelaySettings, SchedulerSettings | None]] = MODES) -> dict[str, Any]:
     records: list[tuple[int, float, np.ndarray]] = []
     grounds: list[GroundCore] = []
+    cores: list[AutonomyCore] = []
 
     class Core(AutonomyCore):
+        def __init__(self, *a: Any, **k: Any) -> None:
+            super().__init__(*a, **k)
+            cores.append(self)
+
         def fleet_state(self, own: Any, t_s: float) -> Any:
             f = super().fleet_state(own, t_s)
             if f is not None:
@@ -76,10 +88,10 @@ def fly(sc: Scenario, mode: str) -> dict[str, Any]:
 
     class Ground(GroundCore):
         def __init__(self, *a: Any, **k: Any) -> None:
-            if mode == "full":
-                k["relay"] = RelaySettings(mode="full")
-                if k.get("scheduler") is None:
-                    k["scheduler"] = SchedulerSettings()  # float batches, as before
+            relay, sched = modes[mode]
+            k["relay"] = relay
+            if k.get("scheduler") is None and sched is not None:
+                k["scheduler"] = sched
             super().__init__(*a, **k)
             grounds.append(self)
 
@@ -92,7 +104,9 @@ def fly(sc: Scenario, mode: str) -> dict[str, Any]:
         wall = time.perf_counter() - t0
     m = compute_metrics(sc, res)
     ground = grounds[0]
-    return {"result": res, "metrics": m, "records": records, "ground": ground, "trace": trace, "wall_s": wall}
+    starts = [c.t_start_s for c in cores if c.t_start_s is not None]
+    return {"result": res, "metrics": m, "records": records, "ground": ground, "trace": trace, "wall_s": wall,
+            "start_skew_s": max(starts) - min(starts)}
 
 
 def extrapolation_errors(sc: Scenario, run: dict[str, Any]) -> dict[str, Any]:
@@ -101,16 +115,18 @@ def extrapolation_errors(sc: Scenario, run: dict[str, Any]) -> dict[str, Any]:
     ids = [v.id for v in sc.vehicles]
     dim, dt = sc.dimension, sc.controller.dt_s
     pos, vel = res.position_m, res.velocity_m_s
-    # mission time -> sample: the own row of a record is the vehicle's state at that sample, exactly
-    sid, t, f = run["records"][0]
+    # mission time -> sample: the own row of a record is the vehicle's state at that sample, exactly (a record
+    # from the middle of the flight: while the vehicles wait paused, one position matches many samples)
+    sid, t, f = run["records"][len(run["records"]) // 2]
     i = ids.index(sid)
     k_of = [k for k in range(len(res.t_s)) if np.array_equal(pos[k, i], f[i, :dim])]
-    off = k_of[0] - int(round(t / dt)) if k_of else 0
-    err: dict[str, dict[str, list[float]]] = {c: {"position_m": [], "velocity_m_s": []} for c in ("neighbour", "other")}
+    off = k_of[0] - int(round(t / dt)) if len(k_of) == 1 else 0
+    classes = ("neighbour", "other", "neighbour_whole_flight", "other_whole_flight")
+    err: dict[str, dict[str, list[float]]] = {c: {"position_m": [], "velocity_m_s": []} for c in classes}
     formed = run["metrics"]["formation"].get("formed_time_s") or 0.0
     for sid, t, f in run["records"]:
         k = int(round(t / dt)) + off
-        if not 0 <= k < len(res.t_s) or res.t_s[k] < formed:
+        if not 0 <= k < len(res.t_s):
             continue
         i = ids.index(sid)
         nb = ground.relay.neighbours[sid]
@@ -118,9 +134,11 @@ def extrapolation_errors(sc: Scenario, run: dict[str, Any]) -> dict[str, Any]:
             if j == i:
                 continue
             c = "neighbour" if src in nb else "other"
-            err[c]["position_m"].append(float(np.linalg.norm(f[j, :dim] - pos[k, j])))
-            err[c]["velocity_m_s"].append(float(np.linalg.norm(f[j, dim:] - vel[k, j])))
-    out: dict[str, Any] = {"aligned": bool(k_of), "after_formed_s": formed}
+            ep, ev = float(np.linalg.norm(f[j, :dim] - pos[k, j])), float(np.linalg.norm(f[j, dim:] - vel[k, j]))
+            for cc in ((c, c + "_whole_flight") if res.t_s[k] >= formed else (c + "_whole_flight",)):
+                err[cc]["position_m"].append(ep)
+                err[cc]["velocity_m_s"].append(ev)
+    out: dict[str, Any] = {"aligned": len(k_of) == 1, "sample_offset": off, "after_formed_s": formed}
     for c, d in err.items():
         out[c] = {q: ({"median": float(np.median(v)), "p99": float(np.percentile(v, 99)), "max": float(np.max(v)),
                        "samples": len(v)} if v else None) for q, v in d.items()}
@@ -165,10 +183,11 @@ def main() -> None:
                   f"min separation {row[mode]['min_separation_m']:.1f} m, busiest ground->UAV link "
                   f"{row[mode]['link']['ground_to_uav_max_b_s']:.0f} B/s "
                   f"({100 * row[mode]['link']['ground_to_uav_max_fraction']:.1f} %), wall {run['wall_s']:.1f} s", flush=True)
-            for c in ("neighbour", "other"):
+            for c in ("neighbour", "other", "neighbour_whole_flight", "other_whole_flight"):
                 e = row[mode]["extrapolation"][c]
                 if e["position_m"]:
-                    print(f"    {c:9s}: position error median {e['position_m']['median']:.4f} / p99 {e['position_m']['p99']:.4f} "
+                    print(f"    {c:22s}: position error median {e['position_m']['median']:.4f} / p99 "
+                          f"{e['position_m']['p99']:.4f} "
                           f"/ max {e['position_m']['max']:.4f} m; velocity median {e['velocity_m_s']['median']:.4f} / p99 "
                           f"{e['velocity_m_s']['p99']:.4f} / max {e['velocity_m_s']['max']:.4f} m/s", flush=True)
         a, b = row["full"]["rms_error_after_formed_m"], row["need"]["rms_error_after_formed_m"]

@@ -564,10 +564,14 @@ class GroundCore:
             relay = self.relay
             if relay.gains is not self.gains:  # the operator commanded another formation: its neighbours
                 relay = self.relay = relay.retarget(self.commanded, self.gains)
-            relay.observe(fwd)
+            relay.observe(fwd, t_s)
             for other in self._uavs.values():
                 if other is not u and relay.due(other.system_id, src, fwd, t_s):
-                    other.link.offer(fwd, source=src, t_s=t_s)
+                    stamp = relay.time_for(other.system_id, src, int(fwd.time_boot_ms))  # on the receiver's clock
+                    out = fwd if stamp == fwd.time_boot_ms else mavlink.MAVLink_uavf_state_enu_message(
+                        stamp, fwd.source_system, fwd.x_m, fwd.y_m, fwd.z_m, fwd.vx_m_s, fwd.vy_m_s, fwd.vz_m_s,
+                        fwd.ax_m_s2, fwd.ay_m_s2, fwd.az_m_s2)
+                    other.link.offer(out, source=src, t_s=t_s)
         elif mid == mavlink.MAVLINK_MSG_ID_UAVF_MAP_ACK:
             u.maps.on_ack(msg, t_s)
             if msg.status == APPLIED:

@@ -357,3 +357,25 @@ def test_a_new_formation_gives_new_neighbours() -> None:
     d = np.linalg.norm(slots - slots[0], axis=1)
     # the wedge's closest slots are 20 m apart: its neighbours within 30 m, and the reference vehicle (UAV 8)
     assert nb == frozenset({8} | {j + 1 for j in range(1, 8) if d[j] <= 30.0}) and nb != frozenset({2, 8})
+
+
+def test_relayed_times_are_put_on_the_receivers_clock() -> None:
+    # UAV 2 received MISSION_START 10 ms after UAV 1 (a frame on its wire): its mission clock is 10 ms behind.
+    # Both cycle at the same ground instants; their states reach the ground with jitter of up to 4 ms.
+    pol = _policy(_mission(2, "line_abreast"))
+    rng = np.random.default_rng(1)
+    for k in range(1, 80):
+        g = 5.0 + 0.1 * k  # ground time of the cycle
+        for src, start in ((1, 5.0), (2, 5.01)):
+            m = _msg(src, g - start, (0.0, 0.0, 0.0), (25.0, 0.0, 0.0))
+            pol.observe(m, g + 0.006 + float(rng.uniform(0, 0.004)))
+    t1 = 3000  # UAV 1's state at its mission time 3.000 s is, on UAV 2's clock, 2.990 s
+    assert pol.time_for(2, 1, t1) == 2990 and pol.time_for(1, 2, 2990) == 3000
+    assert pol.time_for(2, 1, 0) == 0  # before the start: unchanged
+    assert _policy(_mission(2), align_clocks=False).time_for(2, 1, t1) == t1
+    # a UAV that restarts (a new mission clock, seconds off) is estimated afresh
+    for k in range(1, 10):
+        g = 20.0 + 0.1 * k
+        pol.observe(_msg(2, g - 19.0, (0.0, 0.0, 0.0), (25.0, 0.0, 0.0)), g + 0.006)
+        pol.observe(_msg(1, g - 5.0, (0.0, 0.0, 0.0), (25.0, 0.0, 0.0)), g + 0.006)
+    assert pol.time_for(2, 1, 15_000) == 1_000

@@ -40,6 +40,12 @@ delay, well inside the receivers' 1 s stale and 2 s lost limits.
 
 ``mode="full"`` relays every state to every UAV (the design before, kept for
 comparisons).
+
+Clocks: each UAV stamps its states with its own mission time, counted from
+the moment *it* received MISSION_START; the ground relays a state stamped on
+the receiver's mission clock instead (:meth:`RelayPolicy.time_for`), so that a
+difference in the start command's latency (10 ms, one service tick, at 32 UAVs
+in fast time: 25 cm at 25 m/s) does not become an extrapolation error.
 """
 
 from __future__ import annotations
@@ -87,6 +93,9 @@ class RelaySettings:
         The same test for UAVs of different danger-mode groups (None: from the mission).
     slot_factor:
         Formation slots within this multiple of the closest slot distance are neighbours.
+    align_clocks:
+        Relay each state's time on the receiver's mission clock (:meth:`RelayPolicy.time_for`);
+        False: as the source stamped it (the design before).
     """
 
     mode: str = "need"
@@ -100,6 +109,7 @@ class RelaySettings:
     conflict_distance_m: float | None = None
     conflict_horizon_s: float | None = None
     slot_factor: float = 1.5
+    align_clocks: bool = True
 
     def __post_init__(self) -> None:
         if self.mode not in RELAY_MODES:
@@ -112,6 +122,8 @@ class RelaySettings:
             ok = not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
             if not ok or v < 0 or (v == 0 and name != "period_slack_s"):
                 raise SettingError(name, f"must be a finite number > 0, got {v!r}")
+        if not isinstance(self.align_clocks, bool):
+            raise SettingError("align_clocks", f"must be true or false, got {self.align_clocks!r}")
         if self.period_slack_s >= self.low_period_s:
             raise SettingError("period_slack_s", f"must be below low_period_s ({self.low_period_s}), got {self.period_slack_s}")
 
@@ -191,6 +203,8 @@ class RelayPolicy:
         self._conflict = (float(settings.conflict_distance_m), float(settings.conflict_horizon_s))
         #: latest exact state of each UAV at the ground: (t_s, p, v, a)
         self._latest: dict[int, _State] = {}
+        #: each UAV's mission clock against the ground's (:meth:`time_for`)
+        self._clocks: dict[int, _ClockOffset] = {}
         #: per (dst, src): the quantised state last relayed and the ground time it was relayed
         self._sent: dict[tuple[int, int], tuple[_State, float]] = {}
         self.counters = RelayCounters()
@@ -243,12 +257,41 @@ class RelayPolicy:
         policy = RelayPolicy.for_mission(mission, gains, self.settings)
         policy.counters = self.counters
         policy._latest = dict(self._latest)
+        policy._clocks = self._clocks
         return policy
 
     # ------------------------------------------------------------------ inputs
-    def observe(self, msg: Any) -> None:
-        """A ``UAVF_STATE_ENU`` of its own source arrived at the ground (the pair tests use the latest)."""
-        self._latest[int(msg.source_system)] = _exact(msg)
+    def observe(self, msg: Any, t_s: float | None = None) -> None:
+        """A ``UAVF_STATE_ENU`` of its own source arrived at the ground at ground time ``t_s``.
+
+        The pair tests use the latest state of each UAV; ``t_s`` feeds the estimate of its mission
+        clock (:meth:`time_for`).
+        """
+        src = int(msg.source_system)
+        self._latest[src] = _exact(msg)
+        if t_s is not None and msg.time_boot_ms > 0:
+            self._clocks.setdefault(src, _ClockOffset()).add(t_s, t_s - msg.time_boot_ms / 1000.0)
+
+    def time_for(self, dst: int, src: int, time_boot_ms: int) -> int:
+        """``src``'s state time ``time_boot_ms`` on ``dst``'s mission clock, ms.
+
+        Each UAV counts mission time from the moment *it* received MISSION_START (plus the delay), so
+        two UAVs' clocks differ by the difference of the command's latency on their links (a frame
+        already on the wire, the drivers' 10 ms service ticks: 10 ms at 32 UAVs in fast time), and a
+        receiver extrapolating a neighbour's state by its own clock is off by that difference times the
+        speed (25 cm at 25 m/s).  The ground sees each UAV's clock offset from the arrival of its own
+        states, ``ground time - mission time``; the smallest over the last 5-10 s is the offset plus
+        the least link delay, the same on every link (the same 62-byte frames at the same rate).  The
+        difference of two UAVs' offsets is their clock difference.  Unchanged: states of time 0 (before
+        the start), and pairs whose offsets are not known yet or agree within half a millisecond.
+        """
+        if time_boot_ms <= 0 or not self.settings.align_clocks:
+            return time_boot_ms
+        a, b = self._clocks.get(src), self._clocks.get(dst)
+        if a is None or b is None or a.offset_s is None or b.offset_s is None:
+            return time_boot_ms
+        shift_ms = int(round((a.offset_s - b.offset_s) * 1000.0))
+        return max(1, time_boot_ms + shift_ms) if shift_ms else time_boot_ms
 
     def due(self, dst: int, src: int, msg: Any, t_s: float) -> bool:
         """Should ``msg`` (``src``'s new state, arrived at ground time ``t_s``) be relayed to ``dst``?
@@ -305,6 +348,37 @@ class RelayPolicy:
         if sent is None or b is None:
             return None
         return _prediction_error(sent[0], b, self.settings.prediction_cap_s)
+
+
+class _ClockOffset:
+    """A windowed minimum of ``ground time - mission time`` (s): the least-delay arrivals of the last 5-10 s.
+
+    A jump of more than 0.5 s (the UAV restarted, a new mission clock) starts the estimate afresh.
+    """
+
+    BLOCK_S = 5.0
+    JUMP_S = 0.5
+
+    def __init__(self) -> None:
+        self._prev: float | None = None
+        self._cur: float | None = None
+        self._block_end_s = -math.inf
+
+    def add(self, t_s: float, offset_s: float) -> None:
+        best = self.offset_s
+        if best is not None and abs(offset_s - best) > self.JUMP_S:
+            self._prev = self._cur = None
+            self._block_end_s = -math.inf
+        if t_s >= self._block_end_s:
+            self._prev, self._cur = self._cur, offset_s
+            self._block_end_s = t_s + self.BLOCK_S
+        elif self._cur is None or offset_s < self._cur:
+            self._cur = offset_s
+
+    @property
+    def offset_s(self) -> float | None:
+        vals = [v for v in (self._prev, self._cur) if v is not None]
+        return min(vals) if vals else None
 
 
 def _exact(msg: Any) -> _State:
