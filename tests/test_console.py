@@ -475,9 +475,9 @@ def test_tui_shows_the_fleet_runs_commands_and_degrades_on_a_small_terminal(rig:
             await pilot.press(*"hold 2", "enter")
             for _ in range(50):
                 await pilot.pause(0.1)
-                if "acknowledged by 2" in "\n".join(str(x) for x in app.query_one("#log", RichLog).lines):
+                if "acknowledged by 2" in "\n".join(str(x) for x in app.query_one("#replies", RichLog).lines):
                     break
-            log_text = "\n".join(str(x) for x in app.query_one("#log", RichLog).lines)
+            log_text = "\n".join(str(x) for x in app.query_one("#replies", RichLog).lines)
             assert "sent MAV_CMD_UAVF_SET_FLIGHT_MODE (hold (loiter), UAV 2) to UAV 2" in log_text
             # a fleet-wide command asks; 'n' sends nothing
             n_before = len(rig.uavs[1].commands)
@@ -528,3 +528,18 @@ def test_progress_line_and_reporter(rig: Rig) -> None:
     rep.finish()
     assert live.getvalue().count("\r") == 2 and live.getvalue().endswith("\n")
     assert progress_line({"mission_time_s": None, "uavs": [], "map_version": 1}).startswith("waiting for the start")
+
+
+def test_a_refused_snapshot_says_why(rig: Rig) -> None:
+    class Refusing:
+        description = "gcs"
+
+        def request(self, line: str) -> dict[str, Any]:
+            return {"ok": False, "error": "unauthenticated: start the datagram with the token"}
+
+        def close(self) -> None:
+            pass
+
+    c = Console(Refusing(), clock=rig.clock.now_s, sleep=rig.run)
+    r = c.execute("status")
+    assert not r.ok and r.lines == ["disconnected: unauthenticated: start the datagram with the token"]

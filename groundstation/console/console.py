@@ -77,6 +77,7 @@ class Console:
         self._events_next = 0
         self._ever_connected = False
         self._confirm: Confirm = None
+        self._fleet_question: str | None = None
         for m in self.modules:
             m.init(self)
 
@@ -100,8 +101,10 @@ class Console:
     def refresh(self) -> bool:
         """Fetch the snapshot, new events and (when its version changed) the map; run the hooks. False if disconnected."""
         try:
-            snap = self.request("snapshot").get("snapshot")
-            if not isinstance(snap, dict):
+            answer = self.request("snapshot")
+            snap = answer.get("snapshot")
+            if not isinstance(snap, dict):  # e.g. unauthenticated: a wrong or missing token
+                self.last_error = str(answer.get("error", "no snapshot in the answer"))
                 return False
             evs = self.request(f"events {self._events_next}")
             if self.map is None or self.map.get("version") != snap.get("map_version"):
@@ -126,6 +129,14 @@ class Console:
         now = self.clock()
         for mod in self.modules:
             mod.on_tick(self, now)
+
+    def mission_time(self, t_s: float | None) -> float | None:
+        """The mission time of ground time ``t_s`` (None before the start or without a time)."""
+        snap = self.snapshot or {}
+        mt, now = snap.get("mission_time_s"), snap.get("t_s")
+        if t_s is None or mt is None or now is None:
+            return None
+        return float(t_s) - (float(now) - float(mt))
 
     @property
     def uav_ids(self) -> list[int]:
@@ -162,10 +173,9 @@ class Console:
         if cmd is None:
             return Reply(False, [f"unknown command {words[0]!r}; 'help' lists the commands"], 2)
         try:
-            if cmd.needs_confirmation(words[1:]):
-                n = len(self.uav_ids) or "the"
-                if confirm is None or not confirm(f"'{line.strip()}' changes the flight of all {n} UAVs. Send it?"):
-                    return Reply.refused(f"{cmd.name}: not sent (not confirmed; --yes confirms in scripts)")
+            # asked in send(), once the arguments are checked: bad input is reported, not confirmed
+            self._fleet_question = (f"'{line.strip()}' changes the flight of all {len(self.uav_ids) or 'the'} UAVs. Send it?"
+                                    if cmd.needs_confirmation(words[1:]) else None)
             self._confirm = confirm
             return cmd.handler(self, words[1:])
         except UsageError as exc:
@@ -173,7 +183,7 @@ class Console:
         except GroundUnreachable as exc:
             return Reply.refused(f"{cmd.name}: not sent: {exc}")
         finally:
-            self._confirm = None
+            self._confirm, self._fleet_question = None, None
 
     def confirm(self, question: str) -> bool:
         """Ask the operator (during a command; False when nothing can confirm)."""
@@ -185,6 +195,8 @@ class Console:
         ``what`` says in words what was sent (``formation wedge, spacing 30 m``).  A refusal by the
         ground station is bad input (status 2: nothing was sent, the usage follows).
         """
+        if self._fleet_question is not None and not self.confirm(self._fleet_question):
+            return Reply.refused(f"{line.split()[0]}: not sent (not confirmed; --yes confirms in scripts)")
         answer = self.request(line)
         if not answer.get("ok"):
             return Reply(False, [f"refused: {answer.get('error', 'no reason given')}", f"usage: {usage}"], 2)

@@ -6,8 +6,8 @@ background thread at ``rate_hz`` (4 Hz by default); a command runs in a worker t
 acknowledgement wait must not freeze the screen) and the two never talk to the ground station at the
 same time (one lock).  A fleet-wide command asks in a dialog (``y`` / ``n``).
 
-Layouts: the full one (table and gauges above, map and event log below, the command line at the
-bottom) from 100 x 30 cells; below that the map and the gauges are hidden (table, log, command
+Layouts: the full one (table and gauges above, map and event log below, the command replies and
+the command line at the bottom) from 100 x 30 cells; below that the map and the gauges are hidden (table, log, command
 line); below 60 x 14 one line of fleet status and the command line.  A disconnected ground station
 shows in the title bar (red) and the console keeps retrying (it reattaches by itself).
 """
@@ -125,7 +125,7 @@ class CommandInput(Input):
                 while not c.startswith(prefix):
                     prefix = prefix[:-1]
             self.value = f"{head}{prefix}"
-            self.app.query_one("#log", RichLog).write(Text("  " + "  ".join(cands), style="dim"))
+            self.app.query_one("#replies", RichLog).write(Text("  " + "  ".join(cands), style="dim"))
         self.cursor_position = len(self.value)
 
     def reset_history(self) -> None:
@@ -144,6 +144,8 @@ class ConsoleApp(App[int]):
     #map { width: 1fr; border-top: solid $accent; }
     #log { width: 1fr; border-top: solid $accent; border-left: solid $accent; }
     #status { height: 1; background: $boost; }
+    #replies { height: 8; border-top: solid $accent; }
+    .tiny #replies { height: 4; }
     #tiny { display: none; height: 1fr; }
     .compact #gauges, .compact #map { display: none; }
     .compact #top { height: 1fr; }
@@ -174,6 +176,7 @@ class ConsoleApp(App[int]):
             yield RichLog(id="log", wrap=True, max_lines=2000)
         yield Static("", id="tiny")
         with Vertical(id="bottom", classes="bottom"):
+            yield RichLog(id="replies", wrap=True, max_lines=500)
             yield CommandInput(self.ops, id="cmd")
 
     def on_mount(self) -> None:
@@ -240,7 +243,7 @@ class ConsoleApp(App[int]):
         for ev in evs[len(evs) - n_new:]:
             style = "red" if ev.get("kind") in ("uav_lost", "disconnected", "command_failed", "command_rejected",
                                                 "link_outage") else ""
-            log.write(Text(event_line(ev), style=style))
+            log.write(Text(event_line(ev, c.mission_time(ev.get("t_s"))), style=style))
         self._seen_events = c.events_recorded
 
     def _table(self, snap: dict[str, Any], gmap: dict[int, LinkGauge]) -> None:
@@ -285,7 +288,7 @@ class ConsoleApp(App[int]):
         inp.reset_history()
         if not line:
             return
-        self.query_one("#log", RichLog).write(Text(f"> {line}", style="bold"))
+        self.query_one("#replies", RichLog).write(Text(f"> {line}", style="bold"))
         threading.Thread(target=self._run_command, args=(line,), name="console-command", daemon=True).start()
 
     def _ask(self, question: str) -> bool:
@@ -308,7 +311,7 @@ class ConsoleApp(App[int]):
             reply = self.ops.execute(line, self._ask)
 
         def show() -> None:
-            log = self.query_one("#log", RichLog)
+            log = self.query_one("#replies", RichLog)
             for ln in reply.lines:
                 log.write(Text(ln, style="" if reply.ok else "yellow"))
             self.render_all()

@@ -23,9 +23,11 @@ __all__ = ["EventLogModule", "OUTAGE_S", "event_line"]
 OUTAGE_S = 2.5
 
 
-def event_line(ev: dict[str, Any]) -> str:
-    t = ev.get("t_s")
-    return f"{'' if t is None else f'{t:9.1f} '}{ev.get('kind', '?'):<16} {ev.get('text', '')}"
+def event_line(ev: dict[str, Any], mission_time_s: float | None = None) -> str:
+    """``t+  12.3 kind  text`` (mission time; the ground clock's ``t_s`` before the start)."""
+    t = mission_time_s if mission_time_s is not None else ev.get("t_s")
+    when = "" if t is None else (f"t{t:+8.1f} " if mission_time_s is not None else f"{t:9.1f} ")
+    return f"{when}{ev.get('kind', '?'):<14} {ev.get('text', '')}"
 
 
 class EventLogModule(ConsoleModule):
@@ -74,4 +76,4 @@ def _log(console: Console, words: list[str]) -> Reply:
     n = int(number("N", words[0], 1.0)) if words else 20
     console.refresh()
     evs = list(console.events)[-n:]
-    return Reply.fine(*(event_line(e) for e in evs)) if evs else Reply.fine("no events yet")
+    return Reply.fine(*(event_line(e, console.mission_time(e.get("t_s"))) for e in evs)) if evs else Reply.fine("no events yet")

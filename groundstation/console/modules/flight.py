@@ -73,6 +73,8 @@ def _formation(console: Console, words: list[str]) -> Reply:
 
 def _speed(console: Console, words: list[str]) -> Reply:
     arg_count(words, 1)
+    if console.snapshot is None:
+        console.refresh()  # the mission's speed band
     lim = (console.snapshot or {}).get("limits") or {}
     v = number("speed (m/s)", words[0], lim.get("speed_min_m_s", 0.0), lim.get("speed_max_m_s"), open_lo=not lim)
     return console.send(f"speed {v!r}", "speed <m/s>", f"speed {v:g} m/s")
