@@ -15,7 +15,8 @@ Reported per run: the RMS formation error after forming (``sitl_scenarios.metric
 and its ratio need / full (target <= 1.10); the extrapolation error of the
 neighbour states every core decided on (its ``fleet_state`` rows against the
 true vehicle states of the same instant), by relay class (formation neighbour /
-the rest): median, p99, max of position (m) and velocity (m/s) error; the
+the rest; after forming, and over the whole flight from t = 1 s): median, p99, max of position (m) and
+velocity (m/s) error; the
 ground -> UAV link use after forming (busiest link, B/s and fraction of 11,520).
 
 Usage: ``python bench/bench_relay.py [--uavs 8 16 32] [--duration S]``; writes
@@ -126,8 +127,8 @@ def extrapolation_errors(sc: Scenario, run: dict[str, Any]) -> dict[str, Any]:
     formed = run["metrics"]["formation"].get("formed_time_s") or 0.0
     for sid, t, f in run["records"]:
         k = int(round(t / dt)) + off
-        if not 0 <= k < len(res.t_s):
-            continue
+        if not 0 <= k < len(res.t_s) or res.t_s[k] < 1.0:
+            continue  # the first second: the states of mission time 0 (taken before the start) stand for the first cycles
         i = ids.index(sid)
         nb = ground.relay.neighbours[sid]
         for j, src in enumerate(ids):

@@ -308,7 +308,7 @@ def test_32_uavs_in_steady_formation_use_under_half_of_every_link(fleet32: dict[
     assert worst <= ana.ground_to_uav_b_s
     assert worst >= 0.9 * ana.ground_to_uav_b_s
     # the uplink does not grow with N: one own state a period
-    assert ana.uav_to_ground_b_s == 10 * fs.state + fs.heartbeat + fs.link_status
+    assert ana.uav_to_ground_b_s == 10 * fs.state + fs.heartbeat + fs.link_status + fs.timesync
     assert ana.uav_to_ground_fraction < 0.5
     print(f"32 UAVs: worst ground->UAV {worst:.0f} B/s ({100 * worst / LINK_CAPACITY_B_S:.1f} %), "
           f"analytic {ana.ground_to_uav_b_s:.0f} B/s; UAV->ground {ana.uav_to_ground_b_s:.0f} B/s")

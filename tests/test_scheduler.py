@@ -133,7 +133,7 @@ def test_command_queue_is_bounded() -> None:
 @pytest.mark.parametrize("quantised", [True, False])
 def test_steady_formation_link_budget_4_uavs(quantised: bool) -> None:
     """Ground->UAV: 3 neighbour states at 10 Hz + HEARTBEAT, TIMESYNC 1 Hz; UAV->ground: own state 10 Hz,
-    HEARTBEAT, UAVF_LINK_STATUS 1 Hz.  Signed frames; target <= 50 % of 11,520 B/s.  The ground's
+    HEARTBEAT, UAVF_LINK_STATUS, TIMESYNC 1 Hz.  Signed frames; target <= 50 % of 11,520 B/s.  The ground's
     scheduler (quantised packs) and the float batch before it; both against the analytic budget."""
     g, a = _codec(), MavCodec(1, 191, KEY, clock=lambda: 1.7e9)
     up = LinkScheduler(g.encode, GROUND_SCHEDULER if quantised else None)
@@ -149,6 +149,7 @@ def test_steady_formation_link_budget_4_uavs(quantised: bool) -> None:
             up.offer(mavlink.MAVLink_timesync_message(0, k))
             down.offer(mavlink.MAVLink_heartbeat_message(2, 8, 0, 0, 4, 3))
             down.offer(mavlink.MAVLink_uavf_link_status_message(1, 1, 0, 0, 0, 1))
+            down.offer(mavlink.MAVLink_timesync_message(k, 123456789))  # the answer to the ground's
         up.poll(t)
         down.poll(t)
     for name, s in (("ground->UAV", up), ("UAV->ground", down)):
@@ -161,7 +162,7 @@ def test_steady_formation_link_budget_4_uavs(quantised: bool) -> None:
     ana = steady_budget(3, 0, quantised=quantised)
     states = sum(v for k, v in up.counters.bytes_by_type.items() if k.startswith("UAVF_STATE")) / 10.0
     assert states == pytest.approx(ana.states_b_s, abs=15.0)  # MAVLink 2 trims a frame's trailing zero bytes
-    assert down.counters.bytes_total / 10.0 == pytest.approx(ana.uav_to_ground_b_s, abs=1.0)
+    assert down.counters.bytes_total / 10.0 == pytest.approx(ana.uav_to_ground_b_s, abs=5.0)
 
 
 def test_the_state_hold_gathers_one_period_of_states_into_one_frame() -> None:

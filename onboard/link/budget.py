@@ -3,8 +3,8 @@
 docs/groundlink.md section 6 in code: per link, ground -> UAV the relayed
 neighbour states (``UAVF_STATE_PACK`` frames, or the float ``UAVF_STATE_BATCH``
 of the design before) plus HEARTBEAT and TIMESYNC at 1 Hz; UAV -> ground its own
-``UAVF_STATE_ENU`` every control period plus HEARTBEAT and ``UAVF_LINK_STATUS``
-at 1 Hz.  Every frame is signed; sizes are of frames encoded by the codec (the
+``UAVF_STATE_ENU`` every control period plus HEARTBEAT, ``UAVF_LINK_STATUS``
+and its answer to the ground's TIMESYNC at 1 Hz.  Every frame is signed; sizes are of frames encoded by the codec (the
 states with nonzero fields: MAVLink 2 trims trailing zero bytes, so a real frame
 may be a byte or two shorter).
 """
@@ -119,5 +119,5 @@ def steady_budget(full_rate: int, low_rate: int, *, dim: int = 2, rate_hz: float
     states = heavy * periods_s + light * (rate_hz - periods_s)
     frames = heavy_frames * periods_s + light_frames * (rate_hz - periods_s)
     down = fs.heartbeat + fs.timesync
-    up = rate_hz * fs.state + fs.heartbeat + fs.link_status
+    up = rate_hz * fs.state + fs.heartbeat + fs.link_status + fs.timesync  # the UAV answers the ground's TIMESYNC
     return Budget(ground_to_uav_b_s=states + down, uav_to_ground_b_s=up, states_b_s=states, frames_per_s=frames)
