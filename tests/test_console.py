@@ -543,3 +543,31 @@ def test_a_refused_snapshot_says_why(rig: Rig) -> None:
     c = Console(Refusing(), clock=rig.clock.now_s, sleep=rig.run)
     r = c.execute("status")
     assert not r.ok and r.lines == ["disconnected: unauthenticated: start the datagram with the token"]
+
+
+def test_mavlogdump_decodes_the_projects_messages_by_name(tmp_path: Path) -> None:
+    """pymavlink's real mavlogdump.py, with the dialect uavf_all (common + the project's messages), on a signed tlog."""
+    import subprocess
+    import sys
+
+    from onboard.link.tlog import TlogWriter
+
+    tlog = tmp_path / "gcs_link1.tlog"
+    with TlogWriter(tlog) as w:
+        link = LinkEndpoint(MavCodec(255, 190, KEY, link_id=1, tlog=w))
+        link.offer(link.mav.uavf_state_enu_encode(1000, 1, 10.0, 20.0, 0.0, 25.0, 0.0, 0.0), source=1)
+        link.offer(link.mav.uavf_link_status_encode(2, 1, 0, 0, 0, mavlink.UAVF_FLIGHT_MODE_SAFE))
+        link.offer(link.mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 4))
+        link.transmit(0.0)
+    env = {**__import__("os").environ, "XDG_CACHE_HOME": str(tmp_path / "cache")}
+    r = subprocess.run([sys.executable, "-m", "groundstation.console.logtools", "mavlogdump", str(tlog)],
+                       capture_output=True, text=True, timeout=120, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "UNKNOWN_430" not in r.stdout
+    assert "UAVF_STATE_ENU {time_boot_ms : 1000, source_system : 1, x_m : 10.0, y_m : 20.0" in r.stdout
+    assert "UAVF_LINK_STATUS {map_version : 2, gains_version : 1" in r.stdout and "HEARTBEAT {type : 6" in r.stdout
+    from groundstation.console.logtools import write_mdef
+
+    root = write_mdef(tmp_path / "mdef")  # the MDEF layout for MAVLINK20=1 MDEF=... mavlogdump.py --dialect uavf_all
+    text = (root / "v1.0" / "uavf_all.xml").read_text()
+    assert "<include>common.xml</include>" in text and "UAVF_STATE_ENU" in text and (root / "v1.0" / "common.xml").exists()

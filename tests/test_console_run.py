@@ -260,3 +260,21 @@ def test_mavproxy_sees_every_uav_on_the_forwarded_telemetry(flight: dict[str, An
     assert sorted(pos) == [1, 2, 3, 4]
     # plausible places: near the default origin (47.397742 N, 8.545594 E), a few km east at most
     assert all(abs(m.lat / 1e7 - 47.3977) < 0.01 and 8.54 < m.lon / 1e7 < 8.60 for m in pos.values())
+
+
+@pytest.mark.parametrize("name, wanted", [
+    ("gcs_link1.tlog", ("UAVF_STATE_ENU", "UAVF_MAP_ANNOUNCE", "UAVF_LINK_STATUS", "UAVF_GAINS")),
+    ("uav1.tlog", ("UAVF_STATE_ENU", "UAVF_MAP_ACK", "UAVF_LINK_STATUS", "UAVF_GAINS")),
+    ("vehicle1.tlog", ("HEARTBEAT", "GLOBAL_POSITION_INT", "ATTITUDE")),
+])
+def test_mavlogdump_reads_each_kind_of_tlog(flight: dict[str, Any], name: str, wanted: tuple[str, ...]) -> None:
+    """pymavlink's mavlogdump.py with the project's dialect names the messages (no UNKNOWN_43xxx)."""
+    env = {**__import__("os").environ, "XDG_CACHE_HOME": str(flight["tmp"] / "cache")}
+    r = subprocess.run([sys.executable, "-m", "groundstation.console.logtools", "mavlogdump", "--types", ",".join(wanted),
+                        str(flight["out"] / "tlogs" / name)], capture_output=True, text=True, timeout=180, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    found = {ln.split(": ", 1)[1].split(" ", 1)[0] for ln in r.stdout.splitlines() if ": " in ln}
+    assert set(wanted) <= found, (found, r.stdout[-500:])
+    everything = subprocess.run([sys.executable, "-m", "groundstation.console.logtools", "mavlogdump",
+                                 str(flight["out"] / "tlogs" / name)], capture_output=True, text=True, timeout=180, env=env)
+    assert "UNKNOWN_" not in everything.stdout
