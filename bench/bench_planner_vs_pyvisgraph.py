@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import statistics
@@ -145,6 +146,61 @@ def _scenes(count: int, n_scenes: int, seed: int, constant_density: bool) -> lis
     return out
 
 
+def _grid_candidates(bboxes: np.ndarray, p: np.ndarray, q: np.ndarray, cell_m: float, pad_m: float) -> int:
+    """(segment, polygon) candidates a uniform grid of ``cell_m`` cells gives: polygons registered in the
+    cells their widened boxes cover, gathered over the cells each segment crosses (Amanatides-Woo walk)."""
+    lo = bboxes[:, :2].min(axis=0) - pad_m
+    cells: dict[tuple[int, int], list[int]] = {}
+    for k, (x0, y0, x1, y1) in enumerate(bboxes.tolist()):
+        for i in range(int((x0 - pad_m - lo[0]) // cell_m), int((x1 + pad_m - lo[0]) // cell_m) + 1):
+            for j in range(int((y0 - pad_m - lo[1]) // cell_m), int((y1 + pad_m - lo[1]) // cell_m) + 1):
+                cells.setdefault((i, j), []).append(k)
+    total = 0
+    for (ax, ay), (bx, by) in zip(((p - lo) / cell_m).tolist(), ((q - lo) / cell_m).tolist(), strict=True):
+        i, j, i_end, j_end = int(ax // 1), int(ay // 1), int(bx // 1), int(by // 1)
+        dx, dy = bx - ax, by - ay
+        si, sj = (1 if dx > 0 else -1), (1 if dy > 0 else -1)
+        tx = ((i + (dx > 0)) - ax) / dx if dx else math.inf
+        ty = ((j + (dy > 0)) - ay) / dy if dy else math.inf
+        ddx, ddy = (abs(1.0 / dx) if dx else math.inf), (abs(1.0 / dy) if dy else math.inf)
+        found: set[int] = set(cells.get((i, j), ()))
+        for _ in range(abs(i_end - i) + abs(j_end - j)):
+            if tx < ty:
+                i, tx = i + si, tx + ddx
+            else:
+                j, ty = j + sj, ty + ddy
+            found.update(cells.get((i, j), ()))
+        total += len(found)
+    return total
+
+
+def _pruning_counts(seed: int, counts: list[int]) -> list[dict[str, Any]]:
+    """Exact tests each candidate generator leaves for the build, constant density (the measurement behind the choice)."""
+    sys.path.insert(0, str(ROOT))
+    from onboard.geometry.planar import ConvexPolygon
+    from onboard.planning.sightlines import PRUNE_PAD_M, HalfPlaneTable, box_candidates, cone_candidates
+    from onboard.planning.visibility import StaticGraph
+
+    rows = []
+    for count in counts:
+        scene = _scenes(count, 1, seed, True)[0]
+        polys = [ConvexPolygon(v) for v in scene["polygons_m"]]
+        g = StaticGraph.build(polys)
+        table = HalfPlaneTable(polys)
+        pts = g.nodes_m
+        n = len(pts)
+        ii, jj = np.triu_indices(n, 1)
+        cones = len(cone_candidates(table, pts, pts, np.arange(n))[0])
+        boxes = len(box_candidates(table, pts[ii], pts[jj])[0])
+        row: dict[str, Any] = {"obstacles": count, "nodes": n, "pairs": len(ii), "all_pairs_polygon_tests": len(ii) * len(polys),
+                               "box_candidates": boxes, "cone_candidates": cones}
+        for cell in (50.0, 150.0):
+            row[f"grid_{cell:.0f}m_candidates"] = _grid_candidates(table.bboxes_m, pts[ii], pts[jj], cell, PRUNE_PAD_M)
+        rows.append(row)
+        print("  " + ", ".join(f"{k} {v}" for k, v in row.items()), flush=True)
+    return rows
+
+
 def _git_head(root: Path) -> str:
     return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True).stdout.strip()
 
@@ -230,6 +286,8 @@ def main(argv: list[str] | None = None) -> int:
                 "replan_exponent": {k: _slope(GROWTH_COUNTS, [r[k]["replan_s"] for r in rows]) for k in growth_workers},
             }
             print("  build growth exponent: " + ", ".join(f"{k} {v:.2f}" for k, v in result[key]["build_exponent"].items()))
+        print("candidate (pair, polygon) tests left by each pruning, constant density", flush=True)
+        result["pruning_candidates"] = _pruning_counts(args.seed + 2, [7, 30] if args.quick else [7, 30, 100])
     finally:
         for w in workers.values():
             w.close()

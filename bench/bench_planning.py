@@ -1,6 +1,6 @@
 """Danger-mode planner benchmark (not run by pytest).
 
-Part 1 -- cost vs number of obstacles (1 .. 200): full ground-station graph
+Part 1 -- CPU time vs number of obstacles (1 .. 200): full ground-station graph
 construction, incremental pop-up update, and the onboard re-plan
 (``with_endpoints`` + planner) on a precomputed :class:`StaticGraph`; medians
 and the fitted log-log growth exponent.
@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import statistics
 import sys
@@ -46,11 +47,12 @@ VARIANTS: list[tuple[str, str, Any]] = [
 
 
 def _median_time_s(fn: Any, reps: int) -> float:
+    """Median CPU time of ``fn`` (process time: robust to the other jobs on the shared machine)."""
     samples = []
     for _ in range(reps):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         fn()
-        samples.append(time.perf_counter() - t0)
+        samples.append(time.process_time() - t0)
     return statistics.median(samples)
 
 
@@ -171,7 +173,8 @@ def bench_ratios(counts: list[int], scenes: int, seed: int) -> dict[str, Any]:
 def _print_tables(result: dict[str, Any]) -> None:
     _print_timing("fixed 1000 m x 600 m field", result["timing"])
     _print_timing("constant density (field grows with obstacles)", result["timing_constant_density"])
-    _print_ratios(result)
+    if result["ratios"]:
+        _print_ratios(result)
 
 
 def _print_timing(title: str, timing: dict[str, Any]) -> None:
@@ -210,6 +213,7 @@ def main(argv: list[str] | None = None) -> int:
     """Run the benchmark; returns the process exit status."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="small run (few scenes, fewer repetitions)")
+    ap.add_argument("--timing-only", action="store_true", help="part 1 only (e.g. to time a previous commit's code)")
     ap.add_argument("--seed", type=int, default=20240601)
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "results" / "planning.json")
     args = ap.parse_args(argv)
@@ -222,8 +226,10 @@ def main(argv: list[str] | None = None) -> int:
     timing = bench_timing(counts, t_scenes, t_reps, args.seed)
     print("timing at constant obstacle density", flush=True)
     timing_cd = bench_timing(counts, max(1, t_scenes // 2), t_reps, args.seed + 2, constant_density=True)
-    print(f"ratios: {r_scenes} scenes per count", flush=True)
-    ratios = bench_ratios([3, 7, 15, 30], r_scenes, args.seed + 1)
+    ratios: dict[str, Any] = {}
+    if not args.timing_only:
+        print(f"ratios: {r_scenes} scenes per count", flush=True)
+        ratios = bench_ratios([3, 7, 15, 30], r_scenes, args.seed + 1)
     result = {
         "quick": args.quick,
         "seed": args.seed,
@@ -233,6 +239,8 @@ def main(argv: list[str] | None = None) -> int:
             "python": platform.python_version(),
             "numpy": np.__version__,
         },
+        "timer": "time.process_time (CPU time of this process), medians over repetitions and scenes",
+        "load_average_at_end": list(os.getloadavg()),
         "scene": "1000 m x 600 m field, 30-150 m axis-aligned rectangles, 4 m buffer, start x=0, target x=1000, y in 200..400 m",
         "timing": timing,
         "timing_constant_density": timing_cd,
