@@ -455,7 +455,7 @@ def test_gcs_address_grammar(text: str, ok: bool) -> None:
 def test_tui_shows_the_fleet_runs_commands_and_degrades_on_a_small_terminal(rig: Rig) -> None:
     import asyncio
 
-    from textual.widgets import DataTable, RichLog, Static
+    from textual.widgets import RichLog, Static
 
     from groundstation.console.tui import ConfirmScreen, ConsoleApp, layout_for
 
@@ -466,9 +466,9 @@ def test_tui_shows_the_fleet_runs_commands_and_degrades_on_a_small_terminal(rig:
     async def drive() -> None:
         async with app.run_test(size=(120, 40)) as pilot:
             await pilot.pause(0.5)
-            table = app.query_one("#table", DataTable)
-            assert table.row_count == 4
-            assert str(table.get_cell("2", "mode")) == "auto"
+            rows = str(app.query_one("#table", Static).render()).splitlines()
+            assert rows[0].split()[:3] == ["UAV", "mode", "armed"] and len(rows) == 5
+            assert rows[2].split()[:3] == ["2", "2", "auto"]
             map_text = str(app.query_one("#map", Static).render())
             assert all(ch in map_text for ch in "1234")
             await pilot.click("#cmd")

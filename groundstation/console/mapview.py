@@ -111,11 +111,15 @@ def render_text(scene: MapScene, width: int, height: int) -> list[str]:
         r = int(round(-(p[1] - cy) / (2 * m_per_col) + (height - 1) / 2))
         return (r, c) if 0 <= r < height and 0 <= c < width else None
 
-    for t in scene.trails.values():
-        for p in t:
-            rc = cell(p)
-            if rc is not None and grid[rc] == " ":
-                grid[rc] = "."
+    pts = [p for t in scene.trails.values() for p in t]
+    if pts:  # vectorised: 16 trails of 600 samples every refresh
+        a = np.asarray(pts, dtype=float)
+        c = np.rint((a[:, 0] - cx) / m_per_col + (width - 1) / 2).astype(int)
+        r = np.rint(-(a[:, 1] - cy) / (2 * m_per_col) + (height - 1) / 2).astype(int)
+        ok = (r >= 0) & (r < height) & (c >= 0) & (c < width)
+        r, c = r[ok], c[ok]
+        free = grid[r, c] == " "
+        grid[r[free], c[free]] = "."
     if scene.goal_m is not None and (rc := cell(scene.goal_m)) is not None:
         grid[rc] = "G"
     for sid, p in sorted(scene.uavs.items()):

@@ -23,7 +23,7 @@ from textual.app import App, ComposeResult
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical
 from textual.screen import ModalScreen
-from textual.widgets import DataTable, Input, RichLog, Static
+from textual.widgets import Input, RichLog, Static
 
 from groundstation.console.console import Console
 from groundstation.console.mapview import render_text, uav_char
@@ -32,7 +32,7 @@ from groundstation.console.modules.link import LinkModule
 from groundstation.console.modules.mapmod import MapModule
 from groundstation.console.rates import LinkGauge
 
-__all__ = ["ConsoleApp", "FULL_MIN", "SMALL_MIN", "gauge_text", "layout_for"]
+__all__ = ["ConsoleApp", "FULL_MIN", "SMALL_MIN", "gauge_text", "layout_for", "table_text"]
 
 #: (columns, rows) from which the full layout is shown.
 FULL_MIN = (100, 30)
@@ -66,6 +66,23 @@ def gauge_text(g: LinkGauge, width: int = 20) -> str:
 
 def _fmt(v: Any, spec: str) -> str:
     return "-" if v is None else format(v, spec)
+
+
+_WIDTHS = (5, 6, 5, 8, 8, 9, 10, 10, 4, 8, 5)
+
+
+def table_text(snap: dict[str, Any], gauges: dict[int, LinkGauge]) -> str:
+    """The UAV table as fixed-width text: a header line and one line per UAV (``armed``: not on the ground link)."""
+    lines = [" ".join(f"{c:>{w}}" for c, w in zip(_COLUMNS, _WIDTHS, strict=True))]
+    for u in snap.get("uavs", []):
+        p = u.get("position_m") or [None, None]
+        g = gauges.get(int(u["id"]))
+        q = "-" if g is None else f"{100 * (1 - g.loss):.0f}%"
+        cells = (f"{u['id']} {uav_char(int(u['id']))}", "LOST" if u.get("lost") else str(u.get("mode")), "-",
+                 _fmt(p[0], ".1f"), _fmt(p[1], ".1f"), _fmt(u.get("speed_m_s"), ".1f"), _fmt(u.get("course_deg"), ".0f"),
+                 _fmt(u.get("formation_error_m"), ".2f"), _fmt(u.get("map_acked"), "d"), _fmt(u.get("heartbeat_age_s"), ".1f"), q)
+        lines.append(" ".join(f"{c:>{w}}" for c, w in zip(cells, _WIDTHS, strict=True)))
+    return "\n".join(lines)
 
 
 class ConfirmScreen(ModalScreen[bool]):
@@ -143,7 +160,10 @@ class ConsoleApp(App[int]):
     #middle { height: 1fr; }
     #map { width: 1fr; border-top: solid $accent; }
     #log { width: 1fr; border-top: solid $accent; border-left: solid $accent; }
-    #status { height: 1; background: $boost; }
+    #status { height: 1; width: 1fr; background: $boost; }
+    #table { height: 1fr; }
+    #gauges { height: 1fr; }
+    #map { height: 1fr; }
     #replies { height: 8; border-top: solid $accent; }
     .tiny #replies { height: 4; }
     #tiny { display: none; height: 1fr; }
@@ -165,11 +185,12 @@ class ConsoleApp(App[int]):
         self._poller: threading.Thread | None = None
         self.renders = 0
         self._mods = {m.name: m for m in console.modules}
+        self._shown: dict[str, str] = {}
 
     def compose(self) -> ComposeResult:
         yield Static("", id="status")
         with Horizontal(id="top"):
-            yield DataTable(id="table", cursor_type="none", zebra_stripes=True)
+            yield Static("", id="table")
             yield Static("", id="gauges")
         with Horizontal(id="middle"):
             yield Static("", id="map")
@@ -224,18 +245,17 @@ class ConsoleApp(App[int]):
                  else f"DISCONNECTED ({c.last_error or 'no answer yet'}), retrying")
         clock = "not started" if t is None else f"t {t:6.1f} / {snap.get('duration_s', 0):.0f} s"
         mission = f"{snap.get('mission', '?')}  {clock}  map v{snap.get('map_version', '-')}" if snap else "no data yet"
-        self.query_one("#status", Static).update(f" {mission}   {state}")
+        self._set("#status", f" {mission}   {state}")
         gauges = self._mods.get("link")
         gmap = gauges.gauges if isinstance(gauges, LinkModule) else {}
         kind = layout_for(self.size.width, self.size.height)
         if kind == "tiny":
             modes = " ".join(f"{u['id']}:{'LOST' if u.get('lost') else u.get('mode')}" for u in snap.get("uavs", []))
-            self.query_one("#tiny", Static).update(f"{mission}\n{modes}\n{state}")
+            self._set("#tiny", f"{mission}\n{modes}\n{state}")
         else:
             self._table(snap, gmap)
             if kind == "full":
-                self.query_one("#gauges", Static).update("\n".join(gauge_text(g, 16) for _, g in sorted(gmap.items()))
-                                                         or "no link data yet")
+                self._set("#gauges", "\n".join(gauge_text(g, 16) for _, g in sorted(gmap.items())) or "no link data yet")
                 self._map()
         log = self.query_one("#log", RichLog)
         evs = list(c.events)
@@ -247,29 +267,14 @@ class ConsoleApp(App[int]):
         self._seen_events = c.events_recorded
 
     def _table(self, snap: dict[str, Any], gmap: dict[int, LinkGauge]) -> None:
-        t = self.query_one("#table", DataTable)
-        if not t.columns:
-            for col in _COLUMNS:
-                t.add_column(col, key=col)
-        rows = snap.get("uavs", [])
-        keys = {str(r["id"]) for r in rows}
-        for k in [str(k.value) for k in list(t.rows)]:
-            if k not in keys:
-                t.remove_row(k)
-        for u in rows:
-            p = u.get("position_m") or [None, None]
-            g = gmap.get(int(u["id"]))
-            q = "-" if g is None else f"{100 * (1 - g.loss):.0f}%"
-            cells = (f"{u['id']} {uav_char(int(u['id']))}", "LOST" if u.get("lost") else str(u.get("mode")), "-",
-                     _fmt(p[0], ".1f"), _fmt(p[1], ".1f"), _fmt(u.get("speed_m_s"), ".1f"), _fmt(u.get("course_deg"), ".0f"),
-                     _fmt(u.get("formation_error_m"), ".2f"), _fmt(u.get("map_acked"), "d"),
-                     _fmt(u.get("heartbeat_age_s"), ".1f"), q)
-            key = str(u["id"])
-            if key in {str(k.value) for k in t.rows}:
-                for col, val in zip(_COLUMNS, cells, strict=True):
-                    t.update_cell(key, col, val)
-            else:
-                t.add_row(*cells, key=key)
+        self._set("#table", table_text(snap, gmap))
+
+    def _set(self, selector: str, text: str) -> None:
+        """Update a Static only when its text changed (a redraw costs far more than the comparison)."""
+        if self._shown.get(selector) != text:
+            self._shown[selector] = text
+            # every pane has a fixed size (CSS): no layout pass for a new text
+            self.query_one(selector, Static).update(Text(text, no_wrap=True, overflow="crop"), layout=False)
 
     def _map(self) -> None:
         w = self.query_one("#map", Static)
@@ -277,7 +282,7 @@ class ConsoleApp(App[int]):
         if not isinstance(mod, MapModule):
             return
         cols, rows = max(8, w.size.width), max(4, w.size.height)
-        w.update("\n".join(render_text(mod.scene(self.ops), cols, rows)))
+        self._set("#map", "\n".join(render_text(mod.scene(self.ops), cols, rows)))
 
     # ------------------------------------------------------------ commands
     @on(Input.Submitted, "#cmd")
