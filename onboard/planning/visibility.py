@@ -21,6 +21,11 @@ buffers touch edge to edge.  A vertex strictly inside another buffer (or in
 the middle of such a wall) is not a usable node.  Segments along buffer
 edges, through vertices or touching corners are visible.
 
+Each segment is tested only against the polygons that can block it
+(:mod:`onboard.planning.sightlines`: bounding boxes for small problems,
+angular cones for large ones), with the all-pairs arithmetic, so the graph is
+the all-pairs graph bit for bit; ``method="all_pairs"`` keeps the reference.
+
 Node numbering in a :class:`QueryGraph`: ``0 .. n-1`` are the static nodes,
 ``n`` is the start (:attr:`QueryGraph.start`) and ``n + 1`` the target
 (:attr:`QueryGraph.target`).
@@ -102,12 +107,28 @@ def _check_method(where: str, method: str) -> None:
         raise GeometryError(f"{where}: unknown method {method!r}; expected one of {', '.join(BUILD_METHODS)}")
 
 
+def _visible_boxes(
+    planes: HalfPlaneTable, sources_m: FloatArray, source_margins: FloatArray, nodes_m: FloatArray, node_margins: FloatArray
+) -> BoolArray:
+    """``(m, n)`` visibility of every source-node segment (walls aside), pruned by bounding boxes: every
+    segment's box against every widened polygon box, then the exact test of the overlaps (small problems)."""
+    m, n = len(sources_m), len(nodes_m)
+    src = np.repeat(np.arange(m, dtype=np.int64), n)
+    node = np.tile(np.arange(n, dtype=np.int64), m)
+    seg, poly = box_candidates(planes, sources_m[src], nodes_m[node])
+    hit = triples_blocked(planes, source_margins, node_margins, src[seg], node[seg], poly)
+    vis = np.ones((m, n), dtype=bool)
+    vis[src[seg[hit]], node[seg[hit]]] = False
+    return vis
+
+
 def _edges_pruned(
     planes: HalfPlaneTable, shared: FloatArray, pts: FloatArray, margins: FloatArray
 ) -> tuple[IntArray, FloatArray]:
     """Visible edges (i, j), i < j, lexicographic, with lengths: the pruned test of every pair.
 
-    Small problems are one dense batch of every pair against every half-plane.
+    Each pair is tested only against the polygons that can block it: those whose widened bounding
+    box its box overlaps (small problems) or those in its angular cone (:func:`visible_from`).
     """
     n = len(pts)
     if n * (n - 1) // 2 * planes.n_planes <= _DENSE_ELEMENTS:
@@ -389,7 +410,10 @@ class StaticGraph:
         # 4. Edges from new nodes to every old node and to the new nodes after them.
         k_new = len(pts) - n_old
         if k_new:
-            vis = visible_from(planes, pts[n_old:], margins[n_old:], pts, margins)
+            if k_new * len(pts) * planes.n_planes <= _DENSE_QUERY_ELEMENTS:
+                vis = _visible_boxes(planes, pts[n_old:], margins[n_old:], pts, margins)
+            else:
+                vis = visible_from(planes, pts[n_old:], margins[n_old:], pts, margins)
             cols = np.arange(len(pts))
             vis &= (cols[None, :] < n_old) | (cols[None, :] > (n_old + np.arange(k_new))[:, None])
             ii, jj = np.nonzero(vis)
@@ -612,14 +636,8 @@ class StaticGraph:
             vis = ~blocked[: 2 * n].reshape(2, n)
             direct = not bool(blocked[-1])
         elif not (start_blocked or target_blocked):
-            if small:  # every segment against every (widened) box, then the exact test of the overlaps
-                ends = np.concatenate((self._nodes, self._nodes))
-                src = np.repeat(np.arange(2, dtype=np.int64), n)
-                seg, poly = box_candidates(self._planes, pts[src], ends)
-                node = seg % n if n else seg
-                hit = triples_blocked(self._planes, mp, self._node_margins, src[seg], node, poly)
-                vis = np.ones((2, n), dtype=bool)
-                vis[src[seg[hit]], node[hit]] = False
+            if small:
+                vis = _visible_boxes(self._planes, pts, mp, self._nodes, self._node_margins)
             else:
                 vis = visible_from(self._planes, pts, mp, self._nodes, self._node_margins)
             if len(self._shared):
