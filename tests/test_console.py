@@ -452,7 +452,7 @@ def test_gcs_address_grammar(text: str, ok: bool) -> None:
 
 
 # ------------------------------------------------------------------ the terminal UI, headless (textual's pilot)
-def test_tui_shows_the_fleet_runs_commands_and_degrades_on_a_small_terminal(rig: Rig) -> None:
+def test_tui_shows_the_fleet_runs_commands_and_degrades_on_a_small_terminal(rig: Rig, tmp_path: Path) -> None:
     import asyncio
 
     from textual.widgets import RichLog, Static
@@ -479,6 +479,13 @@ def test_tui_shows_the_fleet_runs_commands_and_degrades_on_a_small_terminal(rig:
                     break
             log_text = "\n".join(str(x) for x in app.query_one("#replies", RichLog).lines)
             assert "sent MAV_CMD_UAVF_SET_FLIGHT_MODE (hold (loiter), UAV 2) to UAV 2" in log_text
+            shot = tmp_path / "screen.png"
+            await pilot.press(*f"screenshot {shot}", "enter")
+            for _ in range(50):
+                await pilot.pause(0.1)
+                if shot.exists():
+                    break
+            assert shot.read_bytes()[:4] == b"\x89PNG"
             # a fleet-wide command asks; 'n' sends nothing
             n_before = len(rig.uavs[1].commands)
             await pilot.press(*"rtl", "enter")

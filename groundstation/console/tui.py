@@ -15,6 +15,7 @@ shows in the title bar (red) and the console keeps retrying (it reattaches by it
 from __future__ import annotations
 
 import threading
+from pathlib import Path
 from typing import Any, ClassVar
 
 from rich.text import Text
@@ -31,6 +32,7 @@ from groundstation.console.modules.eventlog import event_line
 from groundstation.console.modules.link import LinkModule
 from groundstation.console.modules.mapmod import MapModule
 from groundstation.console.rates import LinkGauge
+from groundstation.console.registry import Command, ConsoleModule, Reply, UsageError
 
 __all__ = ["ConsoleApp", "FULL_MIN", "SMALL_MIN", "gauge_text", "layout_for", "table_text"]
 
@@ -149,6 +151,40 @@ class CommandInput(Input):
         self._pos = None
 
 
+class ScreenshotModule(ConsoleModule):
+    """``screenshot FILE.svg|FILE.png``: the console's screen as textual draws it (PNG through cairosvg)."""
+
+    name = "screenshot"
+
+    def __init__(self, app: ConsoleApp) -> None:
+        self.app = app
+
+    def init(self, console: Console) -> None:
+        console.registry.add(Command("screenshot", "screenshot FILE.svg|FILE.png", "save the console's screen as SVG or PNG",
+                                     self._shot))
+
+    def _shot(self, console: Console, words: list[str]) -> Reply:
+        if len(words) != 1:
+            raise UsageError(f"wrong number of arguments: {len(words)} given, 1 expected")
+        path = Path(words[0])
+        if path.suffix.lower() not in (".svg", ".png"):
+            raise UsageError(f"the file must end in .svg or .png, got {words[0]!r}")
+        svg = self.app.call_from_thread(self.app.export_screenshot)
+        try:
+            if path.suffix.lower() == ".svg":
+                path.write_text(svg, encoding="utf-8")
+            else:
+                try:
+                    import cairosvg
+                except ImportError:
+                    return Reply.refused("screenshot FILE.png needs cairosvg: pip install 'uav-formation[console]' "
+                                         "(or save .svg)")
+                cairosvg.svg2png(bytestring=svg.encode(), write_to=str(path))
+        except OSError as exc:
+            return Reply.refused(f"screenshot: cannot write {path}: {exc.strerror or exc}")
+        return Reply.fine(f"screenshot saved to {path}")
+
+
 class ConsoleApp(App[int]):
     """``uavf console``'s terminal UI (see the module docstring)."""
 
@@ -184,6 +220,9 @@ class ConsoleApp(App[int]):
         self._seen_events = 0
         self._poller: threading.Thread | None = None
         self.renders = 0
+        shot = ScreenshotModule(self)
+        console.modules.append(shot)
+        shot.init(console)
         self._mods = {m.name: m for m in console.modules}
         self._shown: dict[str, str] = {}
 
