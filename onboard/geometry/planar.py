@@ -727,15 +727,18 @@ def shared_edges(polygons: Sequence[ConvexPolygon]) -> FloatArray:
         & (bb[:, None, 1] <= bb[None, :, 3] + tol)
         & (bb[None, :, 1] <= bb[:, None, 3] + tol)
     )
-    ii, jj = np.nonzero(np.triu(touch, 1))
+    ii, jj = np.nonzero(touch)  # row-major, so the pairs i < j come in np.triu's order
+    upper = ii < jj
+    ii, jj = ii[upper], jj[upper]
     if not len(ii):
         return np.zeros((0, 2, 2))
     sizes = np.array([len(p) for p in polygons])
     k = int(sizes.max())
     idx = np.minimum(np.arange(k)[None, :], sizes[:, None] - 1)
     valid = np.arange(k)[None, :] < sizes[:, None]
-    start = np.concatenate(([0], np.cumsum(sizes)[:-1]))[:, None] + idx
-    nxt = np.concatenate(([0], np.cumsum(sizes)[:-1]))[:, None] + (idx + 1) % sizes[:, None]
+    first = (np.cumsum(sizes) - sizes)[:, None]
+    start = first + idx
+    nxt = first + (idx + 1) % sizes[:, None]
     verts = np.concatenate([p.vertices_m for p in polygons])
     normals = np.concatenate([p.normals for p in polygons])
     offsets = np.concatenate([p.offsets_m for p in polygons])

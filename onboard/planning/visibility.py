@@ -107,6 +107,14 @@ def _check_method(where: str, method: str) -> None:
         raise GeometryError(f"{where}: unknown method {method!r}; expected one of {', '.join(BUILD_METHODS)}")
 
 
+def _pairs(n: int) -> tuple[IntArray, IntArray]:
+    """Every node pair ``i < j`` in lexicographic order (``np.triu_indices(n, 1)``, without its n x n mask)."""
+    run = np.arange(n - 1, -1, -1, dtype=np.int64)
+    ii = np.repeat(np.arange(n, dtype=np.int64), run)
+    jj = np.arange(len(ii), dtype=np.int64) - np.repeat(np.cumsum(run) - run, run) + ii + 1
+    return ii, jj
+
+
 def _visible_boxes(
     planes: HalfPlaneTable, sources_m: FloatArray, source_margins: FloatArray, nodes_m: FloatArray, node_margins: FloatArray
 ) -> BoolArray:
@@ -132,8 +140,7 @@ def _edges_pruned(
     """
     n = len(pts)
     if n * (n - 1) // 2 * planes.n_planes <= _DENSE_ELEMENTS:
-        ii, jj = np.triu_indices(n, 1)
-        ii, jj = ii.astype(np.int64), jj.astype(np.int64)
+        ii, jj = _pairs(n)
         seg, poly = box_candidates(planes, pts[ii], pts[jj])
         hit = triples_blocked(planes, margins, margins, ii[seg], jj[seg], poly)
         free = np.ones(len(ii), dtype=bool)
