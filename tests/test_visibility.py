@@ -250,3 +250,23 @@ def test_general_convex_polygons_oracle_and_incremental(seed: int, n: int) -> No
     g = StaticGraph.build(polys)
     assert coords_edges(g) == brute_force_edges(polys)
     assert StaticGraph.build(polys[:-1]).add_obstacle(polys[-1]) == g
+
+
+def test_walls_computed_once_per_build_and_update(monkeypatch: pytest.MonkeyPatch) -> None:
+    # Issue 13: shared_edges ran twice per build (StaticGraph.build, then again in StaticGraph.__init__).
+    from onboard.planning import visibility
+
+    calls = []
+    real = visibility.shared_edges
+
+    def counting(polys):  # type: ignore[no-untyped-def]
+        calls.append(len(polys))
+        return real(polys)
+
+    monkeypatch.setattr(visibility, "shared_edges", counting)
+    polys = [rect(0, 0, 1, 1), rect(1, 0, 2, 1), rect(3, 0, 4, 1)]
+    g = StaticGraph.build(polys[:2])
+    assert calls == [2]
+    assert len(g._shared) == 1  # the wall between the first two, kept from the one computation
+    g.add_obstacle(polys[2])
+    assert calls == [2, 3]
