@@ -373,9 +373,25 @@ def test_relayed_times_are_put_on_the_receivers_clock() -> None:
     assert pol.time_for(2, 1, t1) == 2990 and pol.time_for(1, 2, 2990) == 3000
     assert pol.time_for(2, 1, 0) == 0  # before the start: unchanged
     assert _policy(_mission(2), align_clocks=False).time_for(2, 1, t1) == t1
-    # a UAV that restarts (a new mission clock, seconds off) is estimated afresh
+    # a latency burst on UAV 2's link (its states 1.5 s late for 4 s) changes nothing
+    for k in range(80, 120):
+        g = 5.0 + 0.1 * k
+        pol.observe(_msg(2, g - 5.01, (0.0, 0.0, 0.0), (25.0, 0.0, 0.0)), g + 1.5)
+        pol.observe(_msg(1, g - 5.0, (0.0, 0.0, 0.0), (25.0, 0.0, 0.0)), g + 0.006)
+    assert pol.time_for(2, 1, t1) == 2990
+    # a UAV that restarts (states of time 0, then a new mission clock 40 ms later) is estimated afresh
+    pol.observe(_msg(2, 0.0, (0.0, 0.0, 0.0), (25.0, 0.0, 0.0)), 20.0)
+    assert pol.time_for(2, 1, t1) == t1  # not known until it flies again
     for k in range(1, 10):
         g = 20.0 + 0.1 * k
-        pol.observe(_msg(2, g - 19.0, (0.0, 0.0, 0.0), (25.0, 0.0, 0.0)), g + 0.006)
-        pol.observe(_msg(1, g - 5.0, (0.0, 0.0, 0.0), (25.0, 0.0, 0.0)), g + 0.006)
-    assert pol.time_for(2, 1, 15_000) == 1_000
+        pol.observe(_msg(2, g - 5.05, (0.0, 0.0, 0.0), (25.0, 0.0, 0.0)), g + 0.006)
+    assert pol.time_for(2, 1, t1) == 2950
+    # clocks further apart than a start's latency can make them are left alone
+    for k in range(1, 10):
+        g = 30.0 + 0.1 * k
+        pol.observe(_msg(2, g - 9.0, (0.0, 0.0, 0.0), (25.0, 0.0, 0.0)), g + 0.006)
+    pol.observe(_msg(2, 0.0, (0.0, 0.0, 0.0), (25.0, 0.0, 0.0)), 31.0)
+    for k in range(1, 10):
+        g = 32.0 + 0.1 * k
+        pol.observe(_msg(2, g - 9.0, (0.0, 0.0, 0.0), (25.0, 0.0, 0.0)), g + 0.006)
+    assert pol.time_for(2, 1, t1) == t1

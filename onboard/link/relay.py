@@ -60,8 +60,11 @@ import numpy as np
 from onboard.link.statepack import quantise_state
 from onboard.settings import SettingError
 
-__all__ = ["RelaySettings", "RelayCounters", "RelayPolicy", "RELAY_MODES", "formation_neighbours"]
+__all__ = ["RelaySettings", "RelayCounters", "RelayPolicy", "RELAY_MODES", "MAX_CLOCK_SHIFT_MS", "formation_neighbours"]
 
+#: The largest clock difference :meth:`RelayPolicy.time_for` corrects, ms: a start command's latency
+#: difference (a frame on the wire, a service tick) is tens of ms; anything larger is not a skew.
+MAX_CLOCK_SHIFT_MS = 100
 #: ``RelaySettings.mode`` values.
 RELAY_MODES = ("need", "full")
 #: (t_s, position m, velocity m/s, acceleration m/s²), each vector of 3
@@ -269,8 +272,10 @@ class RelayPolicy:
         """
         src = int(msg.source_system)
         self._latest[src] = _exact(msg)
-        if t_s is not None and msg.time_boot_ms > 0:
-            self._clocks.setdefault(src, _ClockOffset()).add(t_s, t_s - msg.time_boot_ms / 1000.0)
+        if msg.time_boot_ms <= 0:
+            self._clocks.pop(src, None)  # not started (again): its next mission clock is another one
+        elif t_s is not None:
+            self._clocks.setdefault(src, _ClockOffset()).add(t_s - msg.time_boot_ms / 1000.0)
 
     def time_for(self, dst: int, src: int, time_boot_ms: int) -> int:
         """``src``'s state time ``time_boot_ms`` on ``dst``'s mission clock, ms.
@@ -280,10 +285,11 @@ class RelayPolicy:
         already on the wire, the drivers' 10 ms service ticks: 10 ms at 32 UAVs in fast time), and a
         receiver extrapolating a neighbour's state by its own clock is off by that difference times the
         speed (25 cm at 25 m/s).  The ground sees each UAV's clock offset from the arrival of its own
-        states, ``ground time - mission time``; the smallest over the last 5-10 s is the offset plus
-        the least link delay, the same on every link (the same 62-byte frames at the same rate).  The
-        difference of two UAVs' offsets is their clock difference.  Unchanged: states of time 0 (before
-        the start), and pairs whose offsets are not known yet or agree within half a millisecond.
+        states, ``ground time - mission time``; the smallest seen is the offset plus the least link
+        delay, the same on every link (the same 62-byte frames at the same rate), and a delay on one
+        link (a burst, a backlog) cannot raise it.  The difference of two UAVs' offsets is their clock
+        difference.  Unchanged: states of time 0 (before the start), pairs whose offsets are not known
+        yet, agree within half a millisecond, or differ by more than :data:`MAX_CLOCK_SHIFT_MS`.
         """
         if time_boot_ms <= 0 or not self.settings.align_clocks:
             return time_boot_ms
@@ -291,7 +297,9 @@ class RelayPolicy:
         if a is None or b is None or a.offset_s is None or b.offset_s is None:
             return time_boot_ms
         shift_ms = int(round((a.offset_s - b.offset_s) * 1000.0))
-        return max(1, time_boot_ms + shift_ms) if shift_ms else time_boot_ms
+        if not shift_ms or abs(shift_ms) > MAX_CLOCK_SHIFT_MS:
+            return time_boot_ms  # aligned, or more apart than a start's latency can make them: left alone
+        return max(1, time_boot_ms + shift_ms)
 
     def due(self, dst: int, src: int, msg: Any, t_s: float) -> bool:
         """Should ``msg`` (``src``'s new state, arrived at ground time ``t_s``) be relayed to ``dst``?
@@ -351,34 +359,19 @@ class RelayPolicy:
 
 
 class _ClockOffset:
-    """A windowed minimum of ``ground time - mission time`` (s): the least-delay arrivals of the last 5-10 s.
+    """The least ``ground time - mission time`` seen (s): the offset plus the least link delay.
 
-    A jump of more than 0.5 s (the UAV restarted, a new mission clock) starts the estimate afresh.
+    Never raised: a delay on the link (a latency burst, a backlog) only makes arrivals later, so it
+    cannot move the estimate; a UAV that restarts (a state of mission time 0 after flying ones) is
+    estimated afresh (:meth:`RelayPolicy.observe`).
     """
 
-    BLOCK_S = 5.0
-    JUMP_S = 0.5
-
     def __init__(self) -> None:
-        self._prev: float | None = None
-        self._cur: float | None = None
-        self._block_end_s = -math.inf
+        self.offset_s: float | None = None
 
-    def add(self, t_s: float, offset_s: float) -> None:
-        best = self.offset_s
-        if best is not None and abs(offset_s - best) > self.JUMP_S:
-            self._prev = self._cur = None
-            self._block_end_s = -math.inf
-        if t_s >= self._block_end_s:
-            self._prev, self._cur = self._cur, offset_s
-            self._block_end_s = t_s + self.BLOCK_S
-        elif self._cur is None or offset_s < self._cur:
-            self._cur = offset_s
-
-    @property
-    def offset_s(self) -> float | None:
-        vals = [v for v in (self._prev, self._cur) if v is not None]
-        return min(vals) if vals else None
+    def add(self, offset_s: float) -> None:
+        if self.offset_s is None or offset_s < self.offset_s:
+            self.offset_s = offset_s
 
 
 def _exact(msg: Any) -> _State:
