@@ -42,10 +42,7 @@ def dijkstra(query: QueryGraph, settings: DijkstraSettings | None = None) -> Pla
         return early
     n = query.n_static
     s, t = query.start, query.target
-    indptr, indices, weights = query.static.csr
-    ip = indptr.tolist()
-    ix = indices.tolist()
-    wt = weights.tolist()
+    ip, ix, wt = query.static.csr_lists
     tvis = query.target_visible.tolist()
     tdist = query.target_dist_m.tolist()
     dist = [float("inf")] * (n + 2)

@@ -325,16 +325,23 @@ def exact_potentials_m(query: QueryGraph, settings: GnnExactSettings) -> tuple[F
     return u, it, converged
 
 
-def _best_step(d_m: FloatArray, u_m: FloatArray, cand: IntArray, tie_tol_m: float) -> int:
-    """Neighbour maximising w_ij x_j (minimising d_ij + u_j), ties to lowest u_j; -1 if none."""
-    if len(cand) == 0:
+def _best_step(d_m: list[float], u_m: list[float], cand: list[int], tie_tol_m: float) -> int:
+    """Neighbour maximising w_ij x_j (minimising d_ij + u_j), ties to lowest u_j (the first of equals); -1 if none.
+
+    Python floats are IEEE doubles: the sums and comparisons are those of the array form.
+    """
+    vals = [d + u_m[j] for d, j in zip(d_m, cand, strict=True)]
+    if not vals:
         return -1
-    val = d_m + u_m[cand]
-    best = float(np.min(val))
+    best = min(vals)
     if not math.isfinite(best):
         return -1
-    ties = np.flatnonzero(val <= best + tie_tol_m)
-    return int(cand[ties[np.argmin(u_m[cand[ties]])]])
+    limit = best + tie_tol_m
+    pick, pick_u = -1, math.inf
+    for j, v in zip(cand, vals, strict=True):
+        if v <= limit and u_m[j] < pick_u:
+            pick, pick_u = j, u_m[j]
+    return pick
 
 
 def gnn_exact(query: QueryGraph, settings: GnnExactSettings | None = None) -> PlanResult:
@@ -364,24 +371,26 @@ def gnn_exact(query: QueryGraph, settings: GnnExactSettings | None = None) -> Pl
     if not converged:
         _log.warning("gnn: no steady state after %d iterations", iterations)
         return failure(PlanStatus.NOT_CONVERGED, name, iterations, False)
-    indptr, indices, lengths = query.static.csr
+    ip, ix, wl = query.static.csr_lists
+    u_list = u.tolist()
+    tvis = query.target_visible.tolist()
     sv = np.flatnonzero(query.start_visible)
-    j = _best_step(query.start_dist_m[sv], u, sv, st.tie_tol_m)
+    j = _best_step(query.start_dist_m[sv].tolist(), u_list, sv.tolist(), st.tie_tol_m)
     if j < 0:
         return failure(PlanStatus.NO_PATH, name, iterations)
     path = [s]
-    visited = np.zeros(query.n_static, dtype=bool)
+    visited = [False] * query.n_static
     while True:
         if visited[j]:  # cannot happen at an exact steady state; guard anyway
             _log.error("gnn: read-out revisited vertex %d", j)
             return failure(PlanStatus.CYCLE, name, iterations)
         visited[j] = True
         path.append(j)
-        if query.target_visible[j]:
+        if tvis[j]:
             path.append(t)
             break
-        a, b = indptr[j], indptr[j + 1]
-        j = _best_step(lengths[a:b], u, indices[a:b], st.tie_tol_m)
+        a, b = ip[j], ip[j + 1]
+        j = _best_step(wl[a:b], u_list, ix[a:b], st.tie_tol_m)
         if j < 0:
             return failure(PlanStatus.NO_PATH, name, iterations)
     if st.shortcut:

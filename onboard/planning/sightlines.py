@@ -58,7 +58,7 @@ PRUNE_PAD_M: float = 0.01
 _MIN_PAD_RAD: float = 1e-9
 #: Upper bound on (sources x nodes) elements handled in one chunk.
 _CHUNK_PAIRS = 1 << 16
-#: Sort-key layout: row r's directions occupy (10 r + 5 - pi - 1, 10 r + 5 + pi + 1).
+#: Sort-key layout: row r's directions and cone bounds lie in [10 r + 5 - pi, 10 r + 5 + pi].
 _ROW_STRIDE = 10.0
 _ROW_OFFSET = 5.0
 #: Key offset of excluded nodes: beyond every cone's upper bound in its row.
@@ -183,9 +183,9 @@ def triples_blocked(
     t_out = np.ones(t_count)
     with np.errstate(divide="ignore", invalid="ignore"):
         for col in table.cols_t:
-            c = col[poly]
-            s0 = m0[base0 + c]
-            s1 = m1[base1 + c]
+            c = col.take(poly)
+            s0 = m0.take(base0 + c)
+            s1 = m1.take(base1 + c)
             out0 = s0 >= 0
             out1 = s1 >= 0
             clear |= out0 & out1
@@ -200,7 +200,7 @@ def _cone_ranges(
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """Angular ranges (two per source and polygon, the second empty unless the cone wraps) and distances.
 
-    Returns ``a1, b1, a2, b2`` (``(m, P)``, radians in ``[-pi - 1, pi + 1]``)
+    Returns ``a1, b1, a2, b2`` (``(m, P)``, radians in ``[-pi, pi]``, the second range possibly empty)
     and ``near_m`` (``(m, P)``), a lower bound on the distance from the
     source to the polygon.
     """
@@ -219,18 +219,15 @@ def _cone_ranges(
     pad = PRUNE_PAD_M / np.maximum(near_m, PRUNE_PAD_M) + _MIN_PAD_RAD
     a = phi + rel.min(axis=2) - pad
     b = phi + rel.max(axis=2) + pad
-    full = near_m <= PRUNE_PAD_M
+    full = near_m <= PRUNE_PAD_M  # every direction
+    a = np.where(full, -math.pi, a)
+    b = np.where(full, math.pi, b)
+    # a cone crossing -pi or +pi is two ranges; otherwise the second one is empty (b - 2 pi < -pi),
+    # or at most the direction -pi itself again (a repeated candidate changes no verdict)
     low_wrap = a < -math.pi
-    high_wrap = b > math.pi
-    a1 = np.where(low_wrap, -math.pi, a)
-    b1 = np.where(high_wrap, math.pi, b)
-    a2 = np.where(low_wrap, a + 2 * math.pi, np.where(high_wrap, -math.pi, 1.0))
-    b2 = np.where(low_wrap, math.pi, np.where(high_wrap, b - 2 * math.pi, 0.0))
-    a1 = np.where(full, -math.pi - 0.5, a1)
-    b1 = np.where(full, math.pi + 0.5, b1)
-    a2 = np.where(full, 1.0, a2)
-    b2 = np.where(full, 0.0, b2)
-    return a1, b1, a2, b2, near_m
+    a2 = np.where(low_wrap, a + 2 * math.pi, -math.pi)
+    b2 = np.where(low_wrap, math.pi, b - 2 * math.pi)
+    return np.maximum(a, -math.pi), np.minimum(b, math.pi), a2, b2, near_m
 
 
 def cone_candidates(

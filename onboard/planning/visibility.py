@@ -191,6 +191,7 @@ class StaticGraph:
         "_indices",
         "_weights",
         "_edge_keys",
+        "_csr_lists",
     )
 
     def __init__(
@@ -257,6 +258,8 @@ class StaticGraph:
         self._indptr = np.concatenate(([0], np.cumsum(np.bincount(rows, minlength=n)))).astype(np.int64)
         # i * n + j for every edge i < j: has_edge is a set look-up (the read-outs ask it per hop)
         self._edge_keys = frozenset((self._edges[:, 0] * n + self._edges[:, 1]).tolist())
+        # the read-outs walk one vertex at a time: Python lists beat array slices there
+        self._csr_lists = (self._indptr.tolist(), self._indices.tolist(), self._weights.tolist())
         for arr in (
             self._nodes,
             self._node_obstacle,
@@ -478,6 +481,11 @@ class StaticGraph:
         """Symmetric adjacency ``(indptr, indices, lengths_m)`` in CSR form, rows sorted."""
         return self._indptr, self._indices, self._weights
 
+    @property
+    def csr_lists(self) -> tuple[list[int], list[int], list[float]]:
+        """:attr:`csr` as Python lists (for the vertex-by-vertex read-outs; do not modify)."""
+        return self._csr_lists
+
     def neighbours(self, i: int) -> tuple[IntArray, FloatArray]:
         """Visible nodes of static node ``i`` and their distances (m)."""
         a, b = self._indptr[i], self._indptr[i + 1]
@@ -650,7 +658,8 @@ class StaticGraph:
             if len(self._shared):
                 rr, jj = np.nonzero(vis)
                 vis[rr, jj] = ~segments_on_shared_edges(pts[rr], self._nodes[jj], self._shared)
-            direct = not bool(_pair_blocked(self._planes, self._shared, pts[:1], pts[1:], mp[:1], mp[1:])[0])
+            direct = not (bool(self._planes.blocked(mp[:1], mp[1:])[0])
+                          or bool(len(self._shared) and segments_on_shared_edges(pts[:1], pts[1:], self._shared)[0]))
         d = self._nodes[None, :, :] - pts[:, None, :]
         dist = np.hypot(d[..., 0], d[..., 1])
         return QueryGraph(
