@@ -38,9 +38,15 @@ class MapScene:
     trails: dict[int, list[tuple[float, float]]] = field(default_factory=dict)
     goal_m: tuple[float, float] | None = None
     map_version: int | None = None
+    #: show only this far around the UAVs' centre, m (None: everything)
+    focus_m: float | None = None
 
     def bounds(self, pad: float = 0.08) -> tuple[float, float, float, float]:
-        """(x0, y0, x1, y1) holding everything, padded by ``pad`` of the span (at least 10 m)."""
+        """(x0, y0, x1, y1) holding everything (or the focus window), padded by ``pad`` of the span (at least 20 m)."""
+        if self.focus_m is not None and self.uavs:
+            c = np.mean(np.asarray(list(self.uavs.values()), dtype=float), axis=0)
+            return (float(c[0] - self.focus_m), float(c[1] - self.focus_m), float(c[0] + self.focus_m),
+                    float(c[1] + self.focus_m))
         pts = [p for poly in self.buffers + self.obstacles for p in poly.tolist()]
         pts += list(self.uavs.values()) + [p for t in self.trails.values() for p in t]
         if self.goal_m is not None:
@@ -137,7 +143,9 @@ def save_png(scene: MapScene, path: str | Path, title: str = "") -> Path:
     import matplotlib.pyplot as plt
     from matplotlib.patches import Polygon
 
-    fig, ax = plt.subplots(figsize=(8, 6), dpi=100)
+    x0, y0, x1, y1 = scene.bounds()
+    aspect = (y1 - y0) / max(x1 - x0, 1e-9)
+    fig, ax = plt.subplots(figsize=(10, min(8.0, max(3.5, 10 * aspect + 1.2))), dpi=100)
     try:
         for b in scene.buffers:
             ax.add_patch(Polygon(b, closed=True, fill=False, ls="--", ec="tab:orange", lw=1.0))
@@ -152,15 +160,15 @@ def save_png(scene: MapScene, path: str | Path, title: str = "") -> Path:
             ax.annotate(str(sid), p, textcoords="offset points", xytext=(4, 4), fontsize=8)
         if scene.goal_m is not None:
             ax.plot(*scene.goal_m, "*", color="tab:red", ms=12, label="goal")
-        x0, y0, x1, y1 = scene.bounds()
         ax.set_xlim(x0, x1)
         ax.set_ylim(y0, y1)
-        ax.set_aspect("equal")
+        ax.set_aspect("equal", adjustable="datalim")
         ax.set_xlabel("east (m)")
         ax.set_ylabel("north (m)")
         ax.set_title(title or f"map v{scene.map_version}")
         if scene.trails or scene.goal_m is not None:
-            ax.legend(loc="best", fontsize=7)
+            ax.legend(loc="upper left", fontsize=7, ncol=min(8, len(scene.trails) + 1))
+        fig.tight_layout()
         ax.grid(True, lw=0.3)
         out = Path(path)
         fig.savefig(out)

@@ -38,6 +38,8 @@ __all__ = ["ConsoleApp", "FULL_MIN", "SMALL_MIN", "gauge_text", "layout_for", "t
 
 #: (columns, rows) from which the full layout is shown.
 FULL_MIN = (100, 30)
+#: the terminal map shows this far around the fleet's centre, m (the saved PNG shows everything)
+MAP_FOCUS_M = 250.0
 #: below this the tiny layout (one status line and the command line).
 SMALL_MIN = (60, 14)
 _COLUMNS = ("UAV", "mode", "armed", "east_m", "north_m", "speed_m_s", "course_deg", "form_err_m", "map", "hb_age_s", "link")
@@ -57,13 +59,13 @@ def _bar(fraction: float, width: int) -> str:
     return "█" * n + "·" * (width - n)
 
 
-def gauge_text(g: LinkGauge, width: int = 20) -> str:
-    """One link's gauge lines: use bar, bytes/s by class, loss, errors, queue."""
+def gauge_text(g: LinkGauge, width: int = 10) -> str:
+    """One link's gauge, two lines: use bar and share of the capacity, bytes/s up and down; bytes/s up by message
+    class, state loss, CRC and signing rejects (ground/UAV), queue depth."""
     classes = " ".join(f"{k[:3].lower()} {v:.0f}" for k, v in sorted(g.tx_b_s_by_class.items()) if v > 0) or "idle"
-    return (f"UAV {g.uav} {_bar(g.use, width)} {100 * g.use:4.1f} % of {g.capacity_b_s:.0f} B/s\n"
-            f"  up {g.tx_b_s:5.0f} B/s ({classes})  down {g.rx_b_s:5.0f} B/s\n"
-            f"  loss {100 * g.loss:3.0f} %  crc {g.bad_crc}/{g.uav_bad_crc}  sign {g.security_rejects}/{g.uav_bad_signature}"
-            f"  queue {g.queue}")
+    return (f"{g.uav:>2} {_bar(g.use, width)} {100 * g.use:4.1f}%  up {g.tx_b_s:5.0f}  dn {g.rx_b_s:5.0f}\n"
+            f"   {classes}  loss {100 * g.loss:.0f}%  crc {g.bad_crc}/{g.uav_bad_crc}  sig {g.security_rejects}/"
+            f"{g.uav_bad_signature}  q {g.queue}")
 
 
 def _fmt(v: Any, spec: str) -> str:
@@ -190,7 +192,8 @@ class ConsoleApp(App[int]):
 
     TITLE = "uavf console"
     CSS = """
-    #top { height: 45%; }
+    #top { height: 8; }
+    #table, #gauges, #map, #tiny, #status { text-wrap: nowrap; text-overflow: clip; }
     #table { width: 2fr; }
     #gauges { width: 1fr; border-left: solid $accent; padding: 0 1; }
     #middle { height: 1fr; }
@@ -200,8 +203,9 @@ class ConsoleApp(App[int]):
     #table { height: 1fr; }
     #gauges { height: 1fr; }
     #map { height: 1fr; }
+    #bottom { height: auto; }
     #replies { height: 8; border-top: solid $accent; }
-    .tiny #replies { height: 4; }
+    .compact #replies, .tiny #replies { height: 4; }
     #tiny { display: none; height: 1fr; }
     .compact #gauges, .compact #map { display: none; }
     .compact #top { height: 1fr; }
@@ -225,6 +229,8 @@ class ConsoleApp(App[int]):
         shot.init(console)
         self._mods = {m.name: m for m in console.modules}
         self._shown: dict[str, str] = {}
+        self._rows = -1
+        self._layout, self._screen_rows = "full", 40
 
     def compose(self) -> ComposeResult:
         yield Static("", id="status")
@@ -253,9 +259,13 @@ class ConsoleApp(App[int]):
 
     def _apply_layout(self, columns: int, rows: int) -> None:
         kind = layout_for(columns, rows)
+        # the new size (self.size may still be the old one while the resize is handled)
+        self._layout, self._screen_rows, self._rows = kind, rows, -1
         for k in ("full", "compact", "tiny"):
             self.screen.set_class(k == kind, k)
         self.render_all()
+        for sel in ("#log", "#replies"):  # the newest lines in view after a resize
+            self.query_one(sel, RichLog).scroll_end(animate=False)
 
     # ------------------------------------------------------------ polling
     def _poll(self) -> None:
@@ -287,14 +297,16 @@ class ConsoleApp(App[int]):
         self._set("#status", f" {mission}   {state}")
         gauges = self._mods.get("link")
         gmap = gauges.gauges if isinstance(gauges, LinkModule) else {}
-        kind = layout_for(self.size.width, self.size.height)
+        kind = self._layout
         if kind == "tiny":
             modes = " ".join(f"{u['id']}:{'LOST' if u.get('lost') else u.get('mode')}" for u in snap.get("uavs", []))
             self._set("#tiny", f"{mission}\n{modes}\n{state}")
         else:
             self._table(snap, gmap)
             if kind == "full":
-                self._set("#gauges", "\n".join(gauge_text(g, 16) for _, g in sorted(gmap.items())) or "no link data yet")
+                cap = next(iter(gmap.values())).capacity_b_s if gmap else 11520.0
+                self._set("#gauges", f"link use of {cap:.0f} B/s, bytes/s\n"
+                          + ("\n".join(gauge_text(g) for _, g in sorted(gmap.items())) or "no link data yet"))
                 self._map()
         log = self.query_one("#log", RichLog)
         evs = list(c.events)
@@ -306,6 +318,11 @@ class ConsoleApp(App[int]):
         self._seen_events = c.events_recorded
 
     def _table(self, snap: dict[str, Any], gmap: dict[int, LinkGauge]) -> None:
+        n = len(snap.get("uavs", []))
+        if n != self._rows:  # the table's height follows the fleet (and the gauges: 2 lines a UAV), at most half the screen
+            self._rows = n
+            lines = 2 * n + 2 if self._layout == "full" else n + 2
+            self.query_one("#top").styles.height = max(3, min(lines, self._screen_rows // 2))
         self._set("#table", table_text(snap, gmap))
 
     def _set(self, selector: str, text: str) -> None:
@@ -321,7 +338,9 @@ class ConsoleApp(App[int]):
         if not isinstance(mod, MapModule):
             return
         cols, rows = max(8, w.size.width), max(4, w.size.height)
-        self._set("#map", "\n".join(render_text(mod.scene(self.ops), cols, rows)))
+        scene = mod.scene(self.ops)
+        scene.focus_m = MAP_FOCUS_M
+        self._set("#map", "\n".join(render_text(scene, cols, rows)))
 
     # ------------------------------------------------------------ commands
     @on(Input.Submitted, "#cmd")

@@ -24,9 +24,8 @@ OUTAGE_S = 2.5
 
 
 def event_line(ev: dict[str, Any], mission_time_s: float | None = None) -> str:
-    """``t+  12.3 kind  text`` (mission time; the ground clock's ``t_s`` before the start)."""
-    t = mission_time_s if mission_time_s is not None else ev.get("t_s")
-    when = "" if t is None else (f"t{t:+8.1f} " if mission_time_s is not None else f"{t:9.1f} ")
+    """``t   +12.3 kind  text`` (mission time; ``t - `` before the start)."""
+    when = f"t{mission_time_s:+8.1f} " if mission_time_s is not None else "t       - "
     return f"{when}{ev.get('kind', '?'):<14} {ev.get('text', '')}"
 
 
@@ -56,11 +55,11 @@ class EventLogModule(ConsoleModule):
         for u in snapshot.get("uavs", []):
             sid = int(u["id"])
             mode = "lost" if u.get("lost") else str(u.get("mode"))
-            if sid in self._modes and mode != self._modes[sid]:
+            if sid in self._modes and mode != self._modes[sid] and self._modes[sid] != "-":  # not the first report
                 console.emit("mode", f"UAV {sid}: {self._modes[sid]} -> {mode}", uav=sid)
             self._modes[sid] = mode
             acked = u.get("map_acked")
-            if sid in self._acked and acked != self._acked[sid] and acked is not None:
+            if self._acked.get(sid) is not None and acked != self._acked[sid] and acked:  # not the first report
                 console.emit("map_acked", f"UAV {sid} applied map v{acked}", uav=sid)
             self._acked[sid] = acked
             age = u.get("heartbeat_age_s")
