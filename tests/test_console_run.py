@@ -278,3 +278,29 @@ def test_mavlogdump_reads_each_kind_of_tlog(flight: dict[str, Any], name: str, w
     everything = subprocess.run([sys.executable, "-m", "groundstation.console.logtools", "mavlogdump",
                                  str(flight["out"] / "tlogs" / name)], capture_output=True, text=True, timeout=180, env=env)
     assert "UNKNOWN_" not in everything.stdout
+
+
+def test_uavf_run_console_shows_the_console_on_the_terminal(tmp_path: Path) -> None:
+    """``uavf run --console``: the console on the run's terminal, attached to its ground station, stopped at the end."""
+    if TMUX is None:
+        pytest.skip("tmux is not installed")
+    pytest.importorskip("textual")
+    out = tmp_path / "short"
+    scenario = ROOT / "sitl_scenarios" / "paper_square.yaml"
+    done = tmp_path / "status"
+    cmd = [*UAVF, "run", str(scenario), "--out", str(out), "--duration-s", "8", "--speedup", "4", "--no-plots", "--console"]
+    tmux = Tmux(f"uavf-run-console-{int(time.time())}", ["sh", "-c", f"'{' '.join(cmd)}; echo $? > {done}; sleep 30'"])
+    try:
+        screen = tmux.wait_for("connected to udp:127.0.0.1", 90)
+        assert "paper_square" in screen and "UAV" in screen
+        deadline = time.monotonic() + 120
+        while not done.exists() and time.monotonic() < deadline:
+            time.sleep(0.5)
+        assert done.exists(), tmux.screen()
+    finally:
+        tmux.kill()
+    assert done.read_text().strip() in ("0", "1")  # judged (8 s: not formed yet), not a failure of a part
+    m = json.loads((out / "metrics.json").read_text())
+    assert "error" not in m and any(p["role"] == "console" for p in m["run"]["processes"])
+    kinds = [json.loads(ln)["kind"] for ln in (out / "logs" / "console_events.jsonl").read_text().splitlines()]
+    assert "connected" in kinds
