@@ -19,6 +19,7 @@ from onboard.control.mpc import VehicleLimits
 from onboard.control.safety import (
     SafetyFilter,
     SafetySettings,
+    _boxes_of,
     backup_positions,
     circle_gap,
     min_distance_along,
@@ -276,7 +277,7 @@ def test_a_certified_escape_is_one_the_exact_search_finds_clear(lim: VehicleLimi
     drifting states, the moves well past the clearance so that both outcomes occur."""
     rng = np.random.default_rng(11)
     reused = rejected = 0
-    for _ in range(150):
+    for _ in range(300):
         f = SafetyFilter(0, 2, DT, lim, SafetySettings())
         polys = []
         for _ in range(int(rng.integers(1, 4))):
@@ -299,3 +300,72 @@ def test_a_certified_escape_is_one_the_exact_search_finds_clear(lim: VehicleLimi
             else:
                 rejected += 1
     assert reused > 50 and rejected > 50, (reused, rejected)
+
+
+def _fly_corridor(end_wall: bool, settings: SafetySettings, steps: int = 600) -> tuple[float, float]:
+    """A fixed wing at 20 m/s (turn circle 204 m across) on the axis of a corridor 60 m wide (52 m between the
+    buffers) from x = 300 to 600 m, nominal command zero (straight on); ``end_wall``: closed at x = 600 (a dead end).
+
+    Returns (the least distance to the buffered walls, m: < 0 inside a buffer; the largest x reached inside the
+    corridor's width, m)."""
+    walls = [[[300.0, 30.0], [600.0, 30.0], [600.0, 50.0], [300.0, 50.0]],
+             [[300.0, -50.0], [600.0, -50.0], [600.0, -30.0], [300.0, -30.0]]]
+    if end_wall:
+        walls.append([[600.0, -50.0], [620.0, -50.0], [620.0, 50.0], [600.0, 50.0]])
+    keep = tuple(buffer_polygon(ConvexPolygon(np.array(w)), 4.0) for w in walls)
+    f = SafetyFilter(0, 2, DT, FIXED_WING, settings)
+    p, v = np.zeros(2), np.array([20.0, 0.0])
+    worst, far = math.inf, -math.inf
+    for _ in range(steps):
+        u = f.step(np.r_[p, v][None, :], np.zeros(2), keep_out=keep).accel_m_s2
+        p = p + v * DT + 0.5 * DT * DT * u
+        v = v + u * DT
+        worst = min(worst, min(_dist_out(k, p) for k in keep))
+        if abs(float(p[1])) < 30.0:
+            far = max(far, float(p[0]))
+    return worst, far
+
+
+def test_a_dead_end_narrower_than_the_turn_circle_is_not_entered() -> None:
+    """Every obstacle backup is a whole escape (a circle flown forever, or a leg to a committed point and then a
+    circle): no circle fits in the dead end, so the UAV turns away before its mouth (x = 300 m) and never
+    enters a buffer (it goes round the outside)."""
+    worst, far = _fly_corridor(True, SafetySettings())
+    assert worst >= 0.0
+    assert far < 300.0
+
+
+def test_an_open_corridor_narrower_than_the_turn_circle_is_flown_through() -> None:
+    """The same corridor open at its far end: the "ahead" backup (the leg through it, then a circle beyond) keeps
+    an escape all the way, so the nominal command flies through untouched by a buffer."""
+    worst, far = _fly_corridor(False, SafetySettings())
+    assert worst >= 0.0
+    assert far > 700.0
+
+
+def test_the_ahead_backup_is_invariant_along_its_own_arc() -> None:
+    """A committed "ahead" backup flown as planned (the arc through the turn point at constant speed) stays
+    clear: from every later state on the arc its clearance is at least the first one's, less the chords'
+    sagitta bound (8 chords of a 5 degree arc: millimetres)."""
+    walls = [[[300.0, 30.0], [600.0, 30.0], [600.0, 50.0], [300.0, 50.0]],
+             [[300.0, -50.0], [600.0, -50.0], [600.0, -30.0], [300.0, -30.0]]]
+    fps = [buffer_polygon(ConvexPolygon(np.array(w)), 4.0).vertices_m for w in walls]
+    f = SafetyFilter(0, 2, DT, FIXED_WING, SafetySettings())
+    p = np.array([250.0, 3.0])
+    v = 20.0 * np.array([math.cos(math.radians(-1.5)), math.sin(math.radians(-1.5))])
+    lane = np.array([[250.0, 0.0], [1200.0, 0.0]])  # the turn point is taken on the lane: an arc, not a leg
+    assert f._commit_ahead(p, v, fps, _boxes_of(fps), lane)
+    k = f._obs_opts.index("ahead")
+    g0 = float(f._obstacle_options(p, v, fps, k)[k])
+    assert g0 >= 0.0
+    x_t, y_t, _ = f._commit
+    c = np.array([x_t, y_t]) - p
+    th = math.atan2(v[0] * c[1] - v[1] * c[0], v @ c)
+    ra = float(np.linalg.norm(c)) / (2.0 * abs(math.sin(th)))
+    centre = p + math.copysign(ra, th) * np.array([-v[1], v[0]]) / 20.0
+    for frac in np.linspace(0.1, 0.9, 9):
+        a = 2.0 * th * frac  # the state after turning by a along the arc
+        rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+        q, w = centre + rot @ (p - centre), rot @ v
+        g = float(f._obstacle_options(q, w, fps, k)[k])
+        assert g >= g0 - 0.01, (frac, g, g0)

@@ -118,9 +118,14 @@ class SafetySettings:
         whose escapes all keep more than this is not looked at further).
     qp_iter_limit:
         DAQP's iteration cap per QP (a QP stopped at it flies the MPC's command and counts as a slack step).
-    ray_turn_radii:
-        The obstacle backup "hold course" needs this many turn radii (at the current speed) of
-        clear course ahead: a turn away started at its end still clears what lies beyond it.
+    ahead_turn_radii:
+        The obstacle backup "ahead": hold course for up to this many turn radii (at the current speed),
+        then circle (right or left) forever.  The turn point is committed once chosen (a point in the map),
+        so the backup of the next state, holding course, is the rest of the same one (an invariant family, as
+        the plain circles are): a gap narrower than a turn circle is entered only with room to circle beyond.
+    ahead_search_max:
+        At most this many candidate turn points are tried per cycle when a new one is needed, the search
+        resuming where it stopped (0: all of them; the ``486`` profile bounds its cycle with it).
     """
 
     enabled: bool = True
@@ -135,7 +140,8 @@ class SafetySettings:
     iterations: int = 3
     backup_horizon_s: float = 5.0
     backup_samples: int = 10
-    ray_turn_radii: float = 1.0
+    ahead_turn_radii: float = 6.0
+    ahead_search_max: int = 0
     obstacle_decay: float = 1.0
     qp_iter_limit: int = 100
     barrier_cap_m: float = 8.0
@@ -143,7 +149,8 @@ class SafetySettings:
 
     def __post_init__(self) -> None:
         require_nonnegative(self, "separation_min_m", "margin_m")
-        require_positive(self, "neighbour_range_m", "obstacle_range_m", "backup_horizon_s", "ray_turn_radii",
+        require_int_range(self, "ahead_search_max", 0, 1000)
+        require_positive(self, "neighbour_range_m", "obstacle_range_m", "backup_horizon_s", "ahead_turn_radii",
                          "barrier_cap_m")
         require_int_range(self, "backup_samples", 4, 400)
         if not 0.0 < self.decay <= 1.0:
@@ -299,8 +306,9 @@ def segment_gap(a_m: FloatArray, b_m: FloatArray, vertices_m: FloatArray) -> flo
     e = w - vertices_m
     # Cyrus-Beck: the part of the segment inside every edge's half-plane (left of each CCW edge)
     d = b_m - a_m
-    num = e[:, 0] * (a_m[1] - vertices_m[:, 1]) - e[:, 1] * (a_m[0] - vertices_m[:, 0])  # >= 0: a inside edge k
-    den = e[:, 0] * d[1] - e[:, 1] * d[0]
+    # >= 0: a inside edge k (as lists: the loop below is scalar)
+    num = (e[:, 0] * (a_m[1] - vertices_m[:, 1]) - e[:, 1] * (a_m[0] - vertices_m[:, 0])).tolist()
+    den = (e[:, 0] * d[1] - e[:, 1] * d[0]).tolist()
     t_in, t_out = 0.0, 1.0
     crosses = True
     for k in range(len(e)):
@@ -369,13 +377,18 @@ class SafetyFilter:
         self._d_min = settings.separation_min_m + settings.margin_m
         self._times = np.linspace(0.0, settings.backup_horizon_s, settings.backup_samples + 1)
         # obstacle backups: turn right, left, hold course (and brake): a full circle at v_max spans 2 R_max
-        self._obs_opts: tuple[str, ...] = ("right", "left", "straight") + (("brake",) if self._brake is not None else ())
+        self._obs_opts: tuple[str, ...] = ("right", "left", "ahead") + (("brake",) if self._brake is not None else ())
         if settings.spiral_escapes and self._brake is None and limits.speed_min_m_s > 0.0:
             self._obs_opts += ("spiral_right", "spiral_left")
         # slowing while turning: the rest of the acceleration polygon, with the filter's 10 % reserve
         self._spiral_decel = 0.9 * math.sqrt(max(limits.accel_max_m_s2**2 - self._turn**2, 0.0))
-        # obstacles within reach of any backup: a full circle at v_max spans 2 R_max
-        self._obs_range = max(settings.obstacle_range_m, 2.0 * limits.speed_max_m_s**2 / self._turn + 2.0 * settings.margin_m)
+        # obstacles within reach of any backup: the longest leg ahead, then a full circle (2 R), at the speed
+        # after one step at most (_reach_m)
+        #: the "ahead" backup's legs to try when committing, in turn radii (shortest first)
+        self._ahead_legs = tuple(0.5 * k for k in range(1, int(2.0 * settings.ahead_turn_radii) + 1))
+        #: the committed "ahead" backup: its turn point (ENU, m) and side (+1 left, -1 right)
+        self._commit: tuple[float, float, float] | None = None
+        self._ahead_next = 0  # where a bounded search for a turn point resumes
         #: steps whose command was modified / that needed the slack (no command kept every barrier)
         self.interventions = 0
         self.slack_steps = 0
@@ -434,11 +447,11 @@ class SafetyFilter:
 
     def _obstacle_options(self, p: FloatArray, v: FloatArray, footprints: Sequence[FloatArray],
                           only: int | None = None, boxes: FloatArray | None = None) -> FloatArray:
-        """Clearance of each backup from the nearest obstacle, m: (O,) (turn right, turn left, hold course[, brake]).
+        """Clearance of each backup from the nearest obstacle, m: (O,) (turn right, turn left, ahead[, brake][, spirals]).
 
-        The turns are full circles at the current speed (flown forever, they never meet an obstacle); holding
-        course is checked over :attr:`SafetySettings.ray_turn_radii` turn radii at the current speed (room to
-        turn away from what lies beyond); braking (multicopters) to the stop point.  Saturated at
+        Every backup is a whole escape, flown forever without meeting an obstacle: the turns are full circles at
+        the current speed; "ahead" holds course to the committed turn point (:meth:`_commit_ahead`), then
+        circles; braking (multicopters) to the stop point; the spirals slow to ``v_min`` while turning.  Saturated at
         :attr:`SafetySettings.barrier_cap_m` (the same safe set): obstacles are visited nearest bounding box
         first and the search stops where no farther one can matter.
         """
@@ -461,18 +474,103 @@ class SafetyFilter:
             if opt.startswith("spiral"):
                 out.append(self._spiral_gap(ph, vh, 1.0 if opt == "spiral_left" else -1.0, footprints, boxes, cap))
                 continue
-            if opt in ("brake", "straight"):
-                if opt == "brake":
-                    assert self._brake is not None
-                    end = ph + vh * (sp / (2.0 * self._brake))
-                else:
-                    end = ph + vh / sp * (self.settings.ray_turn_radii * r + self.settings.margin_m)
+            if opt == "ahead":
+                cm = self._commit
+                if cm is None:
+                    out.append(-math.inf)
+                    continue
+                out.append(self._ahead_gap(ph, vh, cm, footprints, boxes, cap))
+                continue
+            if opt == "brake":
+                assert self._brake is not None
+                end = ph + vh * (sp / (2.0 * self._brake))
                 length = float(np.linalg.norm(end - ph))
                 out.append(_min_gap(partial(segment_gap, ph, end), footprints, _box_gap(ph, boxes) - length, cap))
             else:
                 c = ph + (left if opt == "left" else -left) * r
                 out.append(_min_gap(partial(circle_gap, c, r), footprints, _box_gap(c, boxes) - r, cap))
         return np.asarray(out) - self.settings.margin_m
+
+    def _reach_m(self, speed_m_s: float) -> float:
+        """How far from the UAV an obstacle can meet a backup of the next state, m: the longest "ahead" leg and a
+        full circle (2 R) at the speed after one step at full acceleration, plus the margins (at least
+        :attr:`SafetySettings.obstacle_range_m`)."""
+        st = self.settings
+        v1 = min(speed_m_s + self.limits.accel_max_m_s2 * self.dt_s, self.limits.speed_max_m_s)
+        return max(st.obstacle_range_m, (st.ahead_turn_radii * 1.6 + 2.0) * v1 * v1 / self._turn + 2.0 * st.margin_m
+                   + v1 * self.dt_s)
+
+    def _ahead_gap(self, ph: FloatArray, vh: FloatArray, target: tuple[float, float, float],
+                   footprints: Sequence[FloatArray], boxes: FloatArray, cap: float, floor_m: float = -math.inf) -> float:
+        """Clearance (capped, before the margin) of the "ahead" backup to ``target`` = (x, y, side) from ``ph``,
+        ``vh``: the circular arc tangent to the velocity through the point (a straight leg when it lies on the
+        course), flown at constant speed, then the turn circle to ``side`` (+1 left) at the point, m.
+
+        The arc is checked as 8 chords, less their sagitta (a lower bound); -inf where the point is behind, or
+        the arc is tighter than the turn circle.  Where the circle alone is below ``floor_m`` the leg is not
+        looked at (the result is then only an upper bound, below the floor)."""
+        sp = math.hypot(float(vh[0]), float(vh[1]))
+        ux, uy = float(vh[0]) / sp, float(vh[1]) / sp
+        x0, y0 = float(ph[0]), float(ph[1])
+        cx, cy = target[0] - x0, target[1] - y0
+        dist = math.hypot(cx, cy)
+        r = sp * sp / self._turn
+        if dist < 1e-6:
+            ex, ey, dx, dy, pts, sag = x0, y0, ux, uy, None, 0.0
+        else:
+            th = math.atan2(ux * cy - uy * cx, ux * cx + uy * cy)  # from the course to the point, rad
+            if abs(th) >= 0.5 * math.pi or dist < 2.0 * r * abs(math.sin(th)):
+                return -math.inf  # behind, or an arc tighter than the turn circle
+            ex, ey = target[0], target[1]
+            c2, s2 = math.cos(2.0 * th), math.sin(2.0 * th)
+            dx, dy = c2 * ux - s2 * uy, s2 * ux + c2 * uy  # the arc's end direction
+            if abs(th) < 1e-9:
+                pts, sag = np.array([[x0, y0], [ex, ey]]), 0.0
+            else:
+                ra = dist / (2.0 * abs(math.sin(th)))
+                sg = 1.0 if th > 0.0 else -1.0
+                ccx, ccy = x0 - sg * ra * uy, y0 + sg * ra * ux  # the arc's centre
+                a = np.linspace(0.0, 2.0 * th, 9)
+                rx, ry = x0 - ccx, y0 - ccy
+                pts = np.stack([ccx + np.cos(a) * rx - np.sin(a) * ry, ccy + np.sin(a) * rx + np.cos(a) * ry], axis=1)
+                sag = ra * (1.0 - math.cos(th / 8.0))
+        side = target[2]
+        centre = np.array([ex - side * r * dy, ey + side * r * dx])
+        g = _min_gap(partial(circle_gap, centre, r), footprints, _box_gap(centre, boxes) - r, cap)
+        if pts is not None and g > floor_m:  # (below the floor the leg cannot help)
+            lower = _box_box_gap(pts.min(axis=0) - sag, pts.max(axis=0) + sag, boxes)
+            g = min(g, _min_gap(partial(_chain_gap, pts), footprints, lower, g + sag) - sag)
+        return g
+
+    def _commit_ahead(self, p: FloatArray, v: FloatArray, footprints: Sequence[FloatArray], boxes: FloatArray,
+                      lane_m: FloatArray | None) -> bool:
+        """Commit the "ahead" backup from ``p``, ``v``: the nearest turn point (right turn first) whose whole escape
+        clears every footprint by the margin, among points on the course and on the planned path ``lane_m``
+        (polyline, ENU m) at 0.5, 1, ... :attr:`SafetySettings.ahead_turn_radii` turn radii ahead; False (nothing
+        committed) when none does."""
+        vh = v[:2]
+        sp = float(np.hypot(vh[0], vh[1]))
+        if sp < 1e-3:
+            return False
+        r = sp * sp / self._turn
+        cap = self.settings.barrier_cap_m + self.settings.margin_m
+        legs = [frac * r for frac in self._ahead_legs]
+        points = [p[:2] + vh / sp * leg for leg in legs]
+        if lane_m is not None and len(lane_m) >= 2:
+            points = _along_polyline(lane_m, p[:2], legs) + points
+        cands = [(q, side) for q in points for side in (-1.0, 1.0)]
+        n_try = len(cands) if self.settings.ahead_search_max <= 0 else min(len(cands), self.settings.ahead_search_max)
+        start = self._ahead_next % len(cands)
+        self._ahead_next = start + n_try
+        for q, side in (cands[(start + i) % len(cands)] for i in range(n_try)):
+            if math.hypot(float(q[0] - p[0]), float(q[1] - p[1])) > self.settings.ahead_turn_radii * r:
+                continue  # beyond the reach the obstacles were gathered for (_reach_m)
+            t = (float(q[0]), float(q[1]), side)
+            if self._ahead_gap(p[:2], vh, t, footprints, boxes, cap, self.settings.margin_m) - self.settings.margin_m >= 0.0:
+                self._commit = t
+                self._ahead_next = 0
+                return True
+        return False
 
     def _pairs_at_cap(self, three: list[list[float]], nb: list[list[float]], nb1: list[list[float]]) -> list[bool]:
         """Per neighbour: whether its pair barrier is at the cap in all three rows (now / coasting / MPC), judged
@@ -545,7 +643,7 @@ class SafetyFilter:
         return min(track, _min_gap(partial(circle_gap, c, r), footprints, _box_gap(c, boxes) - r, cap))
 
     def _escape_exists(self, p: FloatArray, v: FloatArray, footprints: Sequence[FloatArray],
-                       boxes: FloatArray | None = None) -> bool:
+                       boxes: FloatArray | None = None, lane_m: FloatArray | None = None) -> bool:
         """Whether some obstacle backup from ``p``, ``v`` clears every footprint by the margin (one backup at a
         time, the one that worked last time first).
 
@@ -565,6 +663,12 @@ class SafetyFilter:
                 self._escape_cert = None if geom is None else (k, geom, g, list(footprints))
                 return True
         self._escape_cert = None
+        if self._commit_ahead(p, v, footprints, boxes, lane_m):  # a new turn point ahead (then checked as any backup)
+            k = self._obs_opts.index("ahead")
+            g = float(self._obstacle_options(p, v, footprints, k, boxes)[k])
+            if g >= 0.0:
+                self._last_escape = k
+                return True
         return False
 
     def _escape_geometry(self, p: FloatArray, v: FloatArray, k: int) -> tuple[float, ...] | None:
@@ -581,9 +685,8 @@ class SafetyFilter:
             assert self._brake is not None
             f = sp / (2.0 * self._brake)
             return (x, y, x + vx * f, y + vy * f)
-        if opt == "straight":
-            f = (self.settings.ray_turn_radii * r + self.settings.margin_m) / sp
-            return (x, y, x + vx * f, y + vy * f)
+        if opt == "ahead":
+            return None  # an arc to the committed point: checked afresh each time
         side = 1.0 if opt == "left" else -1.0
         return (x - side * vy / sp * r, y + side * vx / sp * r, r)
 
@@ -618,6 +721,7 @@ class SafetyFilter:
         keep_out: Sequence[ConvexPolygon] = (),
         keep_out_boxes: tuple[FloatArray, FloatArray] | None = None,
         active: Sequence[bool] | None = None,
+        lane_m: FloatArray | None = None,
     ) -> SafetyStep:
         """Filter this UAV's command ``accel_m_s2`` (ENU, m/s^2).
 
@@ -631,6 +735,9 @@ class SafetyFilter:
             3-D: buffered cuboids ``(lo (K, 3), hi (K, 3))``.
         active:
             Per UAV: False for a row to ignore (no state known yet).
+        lane_m:
+            The planned path this UAV follows (polyline, ENU m), if any: where the "ahead" escape looks for
+            its turn point besides the course (a narrow passage is entered along its lane).
         """
         u0 = np.asarray(accel_m_s2, dtype=float)
         if not self.settings.enabled:
@@ -644,12 +751,13 @@ class SafetyFilter:
         if active is not None:
             near &= np.asarray(active, dtype=bool)
         nb = fleet[near]
+        reach = self._reach_m(float(np.hypot(v[0], v[1])))
         if keep_out:
             if self._keep is not keep_out:  # the map's polygons, stacked once per map
                 self._keep = keep_out
                 self._keep_boxes = np.array([[q.vertices_m[:, 0].min(), q.vertices_m[:, 1].min(),
                                               q.vertices_m[:, 0].max(), q.vertices_m[:, 1].max()] for q in keep_out])
-            near_k = np.flatnonzero(_box_gap(p[:2], self._keep_boxes) <= self._obs_range).tolist()
+            near_k = np.flatnonzero(_box_gap(p[:2], self._keep_boxes) <= reach).tolist()
             footprints = [keep_out[j].vertices_m for j in near_k]
             box_rows = [self._keep_boxes[j] for j in near_k]
         else:
@@ -659,7 +767,7 @@ class SafetyFilter:
             lo, hi = keep_out_boxes
             m = st.margin_m
             for bl, bh in zip(lo, hi, strict=True):
-                if bl[2] - m <= p[2] <= bh[2] + m and _box_distance(p[:2], bl, bh) <= self._obs_range:
+                if bl[2] - m <= p[2] <= bh[2] + m and _box_distance(p[:2], bl, bh) <= reach:
                     footprints.append(np.array([[bl[0], bl[1]], [bh[0], bl[1]], [bh[0], bh[1]], [bl[0], bh[1]]]))
                     box_rows.append(np.array([bl[0], bl[1], bh[0], bh[1]]))
         if nb.shape[0] == 0 and not footprints:
@@ -722,7 +830,7 @@ class SafetyFilter:
                 sep_ok = bool(np.all(rows[2] >= rows[1] + np.where(room > 0.0, 0.5 * st.share_sum, 0.5) * room - 1e-12))
         quick_obs = not footprints or (st.obstacle_decay == 1.0 and  # then the barrier need only stay >= 0
                                        self._escape_exists(np.array(three_l[2][:d]), np.array(three_l[2][d:]),
-                                                           footprints, fboxes))
+                                                           footprints, fboxes, lane_m))
         if sep_ok and quick_obs:
             if rows is not None:
                 self._note(float(np.min(rows[2])))
@@ -772,65 +880,79 @@ class SafetyFilter:
         self.min_barrier = min(self.min_barrier, value)
 
     def _solve(self, u0: FloatArray, v: FloatArray, g: FloatArray, b: FloatArray, w: FloatArray) -> tuple[FloatArray, bool]:
-        """``min |u - u0|^2 + w.s`` s.t. ``g u + s >= b``, ``s >= 0``, the accel polygon and the speed band."""
+        """``min |u - u0|^2 + w.s`` s.t. ``g u + s >= b``, ``s >= 0``, the accel polygon and the speed band;
+        ``(u, whether a slack was used)``.
+
+        First without slacks (``s = 0``: a QP in ``u`` alone); only if that is infeasible with the slacks, whose
+        weights (up to 1e8 against a 1e-6 curvature) leave DAQP's solution off its bounds by up to 1.5 m/s^2
+        (measured): so the slack solution is pulled back into the acceleration polygon."""
         import daqp
 
         d, dt = self.dim, self.dt_s
-        m = g.shape[0]
-        n_var = d + m
-        h_mat = np.zeros((n_var, n_var))
-        h_mat[:d, :d] = 2.0 * np.eye(d)
-        h_mat[d:, d:] = 1e-6 * np.eye(m)
-        f = np.concatenate([-2.0 * u0, w])
-        rows: list[FloatArray] = []
-        lo: list[float] = []
-        hi: list[float] = []
-        # barrier rows with slacks
-        for i in range(m):
-            r = np.zeros(n_var)
-            r[:d] = g[i]
-            r[d + i] = 1.0
-            rows.append(r)
-            lo.append(float(b[i]))
-            hi.append(_BIG)
-        # slacks >= 0
-        for i in range(m):
-            r = np.zeros(n_var)
-            r[d + i] = 1.0
-            rows.append(r)
-            lo.append(0.0)
-            hi.append(_BIG)
-        # |u| <= a_max (inscribed polygon) and |v + u dt| <= v_max
+        # the hard rows: |u| <= a_max (inscribed polygon), |v + u dt| <= v_max, the speed floor along the heading
+        hard: list[FloatArray] = []
+        h_lo: list[float] = []
+        h_hi: list[float] = []
         for nk in self._normals:
-            r = np.zeros(n_var)
-            r[:d] = nk
-            rows.append(r)
-            lo.append(-_BIG)
-            hi.append(self._a_in)
-            r2 = np.zeros(n_var)
-            r2[:d] = nk * dt
-            rows.append(r2)
-            lo.append(-_BIG)
-            hi.append(max(self._v_in - float(nk @ v), -self._a_in * dt))
-        # speed floor along the current heading (|v1| >= c.v1 >= v_min), horizontal speed in 3-D
+            hard.append(nk)
+            h_lo.append(-_BIG)
+            h_hi.append(self._a_in)
+            hard.append(nk * dt)
+            h_lo.append(-_BIG)
+            h_hi.append(max(self._v_in - float(nk @ v), -self._a_in * dt))
         vh = v[:2]
         sp = float(np.linalg.norm(vh))
         if self.limits.speed_min_m_s > 0.0 and sp > 0.5 * self.limits.speed_min_m_s:
             c = np.zeros(d)
             c[:2] = vh / sp
-            r = np.zeros(n_var)
-            r[:d] = c * dt
-            rows.append(r)
-            lo.append(min(self.limits.speed_min_m_s - float(c @ v), 0.0) if sp < self.limits.speed_min_m_s
-                      else self.limits.speed_min_m_s - float(c @ v))
-            hi.append(_BIG)
-        a = np.ascontiguousarray(np.asarray(rows))
-        x, _, flag, _ = daqp.solve(np.ascontiguousarray(h_mat), f, a, np.asarray(hi), np.asarray(lo),
+            hard.append(c * dt)
+            h_lo.append(min(self.limits.speed_min_m_s - float(c @ v), 0.0) if sp < self.limits.speed_min_m_s
+                        else self.limits.speed_min_m_s - float(c @ v))
+            h_hi.append(_BIG)
+        m = g.shape[0]
+        a1 = np.ascontiguousarray(np.vstack([g, np.asarray(hard)]))
+        x, _, flag, _ = daqp.solve(np.ascontiguousarray(2.0 * np.eye(d)), -2.0 * u0, a1,
+                                   np.concatenate([np.full(m, _BIG), h_hi]), np.concatenate([b, h_lo]),
                                    iter_limit=self.settings.qp_iter_limit)
+        if flag == 1 and np.all(np.isfinite(x)):
+            return np.asarray(x, dtype=float), False
+        n_var = d + m
+        h_mat = np.zeros((n_var, n_var))
+        h_mat[:d, :d] = 2.0 * np.eye(d)
+        h_mat[d:, d:] = 1e-6 * np.eye(m)
+        f = np.concatenate([-2.0 * u0, w])
+        a2 = np.zeros((2 * m + len(hard), n_var))
+        a2[:m, :d] = g
+        a2[np.arange(m), d + np.arange(m)] = 1.0  # g u + s >= b
+        a2[m + np.arange(m), d + np.arange(m)] = 1.0  # s >= 0
+        a2[2 * m:, :d] = np.asarray(hard)
+        x, _, flag, _ = daqp.solve(np.ascontiguousarray(h_mat), f, a2, np.concatenate([np.full(2 * m, _BIG), h_hi]),
+                                   np.concatenate([b, np.zeros(m), h_lo]), iter_limit=self.settings.qp_iter_limit)
         if flag < 0 or not np.all(np.isfinite(x)):
             return u0.copy(), True
-        used = bool(np.any(x[d:] > 1e-6))
-        return np.asarray(x[:d], dtype=float), used
+        u = np.asarray(x[:d], dtype=float)
+        worst = float(np.max(self._normals @ u)) / self._a_in
+        if worst > 1.0:
+            u = u / worst
+        return u, True
+
+
+def _along_polyline(lane_m: FloatArray, p_m: FloatArray, distances_m: Sequence[float]) -> list[FloatArray]:
+    """Points of the polyline ``lane_m`` (K, 2) at ``distances_m`` beyond the point nearest ``p_m`` (clipped to its end)."""
+    a, b = lane_m[:-1, :2], lane_m[1:, :2]
+    e = b - a
+    ee = np.maximum(np.einsum("ij,ij->i", e, e), 1e-12)
+    t = np.clip(np.einsum("ij,ij->i", p_m - a, e) / ee, 0.0, 1.0)
+    k = int(np.argmin(np.einsum("ij,ij->i", a + t[:, None] * e - p_m, a + t[:, None] * e - p_m)))
+    seg = np.sqrt(ee)
+    start = float(np.sum(seg[:k])) + float(t[k]) * float(seg[k])
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    out = []
+    for d in distances_m:
+        s = min(start + d, float(cum[-1]))
+        j = min(int(np.searchsorted(cum, s, side="right")) - 1, len(seg) - 1)
+        out.append(a[j] + e[j] * ((s - cum[j]) / seg[j] if seg[j] > 0.0 else 0.0))
+    return out
 
 
 def _chain_gap(points_m: FloatArray, vertices_m: FloatArray) -> float:
@@ -855,6 +977,14 @@ def _min_gap(gap: Callable[[FloatArray], float], footprints: Sequence[FloatArray
             break
         best = min(best, gap(footprints[k]))
     return best
+
+
+def _box_box_gap(lo: FloatArray, hi: FloatArray, boxes: FloatArray) -> FloatArray:
+    """Distance from the axis-aligned box ``lo``-``hi`` to each box ``[x_min, y_min, x_max, y_max]`` (K, 4), m: (K,)."""
+    dx = np.maximum(0.0, np.maximum(boxes[:, 0] - hi[0], lo[0] - boxes[:, 2]))
+    dy = np.maximum(0.0, np.maximum(boxes[:, 1] - hi[1], lo[1] - boxes[:, 3]))
+    out: FloatArray = np.hypot(dx, dy)
+    return out
 
 
 def _box_gap(c: FloatArray, boxes: FloatArray) -> FloatArray:

@@ -102,7 +102,7 @@ MPC_PROFILES: dict[str, dict[str, Any]] = {
 #: pair escapes checked at 1 s instants (exact closest approach between them), a capped QP.
 SAFETY_PROFILES: dict[str, dict[str, Any]] = {
     "mission": {},
-    "486": {"iterations": 1, "backup_samples": 5, "qp_iter_limit": 12, "spiral_escapes": False},
+    "486": {"iterations": 1, "backup_samples": 5, "qp_iter_limit": 12, "spiral_escapes": False, "ahead_search_max": 4},
 }
 
 
@@ -466,7 +466,9 @@ class AutonomyCore:
         if slack > MPC_SLACK_TOL_M:  # the obstacle rows are soft only as a last resort: every use is counted
             self.counters.mpc_slack_steps += 1
             self.counters.mpc_slack_max_m = max(self.counters.mpc_slack_max_m, slack)
-        safe = self.safety.step(fleet, out.accel_m_s2, keep_out=keep_out, keep_out_boxes=boxes, active=self._real_rows)
+        lane = path.waypoints_m if isinstance(path, GuidanceReference) else None
+        safe = self.safety.step(fleet, out.accel_m_s2, keep_out=keep_out, keep_out_boxes=boxes, active=self._real_rows,
+                                lane_m=lane)
         if safe.slack:
             self.counters.safety_slack_steps += 1
             if self.counters.safety_slack_steps == 1 or self.counters.safety_slack_steps % 100 == 0:
