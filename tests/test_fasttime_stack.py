@@ -287,3 +287,19 @@ def test_onboard_control_was_healthy(clean: Flight) -> None:
         assert m["gains_version"] == 1 and m["gains_rejected"] == 0
         lk = clean.result.link[str(sid)]
         assert lk["ground_to_air"]["dropped"] == 0 and lk["air_to_ground"]["dropped"] == 0
+
+
+def test_the_ideal_link_relays_every_state_to_every_uav_at_any_n() -> None:
+    """``--ideal-link`` is the no-link model: every UAV's state reaches all, every cycle.  The relay by need
+    (formation neighbours at 10 Hz, the rest at 2 Hz) must not apply there: with 6 UAVs in a line each UAV
+    has non-neighbours it would sub-rate."""
+    from onboard.mission.schema import parse_scenario
+
+    doc = {"name": "line6", "duration_s": 6.0,
+           "vehicles": [{"id": i + 1, "position_m": [0.0, -30.0 * i], "velocity_m_s": [25.0, 0.0]} for i in range(6)],
+           "formation": {"shape": "line_abreast", "spacing_m": 30.0, "course_deg": 90.0, "speed_m_s": 25.0}}
+    sc = parse_scenario(doc, "<test>")
+    ideal = simulator.simulate(sc, ideal_link=True).ground["relay"]
+    assert ideal["withheld"] == 0 and set(k for k, n in ideal["relayed"].items() if n) == {"full"}
+    linked = simulator.simulate(sc).ground["relay"]  # the link model relays by need: some states withheld
+    assert linked["withheld"] > 0

@@ -57,6 +57,7 @@ from onboard.danger.modes import ObstacleMap, PlanEvent
 from onboard.errors import UavfError
 from onboard.link.codec import MavCodec
 from onboard.link.keys import SigningKey
+from onboard.link.relay import RelaySettings
 from onboard.link.scheduler import SchedulerSettings
 from onboard.mission.schema import Scenario
 from onboard.model.vehicle import DoubleIntegrator
@@ -257,8 +258,10 @@ def simulate(
     ids = [v.id for v in scenario.vehicles]
     base = link if link is not None else _scenario_link(scenario)
     links = [ModelLink(_seeded(base, seed, uid), clock.now_s, ideal=ideal_link) for uid in ids]
+    # the ideal link relays every state at once (the relay by need sub-rates the non-neighbours of N >= 5)
+    relay = RelaySettings(mode="full", align_clocks=False) if ideal_link else None
     ground = GroundCore(scenario, key, ids, GroundCoreSettings(start_delay_s=_start_delay(dt)), signing_clock=signing,
-                        scheduler=sched)
+                        scheduler=sched, relay=relay)
     vehicles = _vehicles(scenario, clock, vehicle_model)
     seen: list[tuple[str, float, int]] = []
     t_zero = [math.nan]
