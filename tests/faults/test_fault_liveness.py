@@ -19,6 +19,7 @@ import yaml
 
 from onboard.core.autonomy import AutonomyCore
 from onboard.link.codec import MavCodec
+from onboard.link.dialect import uavf_mavlink as mavlink
 from onboard.link.endpoint import LinkEndpoint
 from onboard.link.keys import SigningKey
 from onboard.mission.schema import Scenario, parse_scenario
@@ -67,9 +68,16 @@ def baseline() -> FaultRun:
     return _fly([])
 
 
+def _trouble(events: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The ground's events that report something wrong: all but the UAVs' own notices (their STATUSTEXT at
+    NOTICE or less severe: map applied, mode changes, onboard up)."""
+    return [e for e in events if not (e["kind"] == "uav_text" and e.get("severity", 0) >= mavlink.MAV_SEVERITY_NOTICE)]
+
+
 def test_unfaulted_baseline(baseline: FaultRun) -> None:
     _safe_and_started(baseline)
-    assert not baseline.ground_events
+    assert not _trouble(baseline.ground_events)
+    assert any(e["kind"] == "uav_text" for e in baseline.ground_events)  # the notices do reach the ground
     assert all(t == [pytest.approx(T_START_S, abs=0.02)] for t in baseline.flying_since_s.values())
 
 
@@ -168,7 +176,7 @@ def test_latency_burst() -> None:
 def test_clock_jump_of_the_signing_clocks_changes_nothing(baseline: FaultRun) -> None:
     r = _fly([Fault("clock_jump", 10.0, 0.0, (2,), -30.0), Fault("clock_jump", 12.0, 0.0, (0,), 45.0)])
     _safe_and_started(r)
-    assert not r.ground_events
+    assert not _trouble(r.ground_events)
     assert np.array_equal(r.position_m, baseline.position_m)
 
 
