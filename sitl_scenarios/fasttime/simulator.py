@@ -28,8 +28,8 @@ Service ticks left out: every ``service_s`` each node services its link and the
 ground its links, as the drivers do; where such a call provably does nothing it
 is not made.  A node's (or the ground's) service of one link is left out when
 no byte is due at its end of the link (:meth:`ModelLink.pending`: none in the
-inbox, none in flight due by now) and its scheduler is quiescent
-(:attr:`onboard.link.scheduler.LinkScheduler.quiescent`: no command, no
+inbox, none in flight due by now) and its scheduler is quiet
+(:meth:`onboard.link.scheduler.LinkScheduler.quiet_at`: quiescent, or only holding states back; quiescent: no command, no
 telemetry, every pull source idle, both token buckets full -- a full bucket
 stays exactly full however long between polls).  Then reading finds nothing and
 polling releases nothing and changes nothing a later poll computes, so the
@@ -291,18 +291,18 @@ def simulate(
             if ticks is not None:
                 ticks[i].append(now)  # every tick: the replay services even where this loop leaves it out
             lk = links[i]
-            if lk.pending(1) or not node_sched[i].quiescent:  # else nd.service(now) is a no-op
+            if lk.pending(1) or not node_sched[i].quiet_at(now):  # else nd.service(now) is a no-op
                 nd.service(now)
             if lk.pending(0):
                 ground.receive(ids[i], lk.ground.read(1 << 20), now)
         ground.tick(now)
         for i, lk in enumerate(links):
-            if not ground_sched[i].quiescent:
+            if not ground_sched[i].quiet_at(now):
                 for frame in ground.transmit(ids[i], now):
                     lk.ground.write(frame)
         if ideal_link:  # what the ground relayed arrives now, too
             for i, nd in enumerate(nodes):
-                if links[i].pending(1) or not node_sched[i].quiescent:
+                if links[i].pending(1) or not node_sched[i].quiet_at(now):
                     nd.service(now)
 
     def relay_states() -> None:  # ideal link: every UAV's state of this instant reaches all before they decide
