@@ -369,3 +369,26 @@ def test_the_ahead_backup_is_invariant_along_its_own_arc() -> None:
         q, w = centre + rot @ (p - centre), rot @ v
         g = float(f._obstacle_options(q, w, fps, k)[k])
         assert g >= g0 - 0.01, (frac, g, g0)
+
+
+@pytest.mark.parametrize("heading_deg", [-3.0, 0.0, 2.0])
+def test_flying_the_backup_command_keeps_its_escape(heading_deg: float) -> None:
+    """The fallback when the linearised QP loses the last obstacle escape is that escape's own command (the
+    backup-CBF's backup policy).  Flown step by step from the mouth of an open corridor, it keeps the escape
+    clear (the arc through the committed point, then its circle) and never enters a buffer."""
+    walls = [[[300.0, 30.0], [600.0, 30.0], [600.0, 50.0], [300.0, 50.0]],
+             [[300.0, -50.0], [600.0, -50.0], [600.0, -30.0], [300.0, -30.0]]]
+    keep = [buffer_polygon(ConvexPolygon(np.array(w)), 4.0) for w in walls]
+    fps = [k.vertices_m for k in keep]
+    f = SafetyFilter(0, 2, DT, FIXED_WING, SafetySettings())
+    p = np.array([290.0, 2.0])
+    v = 20.0 * np.array([math.cos(math.radians(heading_deg)), math.sin(math.radians(heading_deg))])
+    lane = np.array([[0.0, 0.0], [1500.0, 0.0]])
+    assert f._commit_ahead(p, v, fps, _boxes_of(fps), lane)
+    for _ in range(600):
+        u = f._backup_command(p, v, fps, _boxes_of(fps))
+        assert u is not None and float(np.linalg.norm(u)) <= FIXED_WING.accel_max_m_s2 + 1e-9
+        p = p + v * DT + 0.5 * DT * DT * u
+        v = v + u * DT
+        assert min(_dist_out(k, p) for k in keep) >= 0.0
+        assert float(np.max(f._obstacle_options(p, v, fps))) >= -0.05

@@ -491,6 +491,44 @@ class SafetyFilter:
                 out.append(_min_gap(partial(circle_gap, c, r), footprints, _box_gap(c, boxes) - r, cap))
         return np.asarray(out) - self.settings.margin_m
 
+    def _backup_command(self, p: FloatArray, v: FloatArray, footprints: Sequence[FloatArray],
+                        boxes: FloatArray) -> FloatArray | None:
+        """The command that flies the best obstacle escape clear from ``p``, ``v`` (None: none is clear): a turn at
+        ``a_turn`` (the circles), the arc's own turn rate (``ahead``), a turn while slowing (the spirals), braking;
+        level (3-D: the climb rate braked)."""
+        opts = self._obstacle_options(p, v, footprints, None, boxes)
+        k = int(np.argmax(opts))
+        if not opts[k] >= 0.0:
+            return None
+        d = self.dim
+        vh = v[:2]
+        sp = float(np.hypot(vh[0], vh[1]))
+        u = np.zeros(d)
+        if d == 3:
+            u[2] = float(np.clip(-v[2] / self.dt_s, -0.5 * self._turn, 0.5 * self._turn))
+        if sp < 1e-3:
+            return u
+        unit = vh / sp
+        left = np.array([-unit[1], unit[0]])
+        opt = self._obs_opts[k]
+        if opt in ("right", "left"):
+            u[:2] = (1.0 if opt == "left" else -1.0) * self._turn * left
+        elif opt.startswith("spiral"):
+            u[:2] = (1.0 if opt == "spiral_left" else -1.0) * self._turn * left - self._spiral_decel * unit
+        elif opt == "brake":
+            assert self._brake is not None
+            u[:2] = -min(self._brake, sp / self.dt_s) * unit
+        elif opt == "ahead" and self._commit is not None:
+            cx, cy = self._commit[0] - float(p[0]), self._commit[1] - float(p[1])
+            dist = math.hypot(cx, cy)
+            if dist < 1e-6:  # at the turn point: the circle
+                u[:2] = self._commit[2] * self._turn * left
+            else:
+                th = math.atan2(float(unit[0]) * cy - float(unit[1]) * cx, float(unit[0]) * cx + float(unit[1]) * cy)
+                # the arc's curvature 2 sin(th) / dist, its centripetal acceleration v^2 times that
+                u[:2] = sp * sp * 2.0 * math.sin(th) / dist * left
+        return u
+
     def _reach_m(self, speed_m_s: float) -> float:
         """How far from the UAV an obstacle can meet a backup of the next state, m: the longest "ahead" leg and a
         full circle (2 R) at the speed after one step at full acceleration, plus the margins (at least
@@ -871,6 +909,13 @@ class SafetyFilter:
             if np.all(s1[0] >= target_sep - 1e-6) and np.all(o1[0] >= target_obs - 1e-6):
                 slack = False
                 break
+        if slack and footprints and np.all(h_obs0 >= 0.0) and not np.all(o1[0] >= target_obs - 1e-6):
+            # the linearised QP lost the last obstacle escape: fly that escape itself (its own command keeps it,
+            # the backup-CBF's fallback); walls outrank the separation margin
+            backup = self._backup_command(p, v, footprints, fboxes)
+            if backup is not None:
+                u = backup
+                _, o1, _ = values(u[None, :])
         self.interventions += 1
         self.slack_steps += int(slack)
         self._note(float(min(np.min(s1, initial=math.inf), np.min(o1, initial=math.inf))))
