@@ -329,8 +329,9 @@ def _fly_corridor(end_wall: bool, settings: SafetySettings, steps: int = 600) ->
 def test_a_dead_end_narrower_than_the_turn_circle_is_not_entered() -> None:
     """Every obstacle backup is a whole escape (a circle flown forever, or a leg to a committed point and then a
     circle): no circle fits in the dead end, so the UAV turns away before its mouth (x = 300 m) and never
-    enters a buffer (it goes round the outside)."""
-    worst, far = _fly_corridor(True, SafetySettings())
+    enters a buffer (it goes round the outside).  (Whole escapes only: the default also offers the hold-course
+    ray, a heuristic, on which a UAV flies into such a dead end.)"""
+    worst, far = _fly_corridor(True, SafetySettings(ray_escape=False))
     assert worst >= 0.0
     assert far < 300.0
 
@@ -338,9 +339,10 @@ def test_a_dead_end_narrower_than_the_turn_circle_is_not_entered() -> None:
 def test_an_open_corridor_narrower_than_the_turn_circle_is_flown_through() -> None:
     """The same corridor open at its far end: the "ahead" backup (the leg through it, then a circle beyond) keeps
     an escape all the way, so the nominal command flies through untouched by a buffer."""
-    worst, far = _fly_corridor(False, SafetySettings())
-    assert worst >= 0.0
-    assert far > 700.0
+    for escapes in (SafetySettings(ray_escape=False), SafetySettings()):
+        worst, far = _fly_corridor(False, escapes)
+        assert worst >= 0.0
+        assert far > 700.0
 
 
 def test_the_ahead_backup_is_invariant_along_its_own_arc() -> None:
@@ -350,7 +352,7 @@ def test_the_ahead_backup_is_invariant_along_its_own_arc() -> None:
     walls = [[[300.0, 30.0], [600.0, 30.0], [600.0, 50.0], [300.0, 50.0]],
              [[300.0, -50.0], [600.0, -50.0], [600.0, -30.0], [300.0, -30.0]]]
     fps = [buffer_polygon(ConvexPolygon(np.array(w)), 4.0).vertices_m for w in walls]
-    f = SafetyFilter(0, 2, DT, FIXED_WING, SafetySettings())
+    f = SafetyFilter(0, 2, DT, FIXED_WING, SafetySettings(ray_escape=False))
     p = np.array([250.0, 3.0])
     v = 20.0 * np.array([math.cos(math.radians(-1.5)), math.sin(math.radians(-1.5))])
     lane = np.array([[250.0, 0.0], [1200.0, 0.0]])  # the turn point is taken on the lane: an arc, not a leg
