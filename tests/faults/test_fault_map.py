@@ -56,6 +56,9 @@ class _SchedView:
     def quiescent(self) -> bool:
         return bool(self._owner.core.link(self._uid).sched.quiescent)
 
+    def quiet_at(self, now_s: float) -> bool:
+        return bool(self._owner.core.link(self._uid).sched.quiet_at(now_s))
+
 
 class _LinkView:
     def __init__(self, owner: _RestartingGround, uid: int) -> None:
