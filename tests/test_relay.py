@@ -362,7 +362,7 @@ def test_a_new_formation_gives_new_neighbours() -> None:
 def test_relayed_times_are_put_on_the_receivers_clock() -> None:
     # UAV 2 received MISSION_START 10 ms after UAV 1 (a frame on its wire): its mission clock is 10 ms behind.
     # Both cycle at the same ground instants; their states reach the ground with jitter of up to 4 ms.
-    pol = _policy(_mission(2, "line_abreast"))
+    pol = _policy(_mission(2, "line_abreast"), align_clocks=True)  # (off by default: see RelaySettings)
     rng = np.random.default_rng(1)
     for k in range(1, 80):
         g = 5.0 + 0.1 * k  # ground time of the cycle

@@ -98,7 +98,10 @@ class RelaySettings:
         Formation slots within this multiple of the closest slot distance are neighbours.
     align_clocks:
         Relay each state's time on the receiver's mission clock (:meth:`RelayPolicy.time_for`);
-        False: as the source stamped it (the design before).
+        False: as the source stamped it.  Off by default: with real processes (``uavf run paper_square
+        --speedup 4``, idle machine) the arrival-based offset estimate put the formation out (formed at
+        61.1 s against 32.9 s without it, RMS 0.419 against 0.177 m); it helps only the fast-time start skew
+        of large fleets (bench/bench_relay.py at N = 32).
     """
 
     mode: str = "need"
@@ -112,7 +115,7 @@ class RelaySettings:
     conflict_distance_m: float | None = None
     conflict_horizon_s: float | None = None
     slot_factor: float = 1.5
-    align_clocks: bool = True
+    align_clocks: bool = False
 
     def __post_init__(self) -> None:
         if self.mode not in RELAY_MODES:
