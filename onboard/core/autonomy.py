@@ -451,7 +451,8 @@ class AutonomyCore:
                 m3.step(fleet[:, :d], t, w3, fleet[:, d:])
                 danger = m3.modes()[self.index] is Mode.DANGER
                 path = m3.paths()[self.index]
-        elif world is not None and auto and (self.mission.obstacles or not self.mission.in_formation):
+        # danger mode wherever the map holds obstacles: the mission's, pop-ups, or an operator's added in flight
+        elif world is not None and auto and (self.mission.obstacles or world.keep_out or not self.mission.in_formation):
             m = self._modes()
             m.step(fleet[:, :2], t, world, fleet[:, d : d + 2])
             danger = m.modes()[self.index] is Mode.DANGER
