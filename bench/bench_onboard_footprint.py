@@ -241,11 +241,13 @@ def safety_op_counts(sc: Any, profile: str) -> dict[str, Any]:
     if st.spiral_escapes and lim.speed_min_m_s > st.brake_speed_fraction * lim.speed_max_m_s:
         # two spiral escapes, each a 16-segment track and a circle: counted as 17 options' worth each
         opts_obs += 2 * 17
-    opts_obs += 8  # the "ahead" escape: its arc's 8 chords besides its circle
-    # a search for a new turn point (every candidate, or the profile's bound on them), each a circle and 8 chords
-    legs = int(2.0 * st.ahead_turn_radii)
-    n_cand = 2 * 2 * legs if st.ahead_search_max <= 0 else min(2 * 2 * legs, st.ahead_search_max)
-    search = n_cand * 9 * obs_option
+    search = 0.0
+    if st.ahead_escape:
+        opts_obs += 8  # the "ahead" escape: its arc's 8 chords besides its circle
+        # a search for a new turn point (every candidate, or the profile's bound on them), each a circle and 8 chords
+        legs = int(2.0 * st.ahead_turn_radii)
+        n_cand = 2 * 2 * legs if st.ahead_search_max <= 0 else min(2 * 2 * legs, st.ahead_search_max)
+        search = n_cand * 9 * obs_option
     obs_rows = lambda b: b * opts_obs * obs_option  # noqa: E731
     n_var, rows = d + k_nb + 1, 2 * (k_nb + 1) + 2 * (sides if d == 2 else 32) + 1
     qp_iters = min(rows, st.qp_iter_limit)
@@ -253,7 +255,11 @@ def safety_op_counts(sc: Any, profile: str) -> dict[str, Any]:
     per_iter = (sep_rows(1 + d) + (1 + d) * obs_option + _safety_flops_of_qp(n_var, rows, qp_iters)
                 + sep_rows(1) + obs_rows(1))
     # the cheap check (every pair; the escapes until one works: all fail), then the rows now / coasting / MPC
-    bound = sep_rows(3) + opts_obs * obs_option + search + sep_rows(3) + obs_rows(3) + st.iterations * per_iter
+    # the slack-free QP first (the command alone) at every re-linearisation (the fallback, the best escape's own
+    # command, reuses the escapes evaluated now: a few flops)
+    hard_rows = rows - 2 * (k_nb + 1) + (k_nb + 1)
+    hard_qp = st.iterations * _safety_flops_of_qp(d, hard_rows, min(hard_rows, st.qp_iter_limit))
+    bound = sep_rows(3) + opts_obs * obs_option + search + sep_rows(3) + obs_rows(3) + st.iterations * per_iter + hard_qp
     arr = np.array(per_step) if per_step else np.zeros(1)
     return {"flop_model": F, "steps": len(per_step), "interventions": interventions[0],
             "flops_median": float(np.median(arr)), "flops_p99": float(np.percentile(arr, 99)), "flops_max": float(arr.max()),

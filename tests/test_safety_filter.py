@@ -388,8 +388,9 @@ def test_flying_the_backup_command_keeps_its_escape(heading_deg: float) -> None:
     lane = np.array([[0.0, 0.0], [1500.0, 0.0]])
     assert f._commit_ahead(p, v, fps, _boxes_of(fps), lane)
     for _ in range(600):
-        u = f._backup_command(p, v, fps, _boxes_of(fps))
-        assert u is not None and float(np.linalg.norm(u)) <= FIXED_WING.accel_max_m_s2 + 1e-9
+        opts = f._obstacle_options(p, v, fps)
+        u = f._backup_command(p, v, int(np.argmax(opts)))
+        assert float(np.linalg.norm(u)) <= FIXED_WING.accel_max_m_s2 + 1e-9
         p = p + v * DT + 0.5 * DT * DT * u
         v = v + u * DT
         assert min(_dist_out(k, p) for k in keep) >= 0.0

@@ -126,6 +126,9 @@ class SafetySettings:
     ray_turn_radii:
         The obstacle backup "hold course" needs this many turn radii (at the current speed) of clear course
         ahead (a heuristic: nothing is checked after the ray; the "ahead" backup is the whole escape).
+    ahead_escape:
+        Offer the obstacle backup "ahead" (below); off in the ``486`` profile (its search does not fit the
+        cycle's operation budget).
     ahead_turn_radii:
         The obstacle backup "ahead": hold course for up to this many turn radii (at the current speed),
         then circle (right or left) forever.  The turn point is committed once chosen (a point in the map),
@@ -150,6 +153,7 @@ class SafetySettings:
     backup_samples: int = 10
     ray_escape: bool = True
     ray_turn_radii: float = 1.0
+    ahead_escape: bool = True
     ahead_turn_radii: float = 6.0
     ahead_search_max: int = 0
     obstacle_decay: float = 1.0
@@ -388,7 +392,8 @@ class SafetyFilter:
         self._times = np.linspace(0.0, settings.backup_horizon_s, settings.backup_samples + 1)
         # obstacle backups: turn right, left, hold course (and brake): a full circle at v_max spans 2 R_max
         ray = ("straight",) if settings.ray_escape else ()
-        self._obs_opts: tuple[str, ...] = ("right", "left") + ray + ("ahead",) + (("brake",) if self._brake is not None else ())
+        ahead = ("ahead",) if settings.ahead_escape else ()
+        self._obs_opts: tuple[str, ...] = ("right", "left") + ray + ahead + (("brake",) if self._brake is not None else ())
         if settings.spiral_escapes and self._brake is None and limits.speed_min_m_s > 0.0:
             self._obs_opts += ("spiral_right", "spiral_left")
         # slowing while turning: the rest of the acceleration polygon, with the filter's 10 % reserve
@@ -505,15 +510,10 @@ class SafetyFilter:
                 out.append(_min_gap(partial(circle_gap, c, r), footprints, _box_gap(c, boxes) - r, cap))
         return np.asarray(out) - self.settings.margin_m
 
-    def _backup_command(self, p: FloatArray, v: FloatArray, footprints: Sequence[FloatArray],
-                        boxes: FloatArray) -> FloatArray | None:
-        """The command that flies the best obstacle escape clear from ``p``, ``v`` (None: none is clear): a turn at
-        ``a_turn`` (the circles), the arc's own turn rate (``ahead``), a turn while slowing (the spirals), braking;
-        level (3-D: the climb rate braked)."""
-        opts = self._obstacle_options(p, v, footprints, None, boxes)
-        k = int(np.argmax(opts))
-        if not opts[k] >= 0.0:
-            return None
+    def _backup_command(self, p: FloatArray, v: FloatArray, k: int) -> FloatArray:
+        """The command that flies obstacle escape ``k`` from ``p``, ``v``: a turn at ``a_turn`` (the circles), the
+        arc's own turn rate (``ahead``), a turn while slowing (the spirals), braking, holding course; level (3-D:
+        the climb rate braked)."""
         d = self.dim
         vh = v[:2]
         sp = float(np.hypot(vh[0], vh[1]))
@@ -717,7 +717,7 @@ class SafetyFilter:
                 self._escape_cert = None if geom is None else (k, geom, g, list(footprints))
                 return True
         self._escape_cert = None
-        if self._commit_ahead(p, v, footprints, boxes, lane_m):  # a new turn point ahead (then checked as any backup)
+        if self.settings.ahead_escape and self._commit_ahead(p, v, footprints, boxes, lane_m):  # a new turn point ahead
             k = self._obs_opts.index("ahead")
             g = float(self._obstacle_options(p, v, footprints, k, boxes)[k])
             if g >= 0.0:
@@ -849,6 +849,8 @@ class SafetyFilter:
         nb1 = np.array(nb1_l).reshape(-1, 2 * d)
         x0 = np.array(x0_l)
 
+        best_now = [0]
+
         def values(us: FloatArray, with_now: bool = False,
                    option: NDArray[np.intp] | None = None) -> tuple[FloatArray, FloatArray, NDArray[np.intp]]:
             """Barriers after one step under each command of ``us`` (B, dim): (B, K) and (B, M) (+ the row of now).
@@ -866,6 +868,8 @@ class SafetyFilter:
             else:
                 obs_per = np.zeros((1, len(own), 0))
             if option is None:  # the best backups of the last row
+                if with_now and footprints:  # and the best obstacle escape now (the fallback's, below)
+                    best_now[0] = int(np.argmax(obs_per[:, 0, 0]))
                 option = np.concatenate([np.argmax(per[:, -1, :], axis=0), np.argmax(obs_per[:, -1, :], axis=0)])
                 return per.max(axis=0), obs_per.max(axis=0), option
             sep = np.take_along_axis(per, option[None, None, :k], axis=0)[0]
@@ -931,10 +935,8 @@ class SafetyFilter:
         if slack and footprints and np.all(h_obs0 >= 0.0) and not np.all(o1[0] >= target_obs - 1e-6):
             # the linearised QP lost the last obstacle escape: fly that escape itself (its own command keeps it,
             # the backup-CBF's fallback); walls outrank the separation margin
-            backup = self._backup_command(p, v, footprints, fboxes)
-            if backup is not None:
-                u = backup
-                _, o1, _ = values(u[None, :])
+            u = self._backup_command(p, v, best_now[0])
+            o1 = np.atleast_1d(h_obs0)[None, :]  # the escape flown keeps its value (to first order)
         self.interventions += 1
         self.slack_steps += int(slack)
         self._note(float(min(np.min(s1, initial=math.inf), np.min(o1, initial=math.inf))))

@@ -102,7 +102,7 @@ MPC_PROFILES: dict[str, dict[str, Any]] = {
 #: pair escapes checked at 1 s instants (exact closest approach between them), a capped QP.
 SAFETY_PROFILES: dict[str, dict[str, Any]] = {
     "mission": {},
-    "486": {"iterations": 1, "backup_samples": 5, "qp_iter_limit": 12, "spiral_escapes": False, "ahead_search_max": 4},
+    "486": {"iterations": 1, "backup_samples": 5, "qp_iter_limit": 12, "spiral_escapes": False, "ahead_escape": False},
 }
 
 
