@@ -244,9 +244,9 @@ def safety_op_counts(sc: Any, profile: str) -> dict[str, Any]:
     search = 0.0
     if st.ahead_escape:
         opts_obs += 8  # the "ahead" escape: its arc's 8 chords besides its circle
-        # a search for a new turn point (every candidate, or the profile's bound on them), each a circle and 8 chords
+        # a search for a new turn point (every candidate), each a circle and 8 chords
         legs = int(2.0 * st.ahead_turn_radii)
-        n_cand = 2 * 2 * legs if st.ahead_search_max <= 0 else min(2 * 2 * legs, st.ahead_search_max)
+        n_cand = 2 * 2 * legs  # on the lane and on the course, each side
         search = n_cand * 9 * obs_option
     obs_rows = lambda b: b * opts_obs * obs_option  # noqa: E731
     n_var, rows = d + k_nb + 1, 2 * (k_nb + 1) + 2 * (sides if d == 2 else 32) + 1

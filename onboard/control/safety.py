@@ -134,9 +134,6 @@ class SafetySettings:
         then circle (right or left) forever.  The turn point is committed once chosen (a point in the map),
         so the backup of the next state, holding course, is the rest of the same one (an invariant family, as
         the plain circles are): a gap narrower than a turn circle is entered only with room to circle beyond.
-    ahead_search_max:
-        At most this many candidate turn points are tried per cycle when a new one is needed, the search
-        resuming where it stopped (0: all of them; the ``486`` profile bounds its cycle with it).
     """
 
     enabled: bool = True
@@ -155,7 +152,6 @@ class SafetySettings:
     ray_turn_radii: float = 1.0
     ahead_escape: bool = True
     ahead_turn_radii: float = 6.0
-    ahead_search_max: int = 0
     obstacle_decay: float = 1.0
     qp_iter_limit: int = 100
     barrier_cap_m: float = 8.0
@@ -163,7 +159,6 @@ class SafetySettings:
 
     def __post_init__(self) -> None:
         require_nonnegative(self, "separation_min_m", "margin_m")
-        require_int_range(self, "ahead_search_max", 0, 1000)
         require_positive(self, "neighbour_range_m", "obstacle_range_m", "backup_horizon_s", "ray_turn_radii", "ahead_turn_radii",
                          "barrier_cap_m")
         require_int_range(self, "backup_samples", 4, 400)
@@ -404,7 +399,6 @@ class SafetyFilter:
         self._ahead_legs = tuple(0.5 * k for k in range(1, int(2.0 * settings.ahead_turn_radii) + 1))
         #: the committed "ahead" backup: its turn point (ENU, m) and side (+1 left, -1 right)
         self._commit: tuple[float, float, float] | None = None
-        self._ahead_next = 0  # where a bounded search for a turn point resumes
         #: steps whose command was modified / that needed the slack (no command kept every barrier)
         self.interventions = 0
         self.slack_steps = 0
@@ -612,17 +606,12 @@ class SafetyFilter:
         points = [p[:2] + vh / sp * leg for leg in legs]
         if lane_m is not None and len(lane_m) >= 2:
             points = _along_polyline(lane_m, p[:2], legs) + points
-        cands = [(q, side) for q in points for side in (-1.0, 1.0)]
-        n_try = len(cands) if self.settings.ahead_search_max <= 0 else min(len(cands), self.settings.ahead_search_max)
-        start = self._ahead_next % len(cands)
-        self._ahead_next = start + n_try
-        for q, side in (cands[(start + i) % len(cands)] for i in range(n_try)):
+        for q, side in ((q, side) for q in points for side in (-1.0, 1.0)):
             if math.hypot(float(q[0] - p[0]), float(q[1] - p[1])) > self.settings.ahead_turn_radii * r:
                 continue  # beyond the reach the obstacles were gathered for (_reach_m)
             t = (float(q[0]), float(q[1]), side)
             if self._ahead_gap(p[:2], vh, t, footprints, boxes, cap, self.settings.margin_m) - self.settings.margin_m >= 0.0:
                 self._commit = t
-                self._ahead_next = 0
                 return True
         return False
 
@@ -717,12 +706,9 @@ class SafetyFilter:
                 self._escape_cert = None if geom is None else (k, geom, g, list(footprints))
                 return True
         self._escape_cert = None
-        if self.settings.ahead_escape and self._commit_ahead(p, v, footprints, boxes, lane_m):  # a new turn point ahead
-            k = self._obs_opts.index("ahead")
-            g = float(self._obstacle_options(p, v, footprints, k, boxes)[k])
-            if g >= 0.0:
-                self._last_escape = k
-                return True
+        if self.settings.ahead_escape and self._commit_ahead(p, v, footprints, boxes, lane_m):
+            self._last_escape = self._obs_opts.index("ahead")  # a new turn point ahead, its escape clear
+            return True
         return False
 
     def _escape_geometry(self, p: FloatArray, v: FloatArray, k: int) -> tuple[float, ...] | None:
