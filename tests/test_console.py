@@ -578,3 +578,35 @@ def test_mavlogdump_decodes_the_projects_messages_by_name(tmp_path: Path) -> Non
     root = write_mdef(tmp_path / "mdef")  # the MDEF layout for MAVLINK20=1 MDEF=... mavlogdump.py --dialect uavf_all
     text = (root / "v1.0" / "uavf_all.xml").read_text()
     assert "<include>common.xml</include>" in text and "UAVF_STATE_ENU" in text and (root / "v1.0" / "common.xml").exists()
+
+
+def test_speed_is_not_sent_unchecked_before_the_ground_station_answers() -> None:
+    r = Rig(auto_start=False)
+    r.run(2.0)
+    r.client.available = False  # no snapshot yet: the mission's speed band is unknown
+    reply = r.do("speed 99")
+    assert reply.status == 1 and reply.lines[0].startswith("speed: not sent: the mission's speed band is unknown")
+    assert r.console.snapshot is None
+    r.client.available = True
+    reply = r.do("speed 99")  # the band is fetched, then checked
+    assert reply.status == 2 and reply.lines[0].startswith("speed: speed (m/s) must be <= ")
+
+
+def test_scripts_wait_for_a_late_ground_station() -> None:
+    from groundstation.console.cmd_console import attach
+
+    r = Rig(auto_start=False)
+    r.run(2.0)
+    r.client.available = False
+    tries: list[int] = []
+
+    def late_refresh(real: Any = r.console.refresh) -> bool:
+        tries.append(1)
+        r.client.available = len(tries) >= 3  # answers on the third request
+        return bool(real())
+
+    r.console.refresh = late_refresh  # type: ignore[method-assign]
+    assert attach(r.console, timeout_s=5.0, retry_s=0.0) and len(tries) == 3
+    r.client.available = False
+    tries.clear()
+    assert not attach(r.console, timeout_s=0.0, retry_s=0.0) and len(tries) == 1

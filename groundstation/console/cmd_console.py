@@ -49,10 +49,25 @@ def register(subparsers: Any, name: str, help_text: str) -> argparse.ArgumentPar
                    help="no terminal UI: refresh at --rate-hz for S seconds (0: until interrupted), keeping the event log "
                         "and the --out forwarding; then exit 0 (1 if the ground station never answered)")
     p.add_argument("--rate-hz", type=float, default=4.0, metavar="HZ", help="refresh rate of the terminal UI (default 4)")
+    p.add_argument("--attach-timeout", dest="attach_timeout_s", type=float, default=15.0, metavar="S",
+                   help="with --cmd/--script: wait up to S seconds for the ground station to answer before the first "
+                        "command (default 15; a ground station that is still starting answers late)")
     p.add_argument("--ack-timeout", dest="ack_timeout_s", type=float, default=3.0, metavar="S",
                    help="wait this long for the UAVs' acknowledgements, s (default 3)")
     p.set_defaults(func=run)
     return p
+
+
+def attach(console: Any, timeout_s: float, retry_s: float = 0.5) -> bool:
+    """Refresh until the ground station answers or ``timeout_s`` has passed; True once attached."""
+    import time
+
+    end = time.monotonic() + max(0.0, timeout_s)
+    while not console.refresh():
+        if time.monotonic() >= end:
+            return False
+        time.sleep(retry_s)
+    return True
 
 
 def run_lines(console: Any, lines: list[str], yes: bool, out: TextIO) -> int:
@@ -106,6 +121,9 @@ def run(args: argparse.Namespace) -> int:
         if not lines and not interactive:
             lines = sys.stdin.read().splitlines()
         if lines:
+            if not (args.attach_timeout_s >= 0):
+                raise ConfigError("--attach-timeout", "", f"expected S >= 0 s, got {args.attach_timeout_s:g}")
+            attach(console, args.attach_timeout_s)  # unattached, each command says why it was not sent
             return run_lines(console, lines, args.yes, sys.stdout)
         return _tui(console, args.rate_hz)
     finally:

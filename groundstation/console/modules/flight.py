@@ -77,6 +77,9 @@ def _speed(console: Console, words: list[str]) -> Reply:
         console.refresh()  # the mission's speed band
     lim = (console.snapshot or {}).get("limits") or {}
     v = number("speed (m/s)", words[0], lim.get("speed_min_m_s", 0.0), lim.get("speed_max_m_s"), open_lo=not lim)
+    if not lim:  # never sent unchecked: the band comes from the ground station's mission
+        why = console.last_error or "no mission limits in its snapshot"
+        return Reply.refused(f"speed: not sent: the mission's speed band is unknown ({why})")
     return console.send(f"speed {v!r}", "speed <m/s>", f"speed {v:g} m/s")
 
 
