@@ -98,3 +98,86 @@ def test_mavsdk_backend_of_the_adapter() -> None:
             link.hold()
         finally:
             link.close()
+
+
+def _flying_in_offboard(link: object) -> None:
+    from onboard.autopilot.mavsdk_backend import MavsdkLink
+
+    assert isinstance(link, MavsdkLink)
+    link.wait_ready(20.0)
+    link.arm(20.0)
+    link.takeoff(3.0, 30.0)
+    assert not link.streaming
+    link.start_offboard()
+    assert link.streaming
+
+
+def test_mavsdk_backend_stall_watchdog_stops_the_stream() -> None:
+    """MAVSDK re-sends the last setpoint by itself: without commands for stall_timeout_s the backend's
+    watchdog stops the stream and the vehicle goes to Hold (as the pymavlink adapter's does); a
+    start_offboard re-engages it."""
+    from onboard.autopilot.errors import InvalidSetpointError
+
+    with running_vehicle("px4", prearm_delay_s=0.5, start_enu_m=(0.0, 0.0, 0.0), speedup=SPEEDUP) as (_, address):
+        link = connect(address, "mavsdk-px4", origin=DEFAULT_ORIGIN, name="uav9", clock=ScaledClock(SPEEDUP))
+        try:
+            _flying_in_offboard(link)
+            clock = link.clock
+            stall_s = link.settings.stall_timeout_s
+            t0 = clock.now_s()
+            while clock.now_s() - t0 < 2.0:  # fed every 0.1 s: never trips
+                t_last = clock.now_s()
+                link.send_acceleration([0.0, 0.0], t_last)
+                assert link.streaming
+                clock_sleep(clock, 0.1)
+            while link.streaming and clock.now_s() - t_last < 5.0:
+                clock_sleep(clock, 0.02)
+            t_off = clock.now_s() - t_last
+            assert not link.streaming
+            assert stall_s <= t_off <= stall_s + 0.5, t_off  # the watchdog's tick is stall_s / 5
+            with pytest.raises(InvalidSetpointError, match="not streaming"):
+                link.send_acceleration([0.0, 0.0], clock.now_s())
+            deadline = clock.now_s() + 5.0
+            while link.state().mode != "hold" and clock.now_s() < deadline:
+                clock_sleep(clock, 0.1)
+            assert link.state().mode == "hold"
+            link.start_offboard()  # what the onboard node's re-engage does
+            assert link.streaming
+            deadline = clock.now_s() + 5.0
+            while link.state().mode != "offboard" and clock.now_s() < deadline:
+                link.send_acceleration([0.0, 0.0], clock.now_s())
+                clock_sleep(clock, 0.1)
+            assert link.state().mode == "offboard" and link.streaming
+        finally:
+            link.close()
+        link.close()  # idempotent
+
+
+def test_mavsdk_backend_not_streaming_once_the_vehicle_leaves_offboard(caplog: pytest.LogCaptureFixture) -> None:
+    """Another party puts the vehicle in Hold (an operator, a failsafe): MAVSDK sees it in the HEARTBEAT
+    and stops re-sending; ``streaming`` turns false before the next command goes out."""
+    import time
+
+    with running_vehicle("px4", prearm_delay_s=0.5, start_enu_m=(0.0, 0.0, 0.0), speedup=SPEEDUP) as (_, address):
+        link = connect(address, "mavsdk-px4", origin=DEFAULT_ORIGIN, name="uav9", clock=ScaledClock(SPEEDUP))
+        try:
+            _flying_in_offboard(link)
+            clock = link.clock
+            # MAVSDK ignores a HEARTBEAT without Offboard for 3 s (real) after Offboard.start()
+            r0 = time.monotonic()
+            while time.monotonic() - r0 < 3.5:
+                link.send_acceleration([0.0, 0.0], clock.now_s())
+                clock_sleep(clock, 0.1)
+            assert link.streaming and link.state().mode == "offboard"
+            link._action.hold()  # not through the backend: the backend still believes in its stream
+            r1 = time.monotonic()
+            while link.streaming and time.monotonic() - r1 < 5.0:
+                link.send_acceleration([0.0, 0.0], clock.now_s())
+                clock_sleep(clock, 0.1)
+            assert not link.streaming
+            assert "the vehicle left Offboard" in caplog.text and "stalled" not in caplog.text
+            assert link.state().mode == "hold"
+            clock_sleep(clock, 2.0)  # and it stays there: nothing re-enters Offboard behind the node's back
+            assert not link.streaming and link.state().mode == "hold"
+        finally:
+            link.close()

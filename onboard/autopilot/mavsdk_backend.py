@@ -7,12 +7,21 @@ plugin; state through Telemetry (``position_velocity_ned`` about the vehicle's
 EKF origin from ``get_gps_global_origin``, mapped into the scenario frame).
 Selected with profile ``mavsdk-px4`` (or ``mavsdk-ardupilot``: MAVSDK maps
 Offboard to GUIDED).  Multicopters only.
+
+:attr:`MavsdkLink.streaming` (the :class:`onboard.ports.Vehicle` property the onboard node reads
+before every command) is true only while the setpoints really reach the vehicle in Offboard:
+MAVSDK re-sends the last setpoint by itself, so the backend runs its own stall watchdog (a
+thread: no :meth:`~MavsdkLink.send_acceleration` for ``stall_timeout_s`` -> stop the stream,
+Offboard.stop(), i.e. Hold, as the pymavlink adapter's stream thread does), and it reads MAVSDK's
+``Offboard.is_active()``, which turns false when the vehicle's HEARTBEAT shows it left Offboard
+(the autopilot's offboard-loss failsafe, an operator's mode change) and MAVSDK stopped re-sending.
 """
 
 from __future__ import annotations
 
 import logging
 import math
+import threading
 from typing import Any
 
 import numpy as np
@@ -97,12 +106,45 @@ class MavsdkLink:
         self.watchdog = Watchdog(settings.stall_timeout_s, clock=self.clock)
         self._t0 = self.clock.now_s()
         self._streaming = False
+        self._closed = False
+        self._watch_thread: threading.Thread | None = None
         self._yaw = 0.0
 
     @property
     def streaming(self) -> bool:
-        """True between :meth:`start_offboard` and :meth:`hold` / :meth:`close` (MAVSDK re-sends the setpoint)."""
+        """True while Offboard setpoints are being streamed to the vehicle.
+
+        From :meth:`start_offboard` until :meth:`hold` / :meth:`close`, the stall watchdog's trip, or
+        the vehicle leaving Offboard (MAVSDK's ``Offboard.is_active()`` false: it saw a HEARTBEAT
+        without Offboard and stopped re-sending).  Once false it stays false until the next
+        :meth:`start_offboard`.
+        """
+        if self._streaming and self._offboard is not None and not self._offboard_active():
+            log.warning("UAV %s: the vehicle left Offboard (MAVSDK stopped streaming)", self.name)
+            self._streaming = False
+            self.watchdog.disarm()
         return self._streaming
+
+    def _offboard_active(self) -> bool:
+        try:
+            return bool(self._offboard.is_active())
+        except Exception as exc:  # OffboardError: no answer from the plugin
+            log.debug("UAV %s: Offboard.is_active() failed: %s", self.name, exc)
+            return False
+
+    def _watch_loop(self) -> None:
+        """Stall watchdog (MAVSDK would keep re-sending the last setpoint of a stalled onboard loop)."""
+        tick_s = self.settings.stall_timeout_s / 5
+        while not self._closed:
+            if self.watchdog.check():
+                log.error("UAV %s: onboard loop stalled > %.2f s: stop streaming, Offboard stop (Hold)",
+                          self.name, self.settings.stall_timeout_s)
+                self._streaming = False
+                try:
+                    self._offboard.stop()
+                except Exception as exc:  # OffboardError
+                    log.error("UAV %s: watchdog could not stop Offboard: %s", self.name, exc)
+            clock_sleep(self.clock, tick_s)
 
     def _plugins(self) -> tuple[Any, Any, Any]:
         if self._system is None:
@@ -221,7 +263,11 @@ class MavsdkLink:
             self._offboard.start()
         except Exception as exc:
             raise ModeRejectedError(f"UAV {self.name}: MAVSDK Offboard start refused: {exc}", 176, None) from exc
+        self.watchdog.arm()
         self._streaming = True
+        if self._watch_thread is None:
+            self._watch_thread = threading.Thread(target=self._watch_loop, name=f"{self.name}-watchdog", daemon=True)
+            self._watch_thread.start()
 
     def start_guided(self, timeout_s: float = 5.0) -> None:
         """Same as :meth:`start_offboard` (MAVSDK maps Offboard to ArduPilot GUIDED)."""
@@ -232,8 +278,10 @@ class MavsdkLink:
         a = np.asarray(accel_enu_m_s2, dtype=float)
         if a.ndim != 1 or a.shape[0] not in (2, 3) or not np.all(np.isfinite(a)) or not math.isfinite(t_s):
             raise InvalidSetpointError(f"UAV {self.name}: bad acceleration command {a.tolist()}; not sent")
-        if not self._streaming:
-            raise InvalidSetpointError(f"UAV {self.name}: not in Offboard; call start_offboard() first")
+        if not self.streaming:
+            raise InvalidSetpointError(f"UAV {self.name}: not streaming in Offboard (stopped, stalled or left); "
+                                       "call start_offboard() first")
+        self.watchdog.feed()
         st = self.state()
         ref = self._integrator.step(a, t_s, st.position_enu_m, st.velocity_enu_m_s)
         self._set_pva(ref.position_enu_m, ref.velocity_enu_m_s, ref.accel_enu_m_s2, self._yaw)
@@ -242,12 +290,19 @@ class MavsdkLink:
     def hold(self, timeout_s: float = 5.0) -> None:
         """Stop Offboard (MAVSDK switches to Hold)."""
         self._streaming = False
+        self.watchdog.disarm()
         try:
             self._offboard.stop()
         except Exception as exc:
             raise ModeRejectedError(f"UAV {self.name}: MAVSDK Offboard stop refused: {exc}", 176, None) from exc
 
     def close(self) -> None:
-        """Release MAVSDK."""
+        """Stop the watchdog thread and release MAVSDK (idempotent)."""
         self._streaming = False
+        self.watchdog.disarm()
+        if self._closed:
+            return
+        self._closed = True
+        if self._watch_thread is not None:
+            self._watch_thread.join(timeout=2.0)
         self._mavsdk.destroy()

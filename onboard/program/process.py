@@ -243,7 +243,7 @@ class OnboardProcess:
     def metrics(self) -> dict[str, Any]:
         """JSON-ready summary of the run (the core's, plus the loop's timing and memory)."""
         m = self.core.metrics()
-        m.update(cycles=self.stats.summary(), peak_rss_mb=_peak_rss_mb(),
+        m.update(vehicle_backend=type(self.vehicle).__name__, cycles=self.stats.summary(), peak_rss_mb=_peak_rss_mb(),
                  t_start_s=self.core.t_start_s if self.core.t_start_s is None or math.isfinite(self.core.t_start_s) else None)
         return m
 

@@ -1,0 +1,67 @@
+"""``uavf run --profile mavsdk-px4``: the copter square flown through the MAVSDK backend (issue 16).
+
+The runner starts the built-in PX4 vehicles, and every onboard process drives its vehicle
+through MAVSDK's native library (the ``mavsdk`` wheel's C++ core) instead of the pymavlink
+adapter.  Before the ``streaming`` property of :class:`onboard.ports.Vehicle` was part of every
+backend this profile ended within 20 s with an AttributeError; the flight must now pass the
+scenario's own criteria.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+pytest.importorskip("mavsdk")
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
+
+ROOT = Path(__file__).resolve().parents[1]
+UAVF = [sys.executable, "-m", "onboard.program.cli"]
+#: as the pymavlink copter squares of tests/test_runner.py: 2 keeps a margin for another test worker's load
+SPEEDUP = 2
+
+
+@pytest.fixture(scope="module")
+def mavsdk_flight(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
+    tmp = tmp_path_factory.mktemp("mavsdk")
+    doc = yaml.safe_load((ROOT / "sitl_scenarios" / "copter_square.yaml").read_text())
+    doc["runner"].update({"altitude_m": 4.0, "prearm_delay_s": 1.0})
+    scenario = tmp / "copter_square.yaml"
+    scenario.write_text(yaml.safe_dump(doc))
+    out = tmp / "out"
+    p = subprocess.run(UAVF + ["run", str(scenario), "--out", str(out), "--profile", "mavsdk-px4", "--duration-s", "25",
+                               "--no-plots", "--speedup", str(SPEEDUP)],
+                       cwd=ROOT, capture_output=True, text=True, timeout=200)
+    return {"out": out, "status": p.returncode, "stdout": p.stdout, "stderr": p.stderr}
+
+
+def test_copter_square_passes_through_mavsdk(mavsdk_flight: dict[str, object]) -> None:
+    r = mavsdk_flight
+    assert r["status"] == 0, (r["stdout"], r["stderr"])
+    out = Path(str(r["out"]))
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["run"]["profile"] == "mavsdk-px4" and m["run"]["start"] == "ground"
+    assert m["passed"]
+    crit = {c["name"]: c for c in m["criteria"]}
+    assert set(crit) >= {"form_by_s", "rms_formation_error_max_m", "separation_min_m", "limits"}
+    assert all(c["passed"] for c in crit.values()), crit
+    assert m["formation"]["formed_time_s"] <= 20.0
+    assert m["separation"]["min_m"] >= 1.5
+    assert all(p["exit_status"] == 0 for p in m["run"]["processes"]), m["run"]["processes"]
+
+
+def test_every_uav_was_driven_through_mavsdk(mavsdk_flight: dict[str, object]) -> None:
+    out = Path(str(mavsdk_flight["out"]))
+    for sid in (1, 2, 3, 4):
+        um = json.loads((out / "processes" / f"uav{sid}_metrics.json").read_text())
+        assert um["vehicle_backend"] == "MavsdkLink"
+        assert um["stream_reengagements"] == 0 and um["hold_failures"] == 0
+        log = (out / "logs" / f"onboard{sid}.log").read_text()
+        # MAVSDK's own C++ core found this UAV's autopilot (its log line, not ours)
+        assert "MAVSDK version" in log and f"(system ID: {sid})" in log
+        assert "stalled" not in log and "left Offboard" not in log
