@@ -48,7 +48,7 @@ from sitl_scenarios.fasttime.simulator import SimResult
 from sitl_scenarios.process_run import ProcessRun
 
 __all__ = ["popups_seen", "RunnerSection", "RunOptions", "RunFailedError", "RunInterruptedError", "ScenarioRun", "run_scenario",
-           "load_run_scenario", "profile_for", "result_from_trajectories"]
+           "load_run_scenario", "profile_for", "result_from_trajectories", "mpc_metrics_from_onboard", "safety_from_onboard"]
 
 _log = logging.getLogger(__name__)
 
@@ -556,11 +556,12 @@ class ScenarioRun:
         sc = self.scenario
         tracks = {}
         reports: dict[int, list[dict[str, Any]]] = {}
+        onboard: dict[int, dict[str, Any]] = {}
         for v in sc.vehicles:
             p = proc_dir / f"uav{v.id}_metrics.json"
             if not p.exists():
                 self._finish_failed(work, out, f"UAV {v.id}: onboard process wrote no metrics (no telemetry recorded)")
-            doc = json.loads(p.read_text())
+            doc = onboard[v.id] = json.loads(p.read_text())
             tracks[v.id] = np.asarray(doc["trajectory"], dtype=float)
             reports[v.id] = list(doc.get("reports", []))
         try:
@@ -568,7 +569,11 @@ class ScenarioRun:
         except ValueError as exc:
             self._finish_failed(work, out, str(exc))
         result.popups_seen = popups_seen(sc, reports, len(result.t_s))
+        result.safety = safety_from_onboard(onboard)
         metrics = compute_metrics(sc, result)
+        # the onboard counters, every cycle from the mission start (as uavf sim counts), not the resampled
+        # window after record_from_s, which missed the start's fallbacks (issue 16)
+        metrics["mpc"] = mpc_metrics_from_onboard(onboard, metrics["mpc"], self.section.record_from_s)
         verdicts = evaluate_criteria(sc, metrics)
         metrics["criteria"] = [{"name": v.name, "passed": v.passed, "detail": v.detail} for v in verdicts]
         metrics["passed"] = all(v.passed for v in verdicts)
@@ -622,6 +627,71 @@ def popups_seen(scenario: Scenario, reports: dict[int, list[dict[str, Any]]], n_
                 if oid not in first or t < first[oid][0]:
                     first[oid] = (t, index[sid])
     return sorted(((oid, t, i) for oid, (t, i) in first.items()), key=lambda x: x[1])
+
+
+def mpc_metrics_from_onboard(onboard: dict[int, dict[str, Any]], window: dict[str, Any] | None = None,
+                             record_from_s: float = 0.0) -> dict[str, Any]:
+    """The report's ``mpc`` section from the onboard processes' own counters (``uav<ID>_metrics.json``).
+
+    Parameters
+    ----------
+    onboard:
+        Per UAV id, its onboard metrics (``mpc_fallbacks``, ``mpc_fallback_reasons``, ``mpc_inexact``,
+        ``trajectory`` with its ``mpc_solved`` column: one row per control cycle from the mission start).
+    window:
+        The counts on the report's time grid after ``record_from_s`` (what :func:`compute_metrics` makes
+        of :func:`result_from_trajectories`), kept as ``recorded_window``.
+    record_from_s:
+        Start of that window, mission time, s.
+
+    Returns
+    -------
+    ``steps`` (control cycles of every UAV), ``solved``, ``fallbacks`` (the sum of the onboard
+    counters), ``fallback_reasons`` (merged), ``inexact``, ``per_uav`` (per id: ``steps``, ``fallbacks``,
+    ``fallback_reasons``, ``inexact``, ``first_fallback_s`` / ``last_fallback_s``, mission time of
+    the first / last cycle recorded unsolved, or None) and ``recorded_window``.
+    """
+    per_uav: dict[str, dict[str, Any]] = {}
+    reasons: dict[str, int] = {}
+    for sid in sorted(onboard):
+        doc = onboard[sid]
+        rows = np.asarray(doc.get("trajectory", []), dtype=float)
+        cols = list(doc.get("trajectory_columns", []))
+        unsolved = np.empty(0)
+        if rows.ndim == 2 and len(rows) and "mpc_solved" in cols:
+            unsolved = rows[rows[:, cols.index("mpc_solved")] < 0.5, 0]
+        fb = int(doc.get("mpc_fallbacks", 0))
+        r = {str(k): int(n) for k, n in dict(doc.get("mpc_fallback_reasons", {})).items()}
+        for k, n in r.items():
+            reasons[k] = reasons.get(k, 0) + n
+        per_uav[str(sid)] = {
+            "steps": int(len(rows)) if rows.ndim == 2 else 0, "fallbacks": fb, "fallback_reasons": dict(sorted(r.items())),
+            "inexact": int(doc.get("mpc_inexact", 0)),
+            "first_fallback_s": float(unsolved.min()) if unsolved.size else None,
+            "last_fallback_s": float(unsolved.max()) if unsolved.size else None,
+        }
+    steps = sum(u["steps"] for u in per_uav.values())
+    fallbacks = sum(u["fallbacks"] for u in per_uav.values())
+    out: dict[str, Any] = {
+        "steps": steps, "solved": steps - fallbacks, "fallbacks": fallbacks, "fallback_reasons": dict(sorted(reasons.items())),
+        "inexact": sum(u["inexact"] for u in per_uav.values()),
+        "source": "onboard counters: every control cycle of every UAV from the mission start",
+        "per_uav": per_uav,
+    }
+    if window is not None:
+        out["recorded_window"] = {"from_s": record_from_s, "steps": window.get("steps"), "fallbacks": window.get("fallbacks")}
+    return out
+
+
+def safety_from_onboard(onboard: dict[int, dict[str, Any]]) -> dict[int, dict[str, Any]]:
+    """Per UAV id, the safety filter's and the MPC's last-resort counters from its onboard metrics
+    (the keys ``uavf sim`` records in :attr:`SimResult.safety`)."""
+    return {sid: {"interventions": int(doc.get("safety_interventions", 0)),
+                  "slack_steps": int(doc.get("safety_slack_steps", 0)),
+                  "mpc_slack_steps": int(doc.get("mpc_slack_steps", 0)),
+                  "mpc_slack_max_m": float(doc.get("mpc_slack_max_m", 0.0)),
+                  "stream_reengagements": int(doc.get("stream_reengagements", 0))}
+            for sid, doc in sorted(onboard.items())}
 
 
 def result_from_trajectories(scenario: Scenario, tracks: list[np.ndarray], record_from_s: float = 0.0) -> SimResult:

@@ -65,3 +65,27 @@ def test_every_uav_was_driven_through_mavsdk(mavsdk_flight: dict[str, object]) -
         # MAVSDK's own C++ core found this UAV's autopilot (its log line, not ours)
         assert "MAVSDK version" in log and f"(system ID: {sid})" in log
         assert "stalled" not in log and "left Offboard" not in log
+
+
+def test_metrics_json_counts_the_onboard_mpc_fallbacks(mavsdk_flight: dict[str, object]) -> None:
+    """Issue 16: metrics.json said 0 MPC fallbacks where the per-UAV files counted some in the first seconds
+    (before record_from_s).  It is now their sum, with the per-UAV detail, and the safety section theirs too."""
+    out = Path(str(mavsdk_flight["out"]))
+    m = json.loads((out / "metrics.json").read_text())
+    total = 0
+    interventions = 0
+    for sid in (1, 2, 3, 4):
+        um = json.loads((out / "processes" / f"uav{sid}_metrics.json").read_text())
+        col = um["trajectory_columns"].index("mpc_solved")
+        unsolved = [row[0] for row in um["trajectory"] if row[col] < 0.5]
+        assert len(unsolved) == um["mpc_fallbacks"]  # the cycle log agrees with the counter
+        u = m["mpc"]["per_uav"][str(sid)]
+        assert u["fallbacks"] == um["mpc_fallbacks"] and u["fallback_reasons"] == um["mpc_fallback_reasons"]
+        assert u["steps"] == len(um["trajectory"])
+        total += um["mpc_fallbacks"]
+        interventions += um["safety_interventions"]
+        assert m["safety"]["per_uav"][str(sid)]["interventions"] == um["safety_interventions"]
+    assert m["mpc"]["fallbacks"] == total
+    assert m["mpc"]["solved"] == m["mpc"]["steps"] - total
+    assert sum(m["mpc"]["fallback_reasons"].values()) == total
+    assert m["safety"]["filter_interventions"] == interventions

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from onboard.mission.schema import load_scenario
 from sitl_scenarios.runner import popups_seen
@@ -46,3 +47,40 @@ def test_fleet_track_keeps_every_grid_instant_whatever_the_cycle_phase(tmp_path:
     t, st = fleet_track(paths, [1, 2])
     assert np.allclose(np.diff(t), 0.1) and len(t) == 58  # 0.2 .. 5.9 s: no instant lost, none doubled
     assert np.allclose(st[:, :, 0], 25.0 * t[:, None], atol=1e-3)  # moved to the instant with its velocity
+
+
+def _onboard_doc(t_unsolved: list[float], n_rows: int, reasons: dict[str, int], **counters: float) -> dict[str, object]:
+    cols = ["t_s", "x0", "x1", "x2", "x3", "a0", "a1", "danger", "mpc_solved", "mpc_iterations"]
+    rows = []
+    for k in range(n_rows):
+        t = 0.1 * k + 0.0002
+        solved = 0.0 if any(abs(t - u) < 1e-6 for u in t_unsolved) else 1.0
+        rows.append([t, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, solved, 1.0])
+    return {"trajectory_columns": cols, "trajectory": rows, "mpc_fallbacks": len(t_unsolved),
+            "mpc_fallback_reasons": reasons, **counters}
+
+
+def test_mpc_metrics_count_every_onboard_fallback_even_before_record_from_s() -> None:
+    """Issue 16: metrics.json said 0 where the onboard files counted 3-6 each in the first 0.3 s (before
+    record_from_s = 3 s, outside the report's window).  The section is the sum of the onboard counters."""
+    from sitl_scenarios.runner import mpc_metrics_from_onboard, safety_from_onboard
+
+    onboard = {
+        1: _onboard_doc([0.0002, 0.1002, 0.2002], 250, {"QP not solved: primal infeasible": 3}, mpc_inexact=1),
+        2: _onboard_doc([], 250, {}),
+        3: _onboard_doc([0.0002, 12.3002], 240, {"QP not solved: primal infeasible": 1, "max iterations": 1},
+                        safety_interventions=7, mpc_slack_steps=2, mpc_slack_max_m=0.25),
+    }
+    m = mpc_metrics_from_onboard(onboard, {"steps": 660, "solved": 660, "fallbacks": 0}, record_from_s=3.0)
+    assert m["fallbacks"] == 5 and m["steps"] == 740 and m["solved"] == 735 and m["inexact"] == 1
+    assert m["fallback_reasons"] == {"QP not solved: primal infeasible": 4, "max iterations": 1}
+    assert m["per_uav"]["1"]["fallbacks"] == 3 and m["per_uav"]["2"]["fallbacks"] == 0
+    assert m["per_uav"]["1"]["first_fallback_s"] == pytest.approx(0.0002)
+    assert m["per_uav"]["1"]["last_fallback_s"] == pytest.approx(0.2002)
+    assert m["per_uav"]["2"]["first_fallback_s"] is None
+    assert m["per_uav"]["3"]["last_fallback_s"] == pytest.approx(12.3002) and m["per_uav"]["3"]["steps"] == 240
+    assert m["recorded_window"] == {"from_s": 3.0, "steps": 660, "fallbacks": 0}  # the old, resampled count
+    s = safety_from_onboard(onboard)
+    assert s[3] == {"interventions": 7, "slack_steps": 0, "mpc_slack_steps": 2, "mpc_slack_max_m": 0.25,
+                    "stream_reengagements": 0}
+    assert s[1]["interventions"] == 0 and list(s) == [1, 2, 3]
