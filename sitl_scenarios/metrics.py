@@ -10,7 +10,7 @@ import numpy as np
 from onboard.mission.schema import Scenario
 from sitl_scenarios.fasttime.simulator import SimResult
 
-__all__ = ["FORMED_THRESHOLD_M", "compute_metrics", "Verdict", "evaluate_criteria"]
+__all__ = ["FORMED_THRESHOLD_M", "compute_metrics", "formation_milestones", "Verdict", "evaluate_criteria"]
 
 #: The formation counts as formed once its shape error stays below this.
 FORMED_THRESHOLD_M = 1.0
@@ -55,7 +55,18 @@ def _transitions(flag: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.flatnonzero(d == 1) + 1, np.flatnonzero(d == -1) + 1
 
 
-def _formation_metrics(result: SimResult, err: np.ndarray, glitch_s: float = 0.0) -> dict[str, Any]:
+def formation_milestones(result: SimResult, threshold_m: float = FORMED_THRESHOLD_M, glitch_s: float = 0.0) -> dict[str, Any]:
+    """Forming before the first danger phase, break, regroup after the last one, at ``threshold_m``.
+
+    "Formed" is the first sample after which the shape error stays below ``threshold_m`` (to the first
+    danger phase); "regrouped" likewise after the last danger phase.  ``x`` is the fleet's mean east
+    coordinate there (the paper's Fig. 8 reads its x axis).
+    """
+    return _formation_metrics(result, result.formation_error_m, glitch_s, threshold_m)
+
+
+def _formation_metrics(result: SimResult, err: np.ndarray, glitch_s: float = 0.0,
+                       threshold_m: float = FORMED_THRESHOLD_M) -> dict[str, Any]:
     """Forming before the first danger phase, break, regroup after the last one."""
     dt = float(result.t_s[1] - result.t_s[0]) if result.t_s.size > 1 else 1.0
     glitch = int(round(glitch_s / dt))
@@ -64,8 +75,8 @@ def _formation_metrics(result: SimResult, err: np.ndarray, glitch_s: float = 0.0
     danger: np.ndarray = np.asarray(result.danger.any(axis=1)) if result.danger is not None else np.zeros(k_all, dtype=bool)
     on, off = _transitions(danger)
     first_break = int(on[0]) if on.size else (0 if danger[0] else k_all)
-    out: dict[str, Any] = {"threshold_m": FORMED_THRESHOLD_M}
-    k_formed = _settled_index(err[:first_break], FORMED_THRESHOLD_M, glitch) if first_break > 0 else None
+    out: dict[str, Any] = {"threshold_m": threshold_m}
+    k_formed = _settled_index(err[:first_break], threshold_m, glitch) if first_break > 0 else None
     out["formed"] = k_formed is not None
     segments = []
     if k_formed is not None:
@@ -77,7 +88,7 @@ def _formation_metrics(result: SimResult, err: np.ndarray, glitch_s: float = 0.0
         if not danger[-1] and off.size:
             last_exit = int(off[-1])
             out.update(danger_exit_time_s=float(t[last_exit]), danger_exit_x_m=float(x[last_exit]))
-            k_reg = _settled_index(err[last_exit:], FORMED_THRESHOLD_M, glitch)
+            k_reg = _settled_index(err[last_exit:], threshold_m, glitch)
             out["regrouped"] = k_reg is not None
             if k_reg is not None:
                 k_reg += last_exit

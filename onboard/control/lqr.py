@@ -9,7 +9,8 @@ integrators, ``z' = A_z z + B_z v``.
 The infinite-horizon tracking cost (eq. 12)
 ``J = int (z - z_d)' Q (z - z_d) + v' R v dt`` gives ``v = -R^-1 B' (P z + h)``
 with (see ``docs/safe_mode.md`` for the derivation; the printed eq. 14 has
-``R`` where ``R^-1`` belongs and omits the closed-loop matrix)::
+``R`` where ``R^-1`` belongs, in both lines; its second line is already the
+closed-loop form)::
 
     P A + A' P - P B R^-1 B' P + Q = 0
     (A - B R^-1 B' P)' h = Q z_d

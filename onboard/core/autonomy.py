@@ -60,7 +60,8 @@ from onboard.planning.planner3d import Planner3dSettings
 from onboard.ports import VehicleState
 from onboard.settings import SettingError
 
-__all__ = ["AutonomyCore", "Command", "MPC_PROFILES", "SAFETY_PROFILES", "MISSION_START", "NEIGHBOUR_STALE_S", "NEIGHBOUR_LOST_S",
+__all__ = ["AutonomyCore", "Command", "MPC_PROFILES", "SAFETY_PROFILES", "MISSION_START",
+           "OWN_MAP_VERSION_OFFSET", "NEIGHBOUR_STALE_S", "NEIGHBOUR_LOST_S",
            "AUTOPILOT_STALE_S", "GROUND_LOST_S", "LOOP_STALL_S", "MAX_ELAPSED_S", "trajectory_columns",
            "make_mode_manager", "fleet_courses", "priorities", "slow_speed"]
 
@@ -69,6 +70,9 @@ FloatArray = NDArray[np.float64]
 
 #: Command that starts the mission: MAV_CMD_MISSION_START, param1 = delay before the start, s.
 MISSION_START = mavlink.MAV_CMD_MISSION_START
+#: A UAV flying on its own detections before the ground's map holds them numbers that local map
+#: ``ground version + OWN_MAP_VERSION_OFFSET + detections`` (plan events and reports tell them apart).
+OWN_MAP_VERSION_OFFSET = 100000
 #: A neighbour state older than this is reported stale (it is still extrapolated), s.
 NEIGHBOUR_STALE_S = 1.0
 #: A neighbour whose newest state is older than this (mission time) is lost: it no longer counts as a
@@ -634,7 +638,7 @@ class AutonomyCore:
         if self._flown is None or self._flown[:2] != key:
             dz = self.mission.danger
             local = derive_obstacle_map(self.world, tuple(self._own_pending), dz, dz.buffer_m, self.lanes,
-                                        self.world.version + 100000 + len(self._own_pending))
+                                        self.world.version + OWN_MAP_VERSION_OFFSET + len(self._own_pending))
             self._flown = (key[0], key[1], local)
         return self._flown[2]
 

@@ -91,6 +91,11 @@ class DangerSettings:
     keepout_margin_m:
         Planning margin around that (swept) rectangle: the two UAVs move, and
         the plan is a static one re-made every ``replan_period_s``.
+    keepout_swept:
+        True (default): plan around the hull of the other UAV's rectangle now
+        and at the predicted closest approach.  False: the rectangle where the
+        other UAV is now, as the paper draws it (with ``keepout_margin_m`` 0:
+        the paper's literal 150 x 50 m box; docs/results.md measures both).
     narrow_detour_ratio:
         A UAV whose own lane is closed, or longer than this times the innermost
         lane's path, is at a narrow passage: it joins the single file on lane 0.
@@ -117,6 +122,7 @@ class DangerSettings:
     keepout_length_m: float = 150.0
     keepout_width_m: float = 50.0
     keepout_margin_m: float = 20.0
+    keepout_swept: bool = True
     yielding: str = "higher_index"
     narrow_detour_ratio: float = 1.3
 
@@ -128,6 +134,8 @@ class DangerSettings:
         require_positive(self, "turn_accel_fraction", "collision_distance_m", "collision_horizon_s",
                          "keepout_length_m", "keepout_width_m")
         require_nonnegative(self, "keepout_margin_m")
+        if not isinstance(self.keepout_swept, bool):
+            raise SettingError("keepout_swept", f"expected true or false, got {self.keepout_swept!r}")
         if self.narrow_detour_ratio < 1.0:
             raise SettingError("narrow_detour_ratio", f"must be >= 1, got {self.narrow_detour_ratio}")
         if self.yielding not in ("higher_index", "lower_index"):

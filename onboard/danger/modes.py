@@ -535,7 +535,7 @@ class ModeManager:
             # the rectangle now and where UAV j will be at the closest approach: their hull
             dp, dv = p[i] - p[j], v[i] - v[j]
             vv = float(dv @ dv)
-            t_ca = 0.0 if vv < 1e-9 else float(np.clip(-(dp @ dv) / vv, 0.0, st.collision_horizon_s))
+            t_ca = 0.0 if vv < 1e-9 or not st.keepout_swept else float(np.clip(-(dp @ dv) / vv, 0.0, st.collision_horizon_s))
             now = keepout_rectangle(p[j], v[j], st)
             later = keepout_rectangle(p[j] + t_ca * v[j], v[j], st)
             swept = convex_hull(np.vstack([now.vertices_m, later.vertices_m]))

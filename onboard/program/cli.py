@@ -27,7 +27,7 @@ __all__ = ["main", "commands", "GROUP"]
 #: the simulator extras simply has fewer subcommands.
 GROUP = "uavf.commands"
 #: Display order; commands not listed here follow alphabetically.
-ORDER = ("sim", "run", "campaign", "plan", "vehicle", "link", "onboard", "gcs", "console")
+ORDER = ("sim", "run", "campaign", "report", "plan", "vehicle", "link", "onboard", "gcs", "console")
 #: One-line help of the known commands (a module's ``HELP`` overrides it).
 HELP = {
     "sim": "fast-time simulation of a scenario: the real autonomy and ground cores over modelled links",
@@ -38,6 +38,7 @@ HELP = {
     "gcs": "ground station: map, gains, neighbour relay, tlogs",
     "console": "operator console for a running ground station: fleet table, link gauges, live map, events, commands",
     "campaign": "seeded random scene families flown in fast time and scored (clearance, separation), failing seeds kept",
+    "report": "rebuild docs/results.md and its figures: the paper's cases and numbers side by side with ours",
     "run": "fly a scenario in real time with vehicles, onboard processes, ground station and links as separate processes",
 }
 
