@@ -71,12 +71,15 @@ def _plans_of(run: CaseRun, version: int) -> list[np.ndarray]:
 def replan_figure(run: CaseRun) -> Any:
     """Fig. 10-11: the plans on the known map, and the re-plans once the pop-up is seen."""
     plt = _pyplot()
-    versions = sorted({int(e.map_version) for e in run.result.plan_events})
+    from onboard.core.autonomy import OWN_MAP_VERSION_OFFSET
+
+    versions = sorted({int(e.map_version) for e in run.result.plan_events if e.map_version < OWN_MAP_VERSION_OFFSET})
     shown = versions[:1] + versions[-1:] if len(versions) > 1 else versions
-    fig, axes = plt.subplots(len(shown), 1, figsize=(11, 3.6 * max(1, len(shown))), squeeze=False)
     sc, r = run.scenario, run.result
     box = np.array([p.bbox_m for p in sc.obstacle_polygons()])
-    lo, hi = box[:, :2].min(axis=0) - 200.0, box[:, 2:].max(axis=0) + 200.0
+    lo, hi = box[:, :2].min(axis=0) - [200.0, 80.0], box[:, 2:].max(axis=0) + [200.0, 80.0]
+    height = 11.0 * (hi[1] - lo[1]) / (hi[0] - lo[0]) + 0.8
+    fig, axes = plt.subplots(len(shown), 1, figsize=(11, height * max(1, len(shown))), squeeze=False)
     colors = uav_colors(sc.n_vehicles)
     for ax, v in zip(axes[:, 0], shown, strict=True):
         _draw_obstacles(ax, sc, r)
@@ -105,8 +108,9 @@ def encounters_figure(runs: list[CaseRun]) -> Any:
         for i, v in enumerate(sc.vehicles):
             top.plot(r.position_m[:, i, 0], r.position_m[:, i, 1], color=colors[i], lw=1.2, label=f"UAV {v.id}")
             top.plot(r.position_m[0, i, 0], r.position_m[0, i, 1], "o", color=colors[i])
-        top.set_aspect("equal")
-        top.set_title(run.case.key, fontsize=9)
+        top.set_title(f"{run.case.key} (axes not to scale)", fontsize=9)
+        top.set_xlabel("x east [m]")
+        top.set_ylabel("y north [m]")
         top.legend(fontsize=7)
         top.grid(True, alpha=0.3)
         sep = np.linalg.norm(r.position_m[:, 0] - r.position_m[:, 1], axis=1)
