@@ -591,6 +591,7 @@ class GroundCore:
                 "maps_rejected": int(msg.maps_rejected), "flight_mode": int(msg.flight_mode),
             }
             u.gains.on_status(msg.gains_version)
+            u.maps.on_status(int(msg.map_version), t_s)  # a transfer given up before the UAV was up: again
         elif mid == mavlink.MAVLINK_MSG_ID_UAVF_OBSTACLE_REPORT:
             u.reports_rx += 1
             k = max(0, min(8, int(msg.vertex_count)))

@@ -484,3 +484,49 @@ def test_journalled_start_of_a_finished_mission_is_not_adopted(tmp_path: Path) -
                       journal=j)
     core.begin(0.0)
     assert core.t_start_s is None and j.start is None  # 90 s after a 60 s mission's start: over
+
+
+class _LateRig(Rig):
+    """UAV ``down`` is not up: what the ground sends it is lost, and it sends nothing (its program waits for
+    its autopilot)."""
+
+    def __init__(self, down: int, **settings: Any) -> None:
+        super().__init__(**settings)
+        self.down: int | None = down
+
+    def step(self, dt_s: float = 0.01) -> float:
+        t = self.clock.advance(dt_s)
+        for sid, u in self.uavs.items():
+            frames = self.core.transmit(sid, t)
+            if sid == self.down:
+                continue
+            u.tick(t)
+            for f in frames:
+                u.receive(f, t)
+            for f in u.link.transmit(t):
+                self.core.receive(sid, f, t)
+        self.core.tick(t)
+        return t
+
+
+def test_a_uav_up_after_the_map_was_given_up_gets_it_when_its_status_arrives(caplog: pytest.LogCaptureFixture) -> None:
+    """Issue 16: every real-SITL gcs.log had an ERROR 'map transfer ... failed' per UAV (the onboard programs
+    wait ~50 s for their autopilots; the ground gives up after 30 re-announces, 12 s).  Now a warning, the map
+    goes again on the UAV's first status, and the mission starts."""
+    import logging
+
+    caplog.set_level(logging.INFO)
+    rig = _LateRig(down=2)
+    core = rig.core
+    rig.run(15.0)
+    assert core.uav(2).maps.state == "failed" and core.uav(1).maps.state == "done"
+    assert core.t_start_s is None
+    assert not [r for r in caplog.records if r.levelno >= logging.ERROR]
+    assert any("unanswered" in r.getMessage() and r.levelno == logging.WARNING for r in caplog.records)
+    rig.down = None  # UAV 2's program is up
+    rig.run(10.0, until=lambda: core.t_start_s is not None)
+    st = core.uav(2)
+    assert st.maps.state == "done" and st.maps.counters.retries == 1 and st.maps.acked_version == 1
+    assert rig.uavs[2].maps.current_version == 1 and core.t_start_s is not None
+    assert not [r for r in caplog.records if r.levelno >= logging.ERROR]
+    assert core.metrics(100.0)["links"]["2"]["map_sender"]["retries"] == 1

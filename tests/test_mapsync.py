@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import zlib
 from dataclasses import dataclass, field
 
@@ -425,3 +426,102 @@ def test_onboard_core_checks_edges_against_the_mission_buffer() -> None:
     ev = _feed(core.maps, [_announce(1, blob, map_crc32(m))] + _frags(1, blob))
     assert isinstance(ev[-1], MapRejected) and f"buffered by {buffer_m:g} m" in ev[-1].reason
     assert core.maps.counters.edges_blocked == 1 and core.maps.current is None
+
+
+# ----------------------------------------------------------- issue 16: a UAV that is not up yet
+def _run_unanswered(s: MapSender, t: float, queue: list | None = None) -> float:
+    """Clock the sender with nobody answering until it gives up; its frames go to ``queue``."""
+    while s.state != "failed" and t < 100.0:
+        m = s.next_message(t)
+        if m is not None and queue is not None:
+            queue.append(m)
+        t += 0.05
+    assert s.state == "failed"
+    return t
+
+
+def _exchange(s: MapSender, r: MapReceiver, t: float, t_max: float = 30.0) -> float:
+    """Both ends over a perfect link until the sender stops being busy."""
+    while s.busy and t < t_max:
+        m = s.next_message(t)
+        if m is not None:
+            r.on_message(m, t)
+        ack = r.next_message(t)
+        if ack is not None:
+            s.on_ack(ack, t)
+        t += 0.01
+    return t
+
+
+def _errors(caplog: pytest.LogCaptureFixture) -> list[str]:
+    return [r.getMessage() for r in caplog.records if r.levelno >= logging.ERROR]
+
+
+def test_a_uav_not_up_yet_is_a_warning_and_its_late_ack_completes_the_transfer(caplog: pytest.LogCaptureFixture) -> None:
+    """Real SITL: the onboard program waits ~50 s for its autopilot's EKF, the ground gives the map up after
+    30 re-announces (12 s), then the UAV reads the frames queued for it and applies the map.  That was an
+    ERROR 'map transfer ... failed' in every gcs.log and a sender stuck in 'failed'."""
+    caplog.set_level(logging.INFO, logger="onboard.link.mapsync")
+    m = make_map(2, 1)
+    s, r = MapSender(1), MapReceiver(settings=SYNTH)
+    s.send_map(m, 0.0)
+    queued: list = []
+    t = _run_unanswered(s, 0.0, queued)
+    assert s.counters.failed == 1 and _errors(caplog) == []
+    assert any(rec.levelno == logging.WARNING and "unanswered" in rec.getMessage() for rec in caplog.records)
+    for msg in queued:  # the UAV is up: it reads what waited in the serial buffer
+        r.on_message(msg, t)
+    assert r.current is not None and r.current.version == 1
+    s.on_ack(r.next_message(t), t)
+    assert s.state == "done" and s.counters.completed == 1 and s.counters.retries == 0
+    assert not s.on_status(1, t)  # nothing to resend
+    assert _errors(caplog) == []
+
+
+def test_frames_lost_while_the_uav_was_down_are_sent_again_when_its_status_arrives(caplog: pytest.LogCaptureFixture) -> None:
+    caplog.set_level(logging.INFO, logger="onboard.link.mapsync")
+    m = make_map(2, 1)
+    s, r = MapSender(1), MapReceiver(settings=SYNTH)
+    s.send_map(m, 0.0)
+    t = _run_unanswered(s, 0.0)  # nothing reached the UAV
+    assert s.on_status(0, t)  # UAVF_LINK_STATUS: the UAV is up, without a map
+    assert s.busy and s.counters.retries == 1 and s.counters.full_transfers == 2
+    _exchange(s, r, t)
+    assert s.state == "done" and r.current is not None and r.current.version == 1
+    assert _errors(caplog) == []
+
+
+def test_the_status_alone_confirms_a_map_whose_ack_was_lost() -> None:
+    s = MapSender(1)
+    s.send_map(make_map(2, 1), 0.0)
+    t = _run_unanswered(s, 0.0)
+    assert not s.on_status(1, t)
+    assert s.state == "done" and s.counters.completed == 1 and s.counters.retries == 0
+
+
+def test_a_uav_that_talks_but_never_acknowledges_fails_for_good_with_one_error(caplog: pytest.LogCaptureFixture) -> None:
+    caplog.set_level(logging.INFO, logger="onboard.link.mapsync")
+    s = MapSender(1, settings=SenderSettings(max_retries=2))
+    s.send_map(make_map(2, 1), 0.0)
+    t = _run_unanswered(s, 0.0)
+    for k in (1, 2):
+        assert s.on_status(0, t) and s.counters.retries == k
+        t = _run_unanswered(s, t)
+    assert not s.on_status(0, t)  # retries exhausted: no further transfer
+    assert s.state == "failed" and s.counters.failed == 3 and s.counters.retries == 2
+    errors = _errors(caplog)
+    assert len(errors) == 1 and "failed" in errors[0] and "after 2 retries" in errors[0]
+    # a new version is a new transfer with its own retries
+    s.send_map(make_map(2, 2), t)
+    t = _run_unanswered(s, t)
+    assert s.on_status(0, t) and len(_errors(caplog)) == 1
+
+
+def test_a_rejected_map_is_an_error_at_once_and_not_retried(caplog: pytest.LogCaptureFixture) -> None:
+    caplog.set_level(logging.INFO, logger="onboard.link.mapsync")
+    s = MapSender(1)
+    s.send_map(make_map(2, 1), 0.0)
+    s.next_message(0.0)
+    s.on_ack(mavlink.MAVLink_uavf_map_ack_message(1, mavlink.UAVF_MAP_ACK_INVALID_CONTENT, 0, 0, 0, [0] * 32), 0.1)
+    assert s.state == "failed" and len(_errors(caplog)) == 1
+    assert not s.on_status(0, 0.2) and s.state == "failed"

@@ -131,6 +131,11 @@ class SenderSettings:
         Re-announce (asking for an ack) this long after the last frame without an ack, s.
     max_rounds:
         Re-announces / restarts before the transfer is declared failed.
+    max_retries:
+        A transfer given up unanswered (``max_rounds`` re-announces without any acknowledgement:
+        typically the UAV's program not up yet, e.g. waiting for its autopilot's EKF) is started
+        again when the UAV's status shows an older map (:meth:`MapSender.on_status`), at most this
+        many times; only then is the failure final (logged as an error).
     keep_versions:
         Recently sent maps kept as possible delta bases.
     compress:
@@ -140,6 +145,7 @@ class SenderSettings:
 
     ack_timeout_s: float = 0.4
     max_rounds: int = 30
+    max_retries: int = 3
     compress: bool = True
     keep_versions: int = 4
 
@@ -186,7 +192,10 @@ class SenderCounters:
     acks_received: int = 0
     restarts: int = 0
     completed: int = 0
+    #: transfers given up (unanswered ones that are retried included)
     failed: int = 0
+    #: unanswered transfers started again once the UAV was heard (SenderSettings.max_retries)
+    retries: int = 0
     #: STALE_VERSION answers: the UAV holds a newer version, or this version with another CRC (never "done")
     stale: int = 0
     #: transfers of only the new obstacles (the UAV derives the map)
@@ -305,6 +314,9 @@ class MapSender:
         self._maps: dict[int, GroundMap] = {}
         self._latest: GroundMap | None = None
         self._t: _Transfer | None = None
+        #: state ``failed`` for want of any answer, with retries left: :meth:`on_status` starts it again
+        self._retryable = False
+        self._retries = 0
 
     # ------------------------------------------------------------- control
     @property
@@ -332,6 +344,7 @@ class MapSender:
         if self._latest is not None and new_map.version <= self._latest.version:
             raise MapFormatError(f"map version {new_map.version} is not newer than {self._latest.version}")
         self._latest = new_map
+        self._retries = 0  # a new version: its own retries
         self._maps[new_map.version] = new_map
         for v in sorted(self._maps)[: -self.settings.keep_versions]:
             if v != self.acked_version:
@@ -422,7 +435,7 @@ class MapSender:
         if now_s - t.last_tx_s >= self.settings.ack_timeout_s:
             t.rounds += 1
             if t.rounds > self.settings.max_rounds:
-                self._fail(f"no acknowledgement after {self.settings.max_rounds} re-announces")
+                self._fail(f"no acknowledgement after {self.settings.max_rounds} re-announces", retryable=True)
                 return None
             t.announce_pending = True
             return self.next_message(now_s)
@@ -433,14 +446,16 @@ class MapSender:
         self.counters.acks_received += 1
         self.acked_version = int(getattr(ack, "current_version", 0))
         t = self._t
+        if (t is not None and self.state == "failed" and self._retryable and int(ack.version) == t.version
+                and int(ack.status) == APPLIED):
+            # a late answer to a transfer given up unanswered (the UAV read the frames queued for it once up)
+            self._applied(t, " (late acknowledgement: the transfer had been given up unanswered)")
+            return
         if t is None or int(ack.version) != t.version or not self.busy:
             return
         status = int(ack.status)
         if status == APPLIED:
-            self.state = "done"
-            self._confirmed = {t.version}
-            self.counters.completed += 1
-            _log.info("map v%d applied by UAV %d", t.version, self.target_system)
+            self._applied(t)
         elif status == IN_PROGRESS:
             if t.need:  # still in the first pass; its bitmap would only repeat what is queued
                 return
@@ -485,10 +500,46 @@ class MapSender:
         else:
             self._fail(f"UAV rejected map v{t.version}: {_STATUS_NAMES.get(status, status)}")
 
-    def _fail(self, why: str) -> None:
+    def _applied(self, t: _Transfer, note: str = "") -> None:
+        self.state = "done"
+        self._retryable = False
+        self._confirmed = {t.version}
+        self.counters.completed += 1
+        _log.info("map v%d applied by UAV %d%s", t.version, self.target_system, note)
+
+    def on_status(self, uav_map_version: int, now_s: float) -> bool:
+        """The UAV's status (UAVF_LINK_STATUS) reports ``uav_map_version``: it is up and talking.
+
+        A transfer given up unanswered is started again when the UAV holds an older (or another
+        newer) version, at most ``max_retries`` times; when it holds this very version (its APPLIED
+        acknowledgement lost) the transfer counts as done.  Returns True when a transfer was started.
+        """
+        t, latest = self._t, self._latest
+        if self.state != "failed" or not self._retryable or t is None or latest is None:
+            return False
+        if uav_map_version == latest.version == t.version:
+            self._applied(t, " (its status; the acknowledgement never arrived)")
+            return False
+        self._retries += 1
+        self.counters.retries += 1
+        _log.info("UAV %d is up with map v%d: sending map v%d again (retry %d of %d)", self.target_system,
+                  uav_map_version, latest.version, self._retries, self.settings.max_retries)
+        self._start_regular(latest, now_s)
+        return True
+
+    def _fail(self, why: str, *, retryable: bool = False) -> None:
+        """Give the transfer up; ``retryable``: for want of any answer (see :meth:`on_status`)."""
         self.state = "failed"
         self.counters.failed += 1
-        _log.error("map transfer to UAV %d failed: %s", self.target_system, why)
+        self._retryable = retryable and self._retries < self.settings.max_retries
+        v = self._t.version if self._t is not None else 0
+        if self._retryable:
+            # the UAV's program is not up yet (or its link is down): not a failure of the map, logged as a warning
+            _log.warning("map v%d to UAV %d unanswered: %s; sent again once the UAV reports its status",
+                         v, self.target_system, why)
+        else:
+            _log.error("map transfer to UAV %d failed: %s%s", self.target_system, why,
+                       f" (after {self._retries} retries)" if retryable else "")
 
 
 # ===================================================================== receiver
