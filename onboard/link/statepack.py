@@ -107,13 +107,18 @@ def quantise_state(msg: Any) -> QuantisedState:
     )
 
 
-def packable(msg: Any) -> bool:
-    """True if ``msg`` (a ``UAVF_STATE_ENU``) fits a pack entry: finite, |v| and |a| per axis within int16."""
+def _quantised_packable(msg: Any) -> QuantisedState | None:
+    """The grid values of ``msg`` if it fits a pack entry (finite, |v| and |a| per axis within int16), else None."""
     try:
         s = quantise_state(msg)
     except ValueError:
-        return False
-    return all(abs(c) <= _I16 for c in (*s.vel_cm_s, *s.acc_cm_s2))
+        return None
+    return s if all(abs(c) <= _I16 for c in (*s.vel_cm_s, *s.acc_cm_s2)) else None
+
+
+def packable(msg: Any) -> bool:
+    """True if ``msg`` (a ``UAVF_STATE_ENU``) fits a pack entry: finite, |v| and |a| per axis within int16."""
+    return _quantised_packable(msg) is not None
 
 
 class _Span:
@@ -158,11 +163,12 @@ def pack(states: Sequence[Any]) -> tuple[Any, list[int]]:
     ValueError
         ``states`` is empty or ``states[0]`` is not packable.
     """
-    if not states or not packable(states[0]):
+    grid = [_quantised_packable(m) for m in states]  # each state quantised once
+    first = grid[0] if grid else None
+    if first is None:
         raise ValueError("pack needs a packable first state")
-    first = quantise_state(states[0])
     # a 3-D frame if any state that could go in it is not planar (one frame rather than a 2-D and a 3-D one)
-    three_d = not first.planar or any(packable(m) and not quantise_state(m).planar for m in states[1:])
+    three_d = not first.planar or any(q is not None and not q.planar for q in grid[1:])
     cap = MAX_ENTRIES_3D if three_d else MAX_ENTRIES_2D
     spans = [_Span(c) for c in first.pos_cm]
     t_span = _Span(first.time_boot_ms)
@@ -171,10 +177,9 @@ def pack(states: Sequence[Any]) -> tuple[Any, list[int]]:
     for k in range(1, len(states)):
         if len(chosen) >= cap:
             break
-        m = states[k]
-        if not packable(m):
+        s = grid[k]
+        if s is None:
             continue
-        s = quantise_state(m)
         if not t_span.admits(s.time_boot_ms) or not all(sp.admits(c) for sp, c in zip(spans, s.pos_cm, strict=True)):
             continue
         t_span.add(s.time_boot_ms)
