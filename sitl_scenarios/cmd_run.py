@@ -25,9 +25,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser], name: str
         ),
     )
     p.add_argument("scenario", type=Path, help="scenario YAML file (docs/scenarios.md; optional runner: section, docs/runner.md)")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR",
-                   help="report directory: created, or empty, or an earlier report (replaced, only the files its "
-                        "manifest lists); anything else is refused before anything starts")
+    p.add_argument("--out", type=Path, metavar="DIR",
+                   help="report directory (required to fly): created, or empty, or an earlier report (replaced, only "
+                        "the files its manifest lists); anything else is refused before anything starts")
     p.add_argument("--duration-s", type=float, metavar="S",
                    help="flight time after the mission start, s (default: the scenario's duration_s)")
     p.add_argument("--personality", choices=("px4", "ardupilot"),
@@ -50,16 +50,28 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser], name: str
     p.add_argument("--console", action="store_true",
                    help="run `uavf console` on this terminal, attached to the run's ground station (needs the console extra); "
                         "without it a terminal shows a live progress line, anything else a status line every 10 s")
+    p.add_argument("--print-homes", action="store_true",
+                   help="start nothing: print each UAV's SITL home (its start position converted about the runner's "
+                        "origin: lat, lon, alt, heading), the SITL command per instance for --profile (ArduPilot "
+                        "--home, PX4 SIH PX4_HOME_*), each in its own working directory, and the matching uavf run line")
     p.set_defaults(func=run)
     return p
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the scenario; print the verdicts; return the exit status."""
+    from onboard.errors import ConfigError
     from sitl_scenarios.extras import require
     from sitl_scenarios.report import check_out_dir
-    from sitl_scenarios.runner import RunOptions, ScenarioRun
+    from sitl_scenarios.runner import RunOptions, ScenarioRun, homes_text
 
+    if args.print_homes:
+        runner = ScenarioRun(RunOptions(scenario=args.scenario, out=Path("."), personality=args.personality,
+                                        airframe=args.airframe, profile=args.profile))
+        sys.stdout.write(homes_text(runner.scenario, runner.profile, str(args.scenario)))
+        return 0
+    if args.out is None:
+        raise ConfigError("--out", "", "the report directory is required (or --print-homes to print the SITL homes)")
     if not args.no_plots:
         require("matplotlib", "sim", "uavf run's PNG plots", "--no-plots")
 

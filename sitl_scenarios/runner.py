@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from onboard.autopilot.frames import GeoOrigin
 from onboard.errors import ConfigError, UavfError
 from onboard.mission.schema import Scenario, parse_scenario
 from sitl_scenarios.fasttime.fixedwing import ALTITUDE_M as FIXEDWING_ALTITUDE_M
@@ -48,7 +49,8 @@ from sitl_scenarios.fasttime.simulator import SimResult
 from sitl_scenarios.process_run import ProcessRun
 
 __all__ = ["popups_seen", "RunnerSection", "RunOptions", "RunFailedError", "RunInterruptedError", "ScenarioRun", "run_scenario",
-           "load_run_scenario", "profile_for", "result_from_trajectories", "mpc_metrics_from_onboard", "safety_from_onboard"]
+           "load_run_scenario", "profile_for", "result_from_trajectories", "mpc_metrics_from_onboard", "safety_from_onboard",
+           "InstanceHome", "instance_homes", "homes_text"]
 
 _log = logging.getLogger(__name__)
 
@@ -627,6 +629,96 @@ def popups_seen(scenario: Scenario, reports: dict[int, list[dict[str, Any]]], n_
                 if oid not in first or t < first[oid][0]:
                     first[oid] = (t, index[sid])
     return sorted(((oid, t, i) for oid, (t, i) in first.items()), key=lambda x: x[1])
+
+
+@dataclass(frozen=True)
+class InstanceHome:
+    """Where one external SITL instance must start so that it stands on its UAV's start position.
+
+    Attributes
+    ----------
+    uav, instance, sysid: the scenario's vehicle id, the SITL instance index ``i`` (vehicles order) and
+        the MAVLink system id the runner expects (``i + 1``, ArduPilot ``--sysid`` / PX4 ``MAV_SYS_ID``).
+    east_m, north_m: the start position in the scenario frame, m.
+    lat_deg, lon_deg, alt_m: that point on the origin's ground plane, WGS-84, alt AMSL (m).
+    heading_deg: compass heading of the start velocity (the formation course when it is zero), deg.
+    """
+
+    uav: int
+    instance: int
+    sysid: int
+    east_m: float
+    north_m: float
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    heading_deg: float
+
+    @property
+    def ardupilot_home(self) -> str:
+        """ArduPilot SITL's ``--home LAT,LON,ALT,HDG``."""
+        return f"{self.lat_deg:.8f},{self.lon_deg:.8f},{self.alt_m:.2f},{self.heading_deg:.0f}"
+
+
+def instance_homes(scenario: Scenario, origin: GeoOrigin | None = None) -> list[InstanceHome]:
+    """Per UAV (vehicles order), the home of its SITL instance: its start position converted about ``origin``.
+
+    The same conversion as the built-in vehicle's home (:func:`onboard.autopilot.frames.enu_to_geodetic` of
+    ``[east, north, 0]`` about the runner's origin, ``DEFAULT_ORIGIN`` until the schema has an origin key),
+    so that an external instance and a built-in vehicle start at the same place of the scenario frame.
+    """
+    from onboard.autopilot.frames import enu_to_geodetic
+    from sitl_scenarios.builtin_vehicle import DEFAULT_ORIGIN
+
+    o = origin if origin is not None else DEFAULT_ORIGIN
+    out = []
+    for i, v in enumerate(scenario.vehicles):
+        e, n = float(v.position_m[0]), float(v.position_m[1])
+        ve, vn = float(v.velocity_m_s[0]), float(v.velocity_m_s[1])
+        hdg = math.degrees(math.atan2(ve, vn)) if math.hypot(ve, vn) > 0 else scenario.formation.course_deg
+        lat, lon, alt = enu_to_geodetic([e, n, 0.0], o)
+        out.append(InstanceHome(v.id, i, i + 1, e, n, lat, lon, alt, hdg % 360.0))
+    return out
+
+
+def homes_text(scenario: Scenario, profile: str, scenario_path: str, origin: GeoOrigin | None = None) -> str:
+    """``uavf run --print-homes``: the homes, the SITL command per instance and the matching ``uavf run`` line."""
+    from sitl_scenarios.builtin_vehicle import DEFAULT_ORIGIN
+
+    o = origin if origin is not None else DEFAULT_ORIGIN
+    homes = instance_homes(scenario, o)
+    plane = profile.endswith("-plane")
+    lines = [f"# {scenario.name}: one SITL instance per UAV, home at its start position, converted about the runner's",
+             f"# origin {o.lat_deg},{o.lon_deg},{o.alt_m} (lat, lon deg, alt m AMSL); profile {profile}",
+             "# uav instance sysid east_m north_m lat_deg lon_deg alt_m heading_deg"]
+    lines += [f"{h.uav} {h.instance} {h.sysid} {h.east_m:g} {h.north_m:g} {h.lat_deg:.8f} {h.lon_deg:.8f} {h.alt_m:.2f} "
+              f"{h.heading_deg:.0f}" for h in homes]
+    if profile.startswith("ardupilot"):
+        binary, model, parm = (("arduplane", "plane", "Tools/autotest/models/plane.parm") if plane else
+                               ("arducopter", "+", "Tools/autotest/default_params/copter.parm"))
+        lines.append(f"# ArduPilot ({binary}, TCP 5760+10*i): each instance in its own working directory (its own eeprom.bin);")
+        lines.append("# ARDUPILOT = your ardupilot checkout, after ./waf configure --board sitl && ./waf "
+                     f"{'plane' if plane else 'copter'}; add parameter files with --defaults a.parm,b.parm")
+        for h in homes:
+            lines.append(f"mkdir -p sitl/{h.instance} && (cd sitl/{h.instance} && $ARDUPILOT/build/sitl/bin/{binary} "
+                         f"--model {model} -I{h.instance} --sysid {h.sysid} --home {h.ardupilot_home} -w "
+                         f"--defaults $ARDUPILOT/{parm}) &")
+        addrs = [f"tcp:127.0.0.1:{5760 + 10 * h.instance}" for h in homes]
+    else:
+        model = "sihsim_airplane" if plane else "sihsim_quadx"
+        autostart = 10041 if plane else 10040
+        lines.append("# PX4 SIH (UDP 14540+i): each instance in its own working directory; PX4 = your PX4-Autopilot "
+                     "checkout, after make px4_sitl_sih")
+        for h in homes:
+            lines.append(f"mkdir -p sitl/{h.instance} && (cd sitl/{h.instance} && PX4_SYS_AUTOSTART={autostart} "
+                         f"PX4_SIM_MODEL={model} PX4_SIMULATOR=sihsim PX4_HOME_LAT={h.lat_deg:.8f} "
+                         f"PX4_HOME_LON={h.lon_deg:.8f} PX4_HOME_ALT={h.alt_m:.2f} $PX4/build/px4_sitl_sih/bin/px4 "
+                         f"-i {h.instance} -d $PX4/build/px4_sitl_sih/etc) &")
+        addrs = [f"udpin:0.0.0.0:{14540 + h.instance}" for h in homes]
+    lines.append("# then:")
+    lines.append(f"uavf run {scenario_path} --out out/sitl --profile {profile} "
+                 + " ".join(f"--autopilot {a}" for a in addrs) + " --connect-timeout-s 60")
+    return "\n".join(lines) + "\n"
 
 
 def mpc_metrics_from_onboard(onboard: dict[int, dict[str, Any]], window: dict[str, Any] | None = None,

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from onboard.mission.schema import load_scenario
-from sitl_scenarios.runner import popups_seen
+from sitl_scenarios.runner import load_run_scenario, popups_seen
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -84,3 +84,63 @@ def test_mpc_metrics_count_every_onboard_fallback_even_before_record_from_s() ->
     assert s[3] == {"interventions": 7, "slack_steps": 0, "mpc_slack_steps": 2, "mpc_slack_max_m": 0.25,
                     "stream_reengagements": 0}
     assert s[1]["interventions"] == 0 and list(s) == [1, 2, 3]
+
+
+def test_instance_homes_are_the_start_positions_about_the_runners_origin() -> None:
+    """Oracle: the WGS-84 radii of curvature at the origin's height (metres per degree, right to far below a
+    millimetre over tens of metres), and the way back through geodetic_to_enu."""
+    import math
+
+    from onboard.autopilot.frames import geodetic_to_enu
+    from sitl_scenarios.builtin_vehicle import DEFAULT_ORIGIN
+    from sitl_scenarios.runner import instance_homes
+
+    sc = load_run_scenario(ROOT / "sitl_scenarios" / "copter_square.yaml")[0]
+    homes = instance_homes(sc)
+    assert [(h.uav, h.instance, h.sysid) for h in homes] == [(v.id, i, i + 1) for i, v in enumerate(sc.vehicles)]
+    a, e2 = 6378137.0, 6.69437999014e-3
+    lat0 = math.radians(DEFAULT_ORIGIN.lat_deg)
+    w = math.sqrt(1 - e2 * math.sin(lat0) ** 2)
+    h0 = DEFAULT_ORIGIN.alt_m  # the origin's ground plane is 488 m above the ellipsoid: radii + h0
+    m_per_deg_lat = math.radians(1) * (a * (1 - e2) / w**3 + h0)
+    m_per_deg_lon = math.radians(1) * (a / w + h0) * math.cos(lat0)
+    for h, v in zip(homes, sc.vehicles, strict=True):
+        assert (h.east_m, h.north_m) == (v.position_m[0], v.position_m[1])
+        assert (h.lat_deg - DEFAULT_ORIGIN.lat_deg) * m_per_deg_lat == pytest.approx(v.position_m[1], abs=1e-3)
+        assert (h.lon_deg - DEFAULT_ORIGIN.lon_deg) * m_per_deg_lon == pytest.approx(v.position_m[0], abs=1e-3)
+        np.testing.assert_allclose(geodetic_to_enu(h.lat_deg, h.lon_deg, h.alt_m, DEFAULT_ORIGIN),
+                                   [v.position_m[0], v.position_m[1], 0.0], atol=1e-6)
+        assert h.alt_m == pytest.approx(DEFAULT_ORIGIN.alt_m, abs=0.01)
+        assert h.heading_deg == pytest.approx(90.0)  # the start velocity points east
+    assert homes[0].ardupilot_home == f"{homes[0].lat_deg:.8f},{homes[0].lon_deg:.8f},{homes[0].alt_m:.2f},90"
+    # four different homes: the copters do not take off on top of each other
+    assert len({(round(h.lat_deg, 7), round(h.lon_deg, 7)) for h in homes}) == 4
+
+
+def test_print_homes_starts_nothing_and_gives_one_directory_and_home_per_instance(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    from sitl_scenarios.runner import instance_homes
+
+    sc = load_run_scenario(ROOT / "sitl_scenarios" / "copter_square.yaml")[0]
+    homes = instance_homes(sc)
+    cmd = [sys.executable, "-m", "onboard.program.cli", "run", "sitl_scenarios/copter_square.yaml", "--print-homes"]
+    p = subprocess.run(cmd + ["--profile", "ardupilot-copter"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stderr
+    sitl = [ln for ln in p.stdout.splitlines() if "arducopter" in ln and not ln.startswith("#")]
+    assert len(sitl) == 4
+    for h, ln in zip(homes, sitl, strict=True):
+        assert f"cd sitl/{h.instance} " in ln and f" -I{h.instance} --sysid {h.sysid} " in ln
+        assert f"--home {h.ardupilot_home} " in ln and "--defaults " in ln
+    run = [ln for ln in p.stdout.splitlines() if ln.startswith("uavf run ")]
+    assert len(run) == 1 and run[0].count("--autopilot tcp:127.0.0.1:57") == 4 and "--profile ardupilot-copter" in run[0]
+    p = subprocess.run(cmd + ["--profile", "px4-copter"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stderr
+    px4 = [ln for ln in p.stdout.splitlines() if "PX4_HOME_LAT" in ln]
+    assert len(px4) == 4 and all(f"PX4_HOME_LAT={h.lat_deg:.8f} PX4_HOME_LON={h.lon_deg:.8f}" in ln and
+                                 f" -i {h.instance} " in ln for h, ln in zip(homes, px4, strict=True))
+    assert not list(tmp_path.iterdir()) and not (ROOT / "out" / "sitl").exists()
+    # without --print-homes the report directory is still required (exit 2, nothing started)
+    p = subprocess.run(cmd[:-1], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "--out" in p.stderr
