@@ -161,7 +161,8 @@ class MapAuthority:
                   len(self.world.obstacles), self.version + 1)
 
     def _new_version(
-        self, version: int, reason: str, added: Sequence[np.ndarray] = (), content: GroundMap | None = None
+        self, version: int, reason: str, added: Sequence[np.ndarray] = (), content: GroundMap | None = None,
+        removed: Sequence[int] = (),
     ) -> None:
         """Make the current world ``version`` (its every-lane ``content`` if known): journal first (durable), then switch."""
         if content is None:
@@ -170,7 +171,7 @@ class MapAuthority:
             from onboard.link.mapcodec import map_crc32
 
             self.journal.record_map(version, map_crc32(content), reason, [a.tolist() for a in added],
-                                    obstacles=len(self.world.obstacles))
+                                    removed=removed, obstacles=len(self.world.obstacles))
         self.version, self.content = version, content
         self._per_uav = {}
         self.history.append((version, len(self.world.obstacles)))
@@ -277,6 +278,35 @@ class MapAuthority:
             raise
         self.last_change = change
         _log.info("map v%d: obstacle added (%d obstacles)", self.version, len(self.world.obstacles))
+        return self.content
+
+    def remove_obstacle(self, index: int) -> GroundMap:
+        """Remove obstacle ``index`` (0-based, in the map's order); returns the new content.
+
+        The UAVs get the next version (a map delta or the full map: the removal is not an obstacle
+        delta).  A real obstacle a UAV senses again is reported and added again.
+
+        Raises
+        ------
+        ObstacleRefused
+            No obstacle ``index``.
+        """
+        from onboard.danger.modes import build_map
+
+        n = len(self.world.obstacles)
+        if not 0 <= index < n:
+            raise ObstacleRefused(f"no obstacle {index + 1} (the map has {n})")
+        kept = [o for i, o in enumerate(self.world.obstacles) if i != index]
+        version = self.version + 1
+        world = build_map(kept, self.settings, self.settings.buffer_m, self.mission.n_vehicles, version=version)
+        old_world, old_change = self.world, self.last_change
+        self.world, self.last_change = world, None
+        try:
+            self._new_version(version, "remove", removed=(index,))
+        except UavfError:
+            self.world, self.last_change = old_world, old_change  # the journal refused: nothing changed
+            raise
+        _log.info("map v%d: obstacle %d removed (%d obstacles)", self.version, index + 1, len(self.world.obstacles))
         return self.content
 
     def content_for(self, index: int) -> GroundMap:

@@ -20,6 +20,7 @@ Commands (ENU metres, SI units)::
     course DEG                     the same for its compass course
     goal X_M Y_M [Z_M]             MAV_CMD_UAVF_SET_GOAL
     rtl [UAV] / land [UAV]         MAV_CMD_NAV_RETURN_TO_LAUNCH / MAV_CMD_NAV_LAND
+    obstacle remove ID             the next map version without obstacle ID (1-based, as ``map`` lists them)
 
 Ranges checked here (nothing is sent when one fails): speed within the mission's
 ``limits.speed_min_m_s .. speed_max_m_s``, spacing > 0 and finite, course in [0, 360), a known shape that
@@ -183,6 +184,20 @@ def _dispatch(core: GroundCore, cmd: str, rest: list[str], t_s: float) -> dict[s
     if cmd in ("rtl", "land"):
         uavs = _targets(core, rest, f"{cmd} [UAV]")
         return _send(core, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH if cmd == "rtl" else mavlink.MAV_CMD_NAV_LAND, (), uavs, t_s)
+    if cmd == "obstacle" and rest and rest[0].lower() == "remove":
+        if len(rest) != 2:
+            raise _Refused("usage: obstacle remove ID")
+        oid = _number("ID", rest[1])
+        if oid != int(oid):
+            raise _Refused(f"an obstacle ID is a whole number, got {rest[1]!r}")
+        from groundstation.authority import ObstacleRefused
+
+        try:
+            content = core.authority.remove_obstacle(int(oid) - 1)
+        except ObstacleRefused as exc:
+            raise _Refused(str(exc)) from None
+        core.publish_map(t_s)
+        return {"ok": True, "map_version": content.version, "removed": int(oid)}
     if cmd == "obstacle" and core.goal_m is not None:
         _check_goal(core, rest)
     return None

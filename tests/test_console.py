@@ -298,8 +298,17 @@ def test_obstacle_add_is_applied_by_every_uav(rig: Rig) -> None:
     assert listing[0].startswith("map v2: 1 obstacles") and "400.0,-20.0" in listing[1]
     r = rig.do("obstacle add poly 600,0 650,0 620,40")
     assert r.ok and "map v3" in r.lines[0]
+    r = rig.do("obstacle remove 1", yes=False)  # every UAV's map changes: asked first
+    assert not r.ok and "not confirmed" in r.lines[0] and rig.core.authority.version == 3
     r = rig.do("obstacle remove 1")
-    assert not r.ok and "not sent" in r.lines[0] and rig.core.authority.version == 3
+    assert r.ok, r.lines
+    assert r.lines[0].startswith("sent: obstacle 1 removed -> map v4") and r.lines[1] == "  applied by 1, 2, 3, 4"
+    for u in rig.uavs.values():  # what each UAV holds: the triangle only
+        assert u.maps.current_version == 4 and u.maps.current is not None and len(u.maps.current.polygons) == 1
+        assert float(u.maps.current.polygons[0][:, 0].min()) > 590.0
+    listing = rig.do("obstacle list").lines
+    assert listing[0].startswith("map v4: 1 obstacles") and "400.0" not in " ".join(listing)
+    assert rig.do("obstacle remove 2").status == 2  # ids are the map's: only obstacle 1 is left
 
 
 def test_obstacle_over_a_uav_needs_confirmation(rig: Rig) -> None:

@@ -530,3 +530,29 @@ def test_a_uav_up_after_the_map_was_given_up_gets_it_when_its_status_arrives(cap
     assert rig.uavs[2].maps.current_version == 1 and core.t_start_s is not None
     assert not [r for r in caplog.records if r.levelno >= logging.ERROR]
     assert core.metrics(100.0)["links"]["2"]["map_sender"]["retries"] == 1
+
+
+def test_a_removed_obstacle_stays_removed_across_a_ground_restart(tmp_path: Path) -> None:
+    """``obstacle remove``: the next version without it, journalled; a restarted authority rebuilds the same map."""
+    from groundstation.authority import MapAuthority, ObstacleRefused
+    from groundstation.journal import MapJournal
+    from onboard.link.mapcodec import map_crc32
+
+    mission = load_scenario(MISSION)
+    jpath = tmp_path / "j.jsonl"
+    j = MapJournal.open(jpath, mission)
+    a = MapAuthority(mission, j)
+    n0 = len(a.world.obstacles)
+    a.add_obstacle([(5000.0, -20.0), (5040.0, -20.0), (5040.0, 20.0), (5000.0, 20.0)])
+    a.add_obstacle([(6000.0, 0.0), (6050.0, 0.0), (6020.0, 40.0)])
+    with pytest.raises(ObstacleRefused, match="no obstacle 99"):
+        a.remove_obstacle(98)
+    assert a.version == 3
+    content = a.remove_obstacle(n0)  # the first operator obstacle
+    assert content.version == 4 and len(a.world.obstacles) == n0 + 1 and a.last_change is None
+    assert float(a.world.obstacles[-1].vertices_m[:, 0].min()) == 6000.0
+    crc, listed = map_crc32(a.content), [o.vertices_m.tolist() for o in a.world.obstacles]
+    j.close()
+    b = MapAuthority(mission, MapJournal.open(jpath, mission))
+    assert b.version == 4 and map_crc32(b.content) == crc
+    assert [o.vertices_m.tolist() for o in b.world.obstacles] == listed

@@ -54,7 +54,7 @@ class ObstacleModule(ConsoleModule):
     name = "obstacles"
 
     def init(self, console: Console) -> None:
-        console.registry.add(Command("obstacle", USAGE, "add an obstacle to the map (or list the map's obstacles)", _obstacle,
+        console.registry.add(Command("obstacle", USAGE, "add an obstacle to the map, remove one, or list them", _obstacle,
                                      completer=_complete))
 
 
@@ -89,8 +89,13 @@ def _obstacle(console: Console, words: list[str]) -> Reply:
         oid = int(number("ID", words[1]))
         if oid not in ids:
             raise UsageError(f"no obstacle {oid} (the map has {', '.join(map(str, ids)) or 'none'})")
-        return Reply.refused(f"obstacle remove: not sent: the ground station's map authority cannot remove obstacle {oid} "
-                             "(it only adds; a UAV would re-report a real obstacle at once)")
+        what = f"obstacle {oid} removed"
+        if not console.confirm(f"Remove obstacle {oid} from every UAV's map? (a UAV that senses it reports it again)"):
+            return Reply.refused("obstacle remove: not sent (not confirmed; --yes confirms in scripts)")
+        answer = console.request(f"obstacle remove {oid}")
+        if not answer.get("ok"):
+            return Reply(False, [f"refused: {answer.get('error', 'no reason given')}", f"usage: {USAGE}"], 2)
+        return console.wait_map(int(answer["map_version"]), what)
     if sub != "add":
         raise UsageError(f"unknown obstacle subcommand {words[0]!r} (add, remove, list)")
     corners, confirmed = parse_obstacle(words[1:])
