@@ -10,13 +10,18 @@ ArduCopter (:class:`ArduPilotPersonality`):
   SET_POSITION_TARGET_LOCAL_NED, POSITION_TARGET_LOCAL_NED echoes the sub-mode;
   position + acceleration without velocity (3128) is rejected silently and the copter brakes;
 * velocity/acceleration targets older than GUID_TIMEOUT are zeroed (hover);
-* NAV_TAKEOFF only in GUIDED on the ground, param7 metres above home; DO_REPOSITION only as COMMAND_INT.
+* NAV_TAKEOFF only in GUIDED on the ground, param7 metres above home; DO_REPOSITION only as COMMAND_INT;
+* RTL (mode 6, or NAV_RETURN_TO_LAUNCH): up to RTL_ALT, home, RTL_LOIT_TIME, then LAND (RTL_ALT_FINAL 0);
+  LAND (mode 9, or NAV_LAND): LAND_SPEED_HIGH (0: WPNAV_SPEED_DN) above LAND_ALT_LOW, LAND_SPEED below,
+  disarmed on touchdown.
 
 ArduPlane (:class:`ArduPlanePersonality`), in GUIDED: SET_POSITION_TARGET_GLOBAL_INT
 changes only the altitude, SET_POSITION_TARGET_LOCAL_NED is ignored,
 SET_ATTITUDE_TARGET is followed with ArduPlane's type-mask rules (its yaw is a
 rudder command), GUIDED_CHANGE_SPEED/HEADING/ALTITUDE are accepted; mode TAKEOFF
-climbs to TKOFF_ALT.
+climbs to TKOFF_ALT; RTL (mode 11, or NAV_RETURN_TO_LAUNCH) flies home and loiters there at
+RTL_ALTITUDE; it has no LAND mode, and NAV_LAND is UNSUPPORTED (a plane lands from a mission's
+landing sequence).
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from sitl_scenarios.builtin_vehicle import messages as m
 from sitl_scenarios.builtin_vehicle.behaviour import CommonBehaviour
 from sitl_scenarios.builtin_vehicle.physics import ARDUPLANE_FULL_RUDDER_RAD
-from sitl_scenarios.builtin_vehicle.state import AttitudeTarget, Setpoint, finite, quat_to_euler
+from sitl_scenarios.builtin_vehicle.state import AttitudeTarget, LandPlan, RtlPlan, Setpoint, finite, quat_to_euler
 
 __all__ = ["ArduPilotPersonality", "ArduPlanePersonality", "arduplane_attitude_fields"]
 
@@ -73,7 +78,30 @@ class ArduPilotPersonality(CommonBehaviour):
             "ARSPD_FBW_MIN": c.fixedwing.min_speed_m_s,
             "TRIM_ARSPD_CM": c.fixedwing.cruise_speed_m_s * 100.0,
             "ROLL_LIMIT_DEG": math.degrees(c.fixedwing.max_bank_rad),
+            # RTL and LAND (ArduCopter's defaults, centimetres and milliseconds as upstream)
+            "RTL_ALT": 1500.0,
+            "RTL_ALT_FINAL": 0.0,
+            "RTL_LOIT_TIME": 5000.0,
+            "LAND_SPEED": 50.0,
+            "LAND_SPEED_HIGH": 0.0,
+            "WPNAV_SPEED_DN": 150.0,
+            "LAND_ALT_LOW": 1000.0,
         }
+
+    def rtl_plan(self, alt_m: float) -> RtlPlan:
+        """ArduCopter RTL: up to RTL_ALT (or at the current altitude if higher), home, RTL_LOIT_TIME there,
+        then LAND (RTL_ALT_FINAL 0) or down to RTL_ALT_FINAL and hover."""
+        p = self.params
+        ret = max(alt_m, p["RTL_ALT"] / 100.0, 0.3)
+        final = p["RTL_ALT_FINAL"] / 100.0
+        if final > 0.0:
+            return RtlPlan(ret, min(final, ret), -1.0)
+        return RtlPlan(ret, ret, p["RTL_LOIT_TIME"] / 1000.0)
+
+    def land_plan(self) -> LandPlan:
+        p = self.params
+        high = p["LAND_SPEED_HIGH"] if p["LAND_SPEED_HIGH"] > 0 else p["WPNAV_SPEED_DN"]
+        return LandPlan(p["LAND_SPEED"] / 100.0, high / 100.0, p["LAND_ALT_LOW"] / 100.0)
 
     def decode_set_mode(self, custom_mode: int) -> tuple[int, int]:
         return custom_mode, (custom_mode >> 24) & 0xFF
@@ -141,10 +169,25 @@ class ArduPlanePersonality(ArduPilotPersonality):
     def initial_params(self) -> dict[str, float]:
         params = super().initial_params()
         params["TKOFF_ALT"] = 50.0  # mode TAKEOFF climbs to it (m above home), default 50
+        params["RTL_ALTITUDE"] = 100.0  # mode RTL returns and loiters at it (m above home; -1: current)
+        for name in ("RTL_ALT", "RTL_ALT_FINAL", "RTL_LOIT_TIME", "LAND_SPEED", "LAND_SPEED_HIGH", "WPNAV_SPEED_DN",
+                     "LAND_ALT_LOW"):
+            del params[name]  # ArduCopter's
         return params
 
     def default_takeoff_alt_m(self) -> float:
         return self.params["TKOFF_ALT"]
+
+    def rtl_plan(self, alt_m: float) -> RtlPlan:
+        """ArduPlane RTL: home at RTL_ALTITUDE (m; -1: the current altitude), then loiter there."""
+        alt = self.params["RTL_ALTITUDE"]
+        ret = alt_m if alt < 0 else alt
+        return RtlPlan(ret, ret, -1.0)
+
+    def nav_command(self, mode: str) -> int:
+        if mode == "land":  # no LAND mode: a plane lands from a mission's landing sequence (DO_LAND_START)
+            return m.UNSUPPORTED
+        return super().nav_command(mode)
 
     def takeoff(self, alt_param: float) -> int:
         if not self.state.armed:

@@ -138,8 +138,7 @@ class CommonBehaviour(Personality):
         elif cmd == mav.MAV_CMD_NAV_TAKEOFF:
             result = self.takeoff(prm[6])
         elif cmd in (mav.MAV_CMD_NAV_LAND, mav.MAV_CMD_NAV_RETURN_TO_LAUNCH):
-            self.enter_mode("land" if cmd == mav.MAV_CMD_NAV_LAND else "rtl")
-            result = m.ACCEPTED
+            result = self.nav_command("land" if cmd == mav.MAV_CMD_NAV_LAND else "rtl")
         elif cmd in (mav.MAV_CMD_REQUEST_MESSAGE, mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
             msg_id = int(prm[0]) if cmd == mav.MAV_CMD_REQUEST_MESSAGE else mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION
             reply = self._requested(msg_id)
@@ -199,6 +198,11 @@ class CommonBehaviour(Personality):
         st.fw_loiter_center = [p[0], p[1]]
         st.fw_alt_target_m = max(-p[2], 0.0)
         st.fw_heading_target_rad = None
+        if mode == "rtl":
+            st.rtl = self.rtl_plan(max(-p[2], 0.0))
+            log.info("RTL: return at %.1f m, then %.1f m above home", st.rtl.return_alt_m, st.rtl.final_alt_m)
+        if mode == "land":
+            st.land = self.land_plan()
         self.on_mode_entered(mode, p)
         if mode == "takeoff" and st.takeoff_alt_m is None:
             st.takeoff_alt_m = self.default_takeoff_alt_m()

@@ -32,7 +32,7 @@ from onboard.autopilot.frames import GeoOrigin
 from sitl_scenarios.builtin_vehicle import messages as m
 from sitl_scenarios.builtin_vehicle.config import AIRFRAMES, PERSONALITIES, VehicleConfig
 from sitl_scenarios.builtin_vehicle.physics import Physics
-from sitl_scenarios.builtin_vehicle.state import FlightState, Setpoint, VehicleClock
+from sitl_scenarios.builtin_vehicle.state import FlightState, LandPlan, RtlPlan, Setpoint, VehicleClock
 
 __all__ = ["Personality", "personality_class", "PERSONALITIES", "AIRFRAMES", "px4_custom_mode"]
 
@@ -174,6 +174,22 @@ class Personality:
 
     def on_mode_entered(self, mode: str, pos_ned: list[float]) -> None:
         """Hook after :meth:`enter_mode` switched to ``mode`` at ``pos_ned``."""
+
+    def nav_command(self, mode: str) -> int:
+        """MAV_CMD_NAV_RETURN_TO_LAUNCH (``rtl``) / MAV_CMD_NAV_LAND (``land``) as COMMAND_LONG: switch, a MAV_RESULT."""
+        refused = self.refuse_mode(mode)
+        if refused is not None:
+            return refused
+        self.enter_mode(mode)
+        return m.ACCEPTED
+
+    def rtl_plan(self, alt_m: float) -> RtlPlan:
+        """The RTL flown from ``alt_m`` (m above home), from the parameters (see :class:`RtlPlan`)."""
+        raise NotImplementedError
+
+    def land_plan(self) -> LandPlan:
+        """The LAND descent, from the parameters."""
+        return LandPlan()
 
     def default_takeoff_alt_m(self) -> float:
         """Takeoff height above home when the command gave none, m."""

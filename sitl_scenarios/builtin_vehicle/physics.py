@@ -7,6 +7,13 @@ They are the same for every personality; autopilot-specific failsafes
 (PX4 offboard loss, ArduCopter GUID_TIMEOUT) are the personality's.
 Mode changes the guidance makes itself (takeoff done -> hold, RTL -> land) go
 through :attr:`Physics.enter_mode`, which the personality sets.
+
+RTL (:class:`~sitl_scenarios.builtin_vehicle.state.RtlPlan`, from the personality's parameters):
+a multicopter climbs where it is to the return altitude, flies home (the local origin, below
+its start position) at it, descends to the final altitude, waits there, then LANDs; a fixed
+wing flies home at the return altitude and circles home at the final altitude.  LAND
+(:class:`~sitl_scenarios.builtin_vehicle.state.LandPlan`): a multicopter descends where it
+is, fast above the low altitude, slowly below, and disarms on touchdown.
 """
 
 from __future__ import annotations
@@ -17,7 +24,7 @@ from collections.abc import Callable
 
 from sitl_scenarios.builtin_vehicle.config import VehicleConfig
 from sitl_scenarios.builtin_vehicle.dynamics import G_M_S2, FixedWing, Multicopter
-from sitl_scenarios.builtin_vehicle.state import FlightState
+from sitl_scenarios.builtin_vehicle.state import FlightState, RtlPlan
 
 __all__ = ["Physics", "CopterPhysics", "PlanePhysics", "physics_for", "ARDUPLANE_FULL_RUDDER_RAD", "RUDDER_YAW_RATE_RAD_S"]
 
@@ -111,14 +118,13 @@ class CopterPhysics(Physics):
             elif mode in ("hold", "position", "brake"):
                 accel = c.accel_for(st.hold_point, None, None)
             elif mode == "land":
-                accel = c.accel_for([st.hold_point[0], st.hold_point[1], c.pos_ned_m[2]], [0.0, 0.0, 0.7], None)
-                accel[2] = c.limits.kv_1_s * (0.7 - c.vel_ned_m_s[2])
+                lp = st.land
+                v_dn = lp.speed_high_m_s if -c.pos_ned_m[2] > lp.alt_low_m else lp.speed_m_s
+                v_dn = min(v_dn, c.limits.max_speed_down_m_s)
+                accel = c.accel_for([st.hold_point[0], st.hold_point[1], c.pos_ned_m[2]], [0.0, 0.0, v_dn], None)
+                accel[2] = c.limits.kv_1_s * (v_dn - c.vel_ned_m_s[2])
             elif mode == "rtl":
-                alt = min(c.pos_ned_m[2], -10.0)
-                if math.hypot(c.pos_ned_m[0], c.pos_ned_m[1]) < 1.0:
-                    st.hold_point = [0.0, 0.0, 0.0]
-                    self.enter_mode("land")
-                accel = c.accel_for([0.0, 0.0, alt], None, None)
+                accel = c.accel_for(self._rtl_target(now_s), None, None)
             else:  # manual, no pilot: level, damp velocity
                 accel = c.accel_for(None, [0.0, 0.0, 0.0], None)
             if st.mode == "land" and c.on_ground:
@@ -127,6 +133,37 @@ class CopterPhysics(Physics):
             if c.on_ground and st.mode == "manual" and accel[2] > 0:
                 accel[2] = 0.0
         c.step(accel, dt_s, st.armed)
+
+
+    def _rtl_target(self, now_s: float) -> list[float]:
+        """RTL's position target (local NED, home at the origin): climb, return, descend, loiter, then LAND."""
+        st, c = self.state, self.model
+        plan = st.rtl
+        if plan is None:
+            plan = st.rtl = RtlPlan(max(-c.pos_ned_m[2], 10.0), 0.0)
+        alt = -c.pos_ned_m[2]
+        dist = math.hypot(c.pos_ned_m[0], c.pos_ned_m[1])
+        speed = math.hypot(c.vel_ned_m_s[0], c.vel_ned_m_s[1])
+        if plan.phase == "climb":  # straight up where RTL began (hold_point) to the return altitude
+            if alt >= plan.return_alt_m - 0.5:
+                plan.phase, plan.t_phase_s = "return", now_s
+            else:
+                return [st.hold_point[0], st.hold_point[1], -plan.return_alt_m]
+        if plan.phase == "return":
+            if dist < 1.0 and speed < 1.0:
+                plan.phase, plan.t_phase_s = "descend", now_s
+            else:
+                return [0.0, 0.0, -plan.return_alt_m]
+        if plan.phase == "descend":
+            if alt <= plan.final_alt_m + 0.5:
+                plan.phase, plan.t_phase_s = "loiter", now_s
+            else:
+                return [0.0, 0.0, -plan.final_alt_m]
+        if plan.loiter_s >= 0.0 and now_s - plan.t_phase_s >= plan.loiter_s:
+            log.info("RTL: above home, landing")
+            self.enter_mode("land")
+            st.hold_point = [0.0, 0.0, 0.0]
+        return [0.0, 0.0, -plan.final_alt_m]
 
 
 class PlanePhysics(Physics):
@@ -182,8 +219,11 @@ class PlanePhysics(Physics):
             pl.step(att.roll_rad, climb, att.thrust, dt_s, True, yaw_rate_extra_rad_s=rudder_rate)
             return
         # loiter / heading hold / land: built-in guidance
-        if st.mode == "rtl":
+        if st.mode == "rtl":  # home at the return altitude, then circle home at the final one
             st.fw_loiter_center = [0.0, 0.0]
+            plan = st.rtl if st.rtl is not None else RtlPlan(max(alt, 30.0), max(alt, 30.0))
+            near = math.hypot(pl.pos_ned_m[0], pl.pos_ned_m[1]) < 2.0 * lim.loiter_radius_m
+            st.fw_alt_target_m = plan.final_alt_m if near else plan.return_alt_m
         if st.mode == "land":
             st.fw_alt_target_m = 0.0
         climb = max(-lim.max_climb_m_s, min(lim.max_climb_m_s, 0.5 * (st.fw_alt_target_m - alt)))

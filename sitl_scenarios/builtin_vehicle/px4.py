@@ -7,6 +7,9 @@
 * NAV_TAKEOFF param7 is an AMSL altitude (NaN: MIS_TAKEOFF_ALT above home).
 * Position + acceleration without velocity is followed as a position setpoint.
 * EXTENDED_SYS_STATE and GPS_GLOBAL_ORIGIN (once the EKF is ready) at 1 Hz.
+* NAV_RETURN_TO_LAUNCH / NAV_LAND (COMMAND_LONG) or the modes AUTO.RTL / AUTO.LAND: Return mode
+  (RTL_RETURN_ALT, RTL_DESCEND_ALT, RTL_LAND_DELAY) and Land mode (MPC_LAND_SPEED below
+  MPC_LAND_ALT1, MPC_Z_V_AUTO_DN above), for both airframes.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from sitl_scenarios.builtin_vehicle import messages as m
 from sitl_scenarios.builtin_vehicle.behaviour import CommonBehaviour
 from sitl_scenarios.builtin_vehicle.personality import px4_custom_mode
-from sitl_scenarios.builtin_vehicle.state import Setpoint
+from sitl_scenarios.builtin_vehicle.state import LandPlan, RtlPlan, Setpoint
 
 __all__ = ["Px4Personality"]
 
@@ -59,7 +62,26 @@ class Px4Personality(CommonBehaviour):
             "FW_AIRSPD_TRIM": c.fixedwing.cruise_speed_m_s,
             "FW_AIRSPD_STALL": c.fixedwing.stall_speed_m_s,
             "FW_R_LIM": math.degrees(c.fixedwing.max_bank_rad),
+            # Return mode (rtl_params.c) and Land mode (MPC_LAND_*), PX4's defaults
+            "RTL_RETURN_ALT": 60.0,
+            "RTL_DESCEND_ALT": 30.0,
+            "RTL_LAND_DELAY": 0.0,
+            "MPC_LAND_SPEED": 0.7,
+            "MPC_Z_V_AUTO_DN": 1.5,
+            "MPC_LAND_ALT1": 10.0,
         }
+
+    def rtl_plan(self, alt_m: float) -> RtlPlan:
+        """Return mode: up to RTL_RETURN_ALT (or at the current altitude if higher), home, down to
+        RTL_DESCEND_ALT, RTL_LAND_DELAY there (< 0: for ever), land; a fixed wing circles home at RTL_DESCEND_ALT."""
+        p = self.params
+        ret = max(alt_m, p["RTL_RETURN_ALT"])
+        final = min(p["RTL_DESCEND_ALT"], ret)
+        return RtlPlan(ret, final, -1.0 if self.fixedwing else p["RTL_LAND_DELAY"])
+
+    def land_plan(self) -> LandPlan:
+        p = self.params
+        return LandPlan(p["MPC_LAND_SPEED"], p["MPC_Z_V_AUTO_DN"], p["MPC_LAND_ALT1"])
 
     def decode_set_mode(self, custom_mode: int) -> tuple[int, int]:
         return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from onboard.ports import Clock
 
 __all__ = [
-    "VehicleClock", "FlightState", "Setpoint", "AttitudeTarget", "SUBMODE_MASKS",
+    "VehicleClock", "FlightState", "Setpoint", "AttitudeTarget", "RtlPlan", "LandPlan", "SUBMODE_MASKS",
     "POS_BITS", "VEL_BITS", "ACC_BITS", "YAW_IGNORE", "finite", "quat_to_euler",
 ]
 
@@ -94,6 +94,31 @@ class AttitudeTarget:
 
 
 @dataclass
+class RtlPlan:
+    """How one RTL flies, fixed by the personality's parameters when the mode is entered (m above home, s).
+
+    Multicopter: ``climb`` to ``return_alt_m`` above where RTL began, ``return`` home at it, ``descend``
+    to ``final_alt_m``, ``loiter`` there ``loiter_s`` (< 0: for ever), then LAND.  Fixed wing: fly home at
+    ``return_alt_m`` and circle home at ``final_alt_m``.
+    """
+
+    return_alt_m: float
+    final_alt_m: float
+    loiter_s: float = 0.0
+    phase: str = "climb"
+    t_phase_s: float = 0.0
+
+
+@dataclass
+class LandPlan:
+    """How LAND descends: ``speed_high_m_s`` above ``alt_low_m`` (m above home), then ``speed_m_s``."""
+
+    speed_m_s: float = 0.5
+    speed_high_m_s: float = 1.5
+    alt_low_m: float = 10.0
+
+
+@dataclass
 class FlightState:
     """Mode, arming and targets of one vehicle (internal mode names, see the personality module).
 
@@ -114,6 +139,9 @@ class FlightState:
     fw_speed_target_m_s: float = 20.0
     fw_heading_target_rad: float | None = None
     fw_loiter_center: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    #: set when RTL / LAND is entered (the personality's parameters at that moment)
+    rtl: RtlPlan | None = None
+    land: LandPlan = field(default_factory=LandPlan)
 
 
 def finite(*vals: float) -> bool:
