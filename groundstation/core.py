@@ -206,6 +206,12 @@ class UavState:
     gains_warned: bool = False
     #: its last own UAVF_STATE_ENU: (x, y, z, vx, vy, vz), ENU m and m/s (None before the first)
     state_enu: tuple[float, ...] | None = None
+    #: its last UAVF_PLAN: ``{"t_s", "map_version", "waypoints_m"}`` (mission time at the UAV; None: no plan)
+    plan: dict[str, Any] | None = None
+    #: the mode name its autopilot reports (UAVF_LINK_STATUS; "" unknown)
+    autopilot_mode: str = ""
+    #: UAVF_PLAN messages received
+    plans_rx: int = 0
 
     @property
     def start_acked(self) -> bool:
@@ -589,9 +595,18 @@ class GroundCore:
                 "map_version": int(msg.map_version), "gains_version": int(msg.gains_version),
                 "bad_crc": int(msg.bad_crc), "bad_signature": int(msg.bad_signature),
                 "maps_rejected": int(msg.maps_rejected), "flight_mode": int(msg.flight_mode),
+                "autopilot_armed": int(getattr(msg, "autopilot_armed", 0)),
             }
+            raw = getattr(msg, "autopilot_mode", b"")
+            u.autopilot_mode = (raw.decode("ascii", "replace") if isinstance(raw, (bytes, bytearray)) else str(raw)).rstrip("\0")
             u.gains.on_status(msg.gains_version)
             u.maps.on_status(int(msg.map_version), t_s)  # a transfer given up before the UAV was up: again
+        elif mid == mavlink.MAVLINK_MSG_ID_UAVF_PLAN:
+            u.plans_rx += 1
+            k = max(0, min(len(msg.x_m), int(msg.count)))
+            pts = [[float(x), float(y)] for x, y in zip(msg.x_m[:k], msg.y_m[:k], strict=True)]
+            u.plan = {"t_s": msg.time_boot_ms / 1000.0, "map_version": int(msg.map_version), "waypoints_m": pts} \
+                if k >= 2 and all(math.isfinite(c) for xy in pts for c in xy) else None
         elif mid == mavlink.MAVLINK_MSG_ID_UAVF_OBSTACLE_REPORT:
             u.reports_rx += 1
             k = max(0, min(8, int(msg.vertex_count)))
@@ -719,6 +734,8 @@ class GroundCore:
                     "states_rx": u.states_rx,
                     "states_withheld": u.states_withheld,
                     "reports_rx": u.reports_rx,
+                    "plans_rx": u.plans_rx,
+                    "autopilot_mode": u.autopilot_mode,
                     "restarts": u.restarts,
                     "started": u.started,
                 }

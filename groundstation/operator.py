@@ -296,7 +296,9 @@ def snapshot(core: GroundCore, t_s: float) -> dict[str, Any]:
     ``started``, ``position_m`` / ``velocity_m_s`` (ENU, its last own state), ``speed_m_s``, ``course_deg``
     (compass), ``formation_error_m`` (distance to its slot of the mission's formation), ``map_acked`` (the
     version it reports), ``heartbeat_age_s``, ``states_rx``, ``link`` (codec counters, bytes sent by class,
-    queue depth), ``commands`` (by MAV_CMD id: state, result name, seq).
+    queue depth), ``commands`` (by MAV_CMD id: state, result name, seq), ``armed`` (its autopilot's: True,
+    False, None unknown), ``autopilot_mode`` (the autopilot's mode name, "" unknown), ``plan_m`` (the
+    danger-mode path it last reported, horizontal waypoints, None without one).
     """
     err = _slot_errors_m(core)
     uavs = []
@@ -308,6 +310,9 @@ def snapshot(core: GroundCore, t_s: float) -> dict[str, Any]:
         uavs.append({
             "id": sid,
             "mode": _FLIGHT_MODES.get(u.last_status["flight_mode"], "?") if "flight_mode" in u.last_status else "-",
+            "armed": {1: False, 2: True}.get(u.last_status.get("autopilot_armed", 0)),
+            "autopilot_mode": u.autopilot_mode,
+            "plan_m": None if u.plan is None else u.plan["waypoints_m"],
             "lost": u.lost,
             "started": u.started,
             "position_m": None if st is None else [st[0], st[1], st[2]],

@@ -53,6 +53,7 @@ class AckingUav:
         self.xy = xy
         self.commands: list[Any] = []
         self.mode = mavlink.UAVF_FLIGHT_MODE_AUTO
+        self.armed, self.autopilot_mode = 2, b"offboard"  # UAVF_LINK_STATUS: its autopilot's state
         self.silent = False
         self._last_status_s = -1e9
         self._last_state_s = -1e9
@@ -79,7 +80,7 @@ class AckingUav:
             self.link.offer(self.link.mav.heartbeat_encode(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID,
                                                            0, 0, mavlink.MAV_STATE_STANDBY))
             self.link.offer(self.link.mav.uavf_link_status_encode(
-                self.maps.current_version, self.gains.current_version, 0, 0, 0, self.mode))
+                self.maps.current_version, self.gains.current_version, 0, 0, 0, self.mode, self.armed, self.autopilot_mode))
         if t_s - self._last_state_s >= 0.1:
             self._last_state_s = t_s
             self.xy = (self.xy[0] + 2.5, self.xy[1])  # 25 m/s east
@@ -339,7 +340,8 @@ def test_status_and_link_show_the_fleet(rig: Rig) -> None:
     assert lines[0].startswith("paper_square: t = ") and "map v1" in lines[0]
     rows = {int(ln.split()[0]): ln.split() for ln in lines[2:]}
     assert sorted(rows) == list(IDS)
-    assert all(r[1] == "auto" and float(r[4]) == pytest.approx(25.0) and r[5] == "90" for r in rows.values())
+    assert all(r[1] == "auto" and r[2:4] == ["offboard", "yes"] and float(r[6]) == pytest.approx(25.0) and r[7] == "90"
+               for r in rows.values())
     links = rig.do("link 2").lines
     assert len(links) == 1 and links[0].startswith("UAV 2: up ")
     g = rig.console.modules[[m.name for m in rig.console.modules].index("link")]
@@ -476,8 +478,8 @@ def test_tui_shows_the_fleet_runs_commands_and_degrades_on_a_small_terminal(rig:
         async with app.run_test(size=(120, 40)) as pilot:
             await pilot.pause(0.5)
             rows = str(app.query_one("#table", Static).render()).splitlines()
-            assert rows[0].split()[:3] == ["UAV", "mode", "armed"] and len(rows) == 5
-            assert rows[2].split()[:3] == ["2", "2", "auto"]
+            assert rows[0].split()[:4] == ["UAV", "mode", "autopilot", "armed"] and len(rows) == 5
+            assert rows[2].split()[:5] == ["2", "2", "auto", "offboard", "yes"]
             map_text = str(app.query_one("#map", Static).render())
             assert all(ch in map_text for ch in "1234")
             await pilot.click("#cmd")
@@ -619,3 +621,37 @@ def test_scripts_wait_for_a_late_ground_station() -> None:
     r.client.available = False
     tries.clear()
     assert not attach(r.console, timeout_s=0.0, retry_s=0.0) and len(tries) == 1
+
+
+def test_the_table_shows_each_autopilot_and_the_map_each_plan(rig: Rig, tmp_path: Path) -> None:
+    """UAVF_LINK_STATUS's autopilot fields and UAVF_PLAN reach the snapshot, the table, the text map and the PNG."""
+    import numpy as np
+
+    from groundstation.console.mapview import save_png as map_png
+
+    u3 = rig.uavs[3]
+    u3.armed, u3.autopilot_mode = 1, b"LOITER"
+    x, y = u3.xy
+    way = [(x, y), (x + 300.0, y + 120.0), (x + 600.0, y)]
+    xs = [p[0] for p in way] + [0.0] * 13
+    ys = [p[1] for p in way] + [0.0] * 13
+    u3.link.offer(u3.link.mav.uavf_plan_encode(12000, 2, 3, xs, ys))
+    rig.run(1.5)
+    rig.console.refresh()
+    snap = {u["id"]: u for u in (rig.console.snapshot or {})["uavs"]}
+    assert snap[3]["armed"] is False and snap[3]["autopilot_mode"] == "LOITER"
+    assert snap[1]["armed"] is True and snap[1]["autopilot_mode"] == "offboard" and snap[1]["plan_m"] is None
+    assert np.allclose(snap[3]["plan_m"], way, atol=1e-3)
+    status = rig.do("status").lines
+    assert status[1].split()[:4] == ["UAV", "mode", "autopilot", "armed"]
+    assert status[4].split()[2:4] == ["LOITER", "no"]
+    scene = scene_from(rig.console.snapshot, rig.console.map)
+    assert np.allclose(scene.plans[3][1], way[1], atol=1e-3)
+    text = "\n".join(render_text(scene, 100, 30))
+    assert text.count("+") > 20  # the path's two legs, drawn
+    u3.link.offer(u3.link.mav.uavf_plan_encode(15000, 0, 0, [0.0] * 16, [0.0] * 16))  # no plan any more
+    rig.run(1.0)
+    rig.console.refresh()
+    assert {u["id"]: u for u in (rig.console.snapshot or {})["uavs"]}[3]["plan_m"] is None
+    assert "+" not in "\n".join(render_text(scene_from(rig.console.snapshot, rig.console.map), 100, 30))
+    assert map_png(scene, tmp_path / "plan.png").read_bytes()[:4] == b"\x89PNG"

@@ -14,7 +14,7 @@ from onboard.link.dialect import uavf_mavlink as mavlink
 from onboard.link.dialect.generate import MODULE_PATH, XML_PATH, generate_source
 from sitl_scenarios.serial_link import LinkSettings, WireModel
 
-OUR_IDS = set(range(43000, 43009))
+OUR_IDS = set(range(43000, 43010))
 
 
 def test_regenerating_gives_the_committed_module() -> None:

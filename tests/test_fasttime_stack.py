@@ -303,3 +303,27 @@ def test_the_ideal_link_relays_every_state_to_every_uav_at_any_n() -> None:
     assert ideal["withheld"] == 0 and set(k for k, n in ideal["relayed"].items() if n) == {"full"}
     linked = simulator.simulate(sc).ground["relay"]  # the link model relays by need: some states withheld
     assert linked["withheld"] > 0
+
+
+def test_each_uav_reports_its_plan_and_its_autopilot_to_the_ground(clean: Flight) -> None:
+    """UAVF_PLAN (the operator's map) carries each UAV's own newest plan, at most every 2 s, and a count-0 one when
+    it leaves danger mode; UAVF_LINK_STATUS carries its vehicle's armed state and mode."""
+    from onboard.core.autonomy import PLAN_PERIOD_S
+
+    for sid in IDS:
+        node = clean.nodes[sid]
+        rx = [(t, m) for u, t, m in clean.ground.rx if u == sid]
+        plans = [m for _, m in rx if m.get_type() == "UAVF_PLAN"]
+        shown = [m for m in plans if m.count > 0]
+        assert shown and plans[-1].count == 0  # planned round the obstacles, then back in safe mode
+        arrived = [t for t, m in rx if m.get_type() == "UAVF_PLAN" and m.count > 0]  # ground time (a frame may wait a little)
+        assert all(b - a >= PLAN_PERIOD_S - 0.2 for a, b in zip(arrived, arrived[1:], strict=False))
+        own = {round(e.t_s * 1000): e for e in node.core.plan_events if e.uav_index == node.core.index and e.status == "ok"}
+        for m in shown:  # each the UAV's own plan of that time, to float32
+            e = own[m.time_boot_ms]
+            w = np.asarray(e.waypoints_m)[:16, :2]
+            assert m.count == len(w) and m.map_version == e.map_version
+            assert np.allclose(np.c_[m.x_m[:m.count], m.y_m[:m.count]], w, atol=1e-3)
+        status = [m for _, m in rx if m.get_type() == "UAVF_LINK_STATUS"]
+        assert status[-1].autopilot_armed == 2 and str(status[-1].autopilot_mode).rstrip("\0") == "offboard"
+        assert clean.ground.uav(sid).plan is None and clean.ground.uav(sid).autopilot_mode == "offboard"

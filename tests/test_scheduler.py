@@ -148,7 +148,7 @@ def test_steady_formation_link_budget_4_uavs(quantised: bool) -> None:
             up.offer(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3))
             up.offer(mavlink.MAVLink_timesync_message(0, k))
             down.offer(mavlink.MAVLink_heartbeat_message(2, 8, 0, 0, 4, 3))
-            down.offer(mavlink.MAVLink_uavf_link_status_message(1, 1, 0, 0, 0, 1))
+            down.offer(mavlink.MAVLink_uavf_link_status_message(1, 1, 0, 0, 0, 1, 2, b"offboard"))
             down.offer(mavlink.MAVLink_timesync_message(k, 123456789))  # the answer to the ground's
         up.poll(t)
         down.poll(t)

@@ -1,17 +1,17 @@
-"""The live map: UAVs with trails, obstacles with their buffers, the goal; as terminal text and as a PNG.
+"""The live map: UAVs with trails, their planned paths, obstacles with their buffers, the goal; text and PNG.
 
 :class:`MapScene` is the data (ENU m, from the console's snapshots and map listing);
 :func:`render_text` rasterises it into ``height`` lines of ``width`` characters (pure, numpy);
 :func:`save_png` draws the same scene with matplotlib (``map save FILE.png``).  Terminal cells are
 about twice as tall as wide, so a cell spans twice the metres vertically; north is up.
 
-Characters: ``#`` obstacle, ``:`` its buffer, ``.`` trail, ``1``-``9`` / letters a UAV (system id;
-``!`` lost), ``G`` goal.  The planned paths live on board (the ground link does not carry them), so
-the map shows the trails and the goal line instead.
+Characters: ``#`` obstacle, ``:`` its buffer, ``.`` trail, ``+`` a planned path (the danger-mode path a
+UAV last reported in its UAVF_PLAN), ``1``-``9`` / letters a UAV (system id; ``!`` lost), ``G`` goal.
 """
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,6 +36,8 @@ class MapScene:
     uavs: dict[int, tuple[float, float]] = field(default_factory=dict)
     lost: set[int] = field(default_factory=set)
     trails: dict[int, list[tuple[float, float]]] = field(default_factory=dict)
+    #: per UAV, the danger-mode path it reported (horizontal waypoints, its position first)
+    plans: dict[int, list[tuple[float, float]]] = field(default_factory=dict)
     goal_m: tuple[float, float] | None = None
     map_version: int | None = None
     #: show only this far around the UAVs' centre, m (None: everything)
@@ -49,6 +51,7 @@ class MapScene:
                     float(c[1] + self.focus_m))
         pts = [p for poly in self.buffers + self.obstacles for p in poly.tolist()]
         pts += list(self.uavs.values()) + [p for t in self.trails.values() for p in t]
+        pts += [p for w in self.plans.values() for p in w]
         if self.goal_m is not None:
             pts.append(self.goal_m)
         if not pts:
@@ -77,6 +80,9 @@ def scene_from(snapshot: dict[str, Any] | None, map_listing: dict[str, Any] | No
             s.uavs[int(u["id"])] = (float(p[0]), float(p[1]))
         if u.get("lost"):
             s.lost.add(int(u["id"]))
+        plan = u.get("plan_m")
+        if plan:
+            s.plans[int(u["id"])] = [(float(x), float(y)) for x, y in plan]
     for sid, t in (trails or {}).items():
         s.trails[sid] = list(t)
     return s
@@ -126,6 +132,13 @@ def render_text(scene: MapScene, width: int, height: int) -> list[str]:
         r, c = r[ok], c[ok]
         free = grid[r, c] == " "
         grid[r[free], c[free]] = "."
+    for w in scene.plans.values():  # each leg sampled at half a cell
+        for (ax_, ay_), (bx_, by_) in zip(w[:-1], w[1:], strict=True):
+            n = max(2, int(2 * math.hypot(bx_ - ax_, by_ - ay_) / m_per_col) + 1)
+            for f in np.linspace(0.0, 1.0, n):
+                rc = cell((ax_ + f * (bx_ - ax_), ay_ + f * (by_ - ay_)))
+                if rc is not None and grid[rc] in (" ", "."):
+                    grid[rc] = "+"
     if scene.goal_m is not None and (rc := cell(scene.goal_m)) is not None:
         grid[rc] = "G"
     for sid, p in sorted(scene.uavs.items()):
@@ -155,6 +168,10 @@ def save_png(scene: MapScene, path: str | Path, title: str = "") -> Path:
             if t:
                 a = np.asarray(t)
                 ax.plot(a[:, 0], a[:, 1], lw=1.0, label=f"UAV {sid}")
+        for k, (_sid, w) in enumerate(sorted(scene.plans.items())):
+            a = np.asarray(w)
+            ax.plot(a[:, 0], a[:, 1], ls=":", marker=".", ms=3, lw=1.0, color="tab:blue",
+                    label="planned paths" if k == 0 else None)
         for sid, p in sorted(scene.uavs.items()):
             ax.plot(p[0], p[1], "x" if sid in scene.lost else "o", color="k", ms=5)
             ax.annotate(str(sid), p, textcoords="offset points", xytext=(4, 4), fontsize=8)
@@ -166,7 +183,7 @@ def save_png(scene: MapScene, path: str | Path, title: str = "") -> Path:
         ax.set_xlabel("east (m)")
         ax.set_ylabel("north (m)")
         ax.set_title(title or f"map v{scene.map_version}")
-        if scene.trails or scene.goal_m is not None:
+        if scene.trails or scene.plans or scene.goal_m is not None:
             ax.legend(loc="upper left", fontsize=7, ncol=min(8, len(scene.trails) + 1))
         fig.tight_layout()
         ax.grid(True, lw=0.3)

@@ -42,7 +42,8 @@ FULL_MIN = (100, 30)
 MAP_FOCUS_M = 250.0
 #: below this the tiny layout (one status line and the command line).
 SMALL_MIN = (60, 14)
-_COLUMNS = ("UAV", "mode", "armed", "east_m", "north_m", "speed_m_s", "course_deg", "form_err_m", "map", "hb_age_s", "link")
+_COLUMNS = ("UAV", "mode", "autopilot", "armed",
+            "east_m", "north_m", "speed_m_s", "course_deg", "form_err_m", "map", "hb_age_s", "link")
 
 
 def layout_for(columns: int, rows: int) -> str:
@@ -72,17 +73,23 @@ def _fmt(v: Any, spec: str) -> str:
     return "-" if v is None else format(v, spec)
 
 
-_WIDTHS = (5, 6, 5, 8, 8, 9, 10, 10, 4, 8, 5)
+_WIDTHS = (5, 6, 9, 5, 8, 8, 9, 10, 10, 4, 8, 5)
+
+
+def armed_text(armed: bool | None) -> str:
+    """``yes``/``no`` for the autopilot's armed state, ``-`` when unknown."""
+    return "-" if armed is None else ("yes" if armed else "no")
 
 
 def table_text(snap: dict[str, Any], gauges: dict[int, LinkGauge]) -> str:
-    """The UAV table as fixed-width text: a header line and one line per UAV (``armed``: not on the ground link)."""
+    """The UAV table as fixed-width text: a header line and one line per UAV (``autopilot``/``armed``: its autopilot's)."""
     lines = [" ".join(f"{c:>{w}}" for c, w in zip(_COLUMNS, _WIDTHS, strict=True))]
     for u in snap.get("uavs", []):
         p = u.get("position_m") or [None, None]
         g = gauges.get(int(u["id"]))
         q = "-" if g is None else f"{100 * (1 - g.loss):.0f}%"
-        cells = (f"{u['id']} {uav_char(int(u['id']))}", "LOST" if u.get("lost") else str(u.get("mode")), "-",
+        cells = (f"{u['id']} {uav_char(int(u['id']))}", "LOST" if u.get("lost") else str(u.get("mode")),
+                 (u.get("autopilot_mode") or "-")[:9], armed_text(u.get("armed")),
                  _fmt(p[0], ".1f"), _fmt(p[1], ".1f"), _fmt(u.get("speed_m_s"), ".1f"), _fmt(u.get("course_deg"), ".0f"),
                  _fmt(u.get("formation_error_m"), ".2f"), _fmt(u.get("map_acked"), "d"), _fmt(u.get("heartbeat_age_s"), ".1f"), q)
         lines.append(" ".join(f"{c:>{w}}" for c, w in zip(cells, _WIDTHS, strict=True)))

@@ -73,6 +73,9 @@ MISSION_START = mavlink.MAV_CMD_MISSION_START
 #: A UAV flying on its own detections before the ground's map holds them numbers that local map
 #: ``ground version + OWN_MAP_VERSION_OFFSET + detections`` (plan events and reports tell them apart).
 OWN_MAP_VERSION_OFFSET = 100000
+#: UAVF_PLAN: a plan is sent at most this often (s), with at most this many waypoints.
+PLAN_PERIOD_S = 2.0
+PLAN_WAYPOINTS_MAX = 16
 #: A neighbour state older than this is reported stale (it is still extrapolated), s.
 NEIGHBOUR_STALE_S = 1.0
 #: A neighbour whose newest state is older than this (mission time) is lost: it no longer counts as a
@@ -290,6 +293,13 @@ class AutonomyCore:
         self._last_state_t = -math.inf
         self._last_status_s = -math.inf
         self._reports: list[_Report] = []
+        # the operator's map: this UAV's plan (UAVF_PLAN) and its autopilot's state (UAVF_LINK_STATUS)
+        self._plan_scan = 0
+        self._plan_pending: PlanEvent | None = None
+        self._plan_shown = False
+        self._plan_sent_s = -math.inf
+        self._autopilot_armed = 0  # UAVF_LINK_STATUS.autopilot_armed: 0 unknown, 1 disarmed, 2 armed
+        self._autopilot_mode = b""
         self._report_seq = 0
         self.record_trajectory = record_trajectory
         self.trajectory: list[list[float]] = []
@@ -352,6 +362,9 @@ class AutonomyCore:
             self._send_status(t_s)
             self._check_ground(t_s)
         t = self.mission_time_s(t_s)
+        if state is not None:
+            self._autopilot_armed = 2 if state.armed else 1
+            self._autopilot_mode = str(state.mode).encode("ascii", "replace")[:16]
         if state is not None and t_s - state.t_last_msg_s > AUTOPILOT_STALE_S:
             return self._autopilot_failsafe(state, t_s, t, hold)
         if self._autopilot_stale:
@@ -382,6 +395,7 @@ class AutonomyCore:
         accel, solved, iters, danger = self._control(fleet, t)
         self._offer_if_new(own, t, accel)  # after the control: the neighbours predict with the new command
         self._set_mode_name("danger" if danger else "safe", t)
+        self._send_plan(t_s, t)
         if self.record_trajectory:
             self.trajectory.append([t, *own.tolist(), *accel.tolist(), float(danger), float(solved), float(iters)])
         return Command(accel_enu_m_s2=accel, start=start, hold=hold, mission_time_s=t)
@@ -571,6 +585,32 @@ class AutonomyCore:
         m: Any = self.modes3d if self.dim == 3 else self.modes
         return list(m.events) if m is not None else []
 
+    def _send_plan(self, t_s: float, mission_t_s: float) -> None:
+        """UAVF_PLAN for the operator's map: this UAV's newest plan, at most every PLAN_PERIOD_S; count 0 once it has none."""
+        m: Any = self.modes3d if self.dim == 3 else self.modes
+        events = m.events if m is not None else []
+        for e in events[self._plan_scan:]:
+            if e.uav_index == self.index and e.status == "ok" and len(e.waypoints_m) >= 2:
+                self._plan_pending = e
+        self._plan_scan = len(events)
+        if self.mode_name != "danger":
+            self._plan_pending = None
+            if self._plan_shown:
+                self._plan_shown = False
+                self._plan_sent_s = t_s
+                zeros = [0.0] * PLAN_WAYPOINTS_MAX
+                self.link.offer(self.link.mav.uavf_plan_encode(int(round(mission_t_s * 1000)) & 0xFFFFFFFF, 0, 0, zeros, zeros))
+            return
+        e = self._plan_pending
+        if e is None or t_s - self._plan_sent_s < PLAN_PERIOD_S:
+            return
+        self._plan_pending, self._plan_shown, self._plan_sent_s = None, True, t_s
+        w = np.asarray(e.waypoints_m, dtype=float)[:PLAN_WAYPOINTS_MAX, :2]
+        pad = PLAN_WAYPOINTS_MAX - len(w)
+        x, y = w[:, 0].tolist() + [0.0] * pad, w[:, 1].tolist() + [0.0] * pad
+        self.link.offer(self.link.mav.uavf_plan_encode(int(round(e.t_s * 1000)) & 0xFFFFFFFF, int(e.map_version) & 0xFFFFFFFF,
+                                                       len(w), x, y))
+
     # ------------------------------------------------------------ map and gains
     def _derive_map(self, current: GroundMap, d: ObstacleDelta) -> GroundMap:
         """MapReceiver hook: add the ground's new raw obstacles to our lanes' graphs (incremental)."""
@@ -704,7 +744,7 @@ class AutonomyCore:
             mavlink.MAV_STATE_ACTIVE if self.t_start_s is not None else mavlink.MAV_STATE_STANDBY))
         self.link.offer(self.link.mav.uavf_link_status_encode(
             self.maps.current_version, self.gains_version, c.bad_crc & 0xFFFF, c.security_rejects & 0xFFFF,
-            (self.maps.counters.rejected + self.gains.rejected) & 0xFFFF, fm))
+            (self.maps.counters.rejected + self.gains.rejected) & 0xFFFF, fm, self._autopilot_armed, self._autopilot_mode))
         for r in self._reports:  # obstacle reports are repeated until the map holds them
             if not r.in_map and self._map_holds(r.poly):
                 r.in_map = True

@@ -71,7 +71,7 @@ def frame_sizes(dim: int = 2) -> FrameSizes:
         state=len(c.encode(_state(1, dim))),
         heartbeat=len(c.encode(c.mav.heartbeat_encode(18, 8, 0, 0, 4))),
         timesync=len(c.encode(c.mav.timesync_encode(0, 123456789))),
-        link_status=len(c.encode(c.mav.uavf_link_status_encode(1, 1, 0, 0, 0, 1))),
+        link_status=len(c.encode(c.mav.uavf_link_status_encode(1, 1, 0, 0, 0, 1, 2, b"offboard"))),  # with the autopilot's
     )
 
 

@@ -179,6 +179,9 @@
       <field type="uint16_t" name="bad_signature">Frames rejected: unsigned, wrong signature, or replayed (wraps).</field>
       <field type="uint16_t" name="maps_rejected">Map transfers rejected (checksum, content, stale) (wraps).</field>
       <field type="uint8_t" name="flight_mode" enum="UAVF_FLIGHT_MODE">Mode the UAV is in.</field>
+      <extensions/>
+      <field type="uint8_t" name="autopilot_armed">What the UAV's autopilot reports: 2 armed, 1 disarmed, 0 unknown (no autopilot state yet, or a sender without this field).</field>
+      <field type="char[16]" name="autopilot_mode">The autopilot's mode name as the UAV's backend reads it (e.g. offboard, GUIDED, LOITER; empty: unknown).</field>
     </message>
     <message id="43007" name="UAVF_STATE_BATCH">
       <description>Ground to UAV: several relayed UAVF_STATE_ENU in one frame (one header and one signature instead of one each). Entries are packed little-endian, 41 bytes each: time_boot_ms uint32, source_system uint8, then x, y, z, vx, vy, vz, ax, ay, az as float32 (the UAVF_STATE_ENU fields, in its order and units). The receiver's link layer hands each entry on as a UAVF_STATE_ENU with this frame's header.</description>
@@ -194,6 +197,14 @@
       <field type="uint8_t" name="count">Entries in this frame.</field>
       <field type="uint8_t" name="flags">Bit 0: 3-D entries (with z, vz, az); other bits 0.</field>
       <field type="uint8_t[237]" name="entries">count packed entries; the rest zero (truncated on the wire).</field>
+    </message>
+    <message id="43009" name="UAVF_PLAN">
+      <description>UAV to ground, when its danger-mode plan changes (at most every 2 s; count 0 once when it has none any more): the path it flies, for the operator's map. Horizontal waypoints in local ENU, the UAV's position first.</description>
+      <field type="uint32_t" name="time_boot_ms" units="ms">Time the plan was made (mission time at the UAV).</field>
+      <field type="uint32_t" name="map_version">Map version the plan was made on (a UAV's own detections add 100000).</field>
+      <field type="uint8_t" name="count">Valid waypoints (0: no plan; at most 16, a longer plan is cut after its 16th).</field>
+      <field type="float[16]" name="x_m" units="m">Waypoint x, east.</field>
+      <field type="float[16]" name="y_m" units="m">Waypoint y, north.</field>
     </message>
   </messages>
 </mavlink>

@@ -938,6 +938,7 @@ MAVLINK_MSG_ID_UAVF_STATE_ENU = 43005
 MAVLINK_MSG_ID_UAVF_LINK_STATUS = 43006
 MAVLINK_MSG_ID_UAVF_STATE_BATCH = 43007
 MAVLINK_MSG_ID_UAVF_STATE_PACK = 43008
+MAVLINK_MSG_ID_UAVF_PLAN = 43009
 MAVLINK_MSG_ID_HEARTBEAT = 0
 MAVLINK_MSG_ID_SET_MODE = 11
 MAVLINK_MSG_ID_MISSION_COUNT = 44
@@ -1239,22 +1240,22 @@ class MAVLink_uavf_link_status_message(MAVLink_message):
 
     id = MAVLINK_MSG_ID_UAVF_LINK_STATUS
     msgname = "UAVF_LINK_STATUS"
-    fieldnames = ["map_version", "gains_version", "bad_crc", "bad_signature", "maps_rejected", "flight_mode"]
-    ordered_fieldnames = ["map_version", "gains_version", "bad_crc", "bad_signature", "maps_rejected", "flight_mode"]
-    fieldtypes = ["uint32_t", "uint32_t", "uint16_t", "uint16_t", "uint16_t", "uint8_t"]
+    fieldnames = ["map_version", "gains_version", "bad_crc", "bad_signature", "maps_rejected", "flight_mode", "autopilot_armed", "autopilot_mode"]
+    ordered_fieldnames = ["map_version", "gains_version", "bad_crc", "bad_signature", "maps_rejected", "flight_mode", "autopilot_armed", "autopilot_mode"]
+    fieldtypes = ["uint32_t", "uint32_t", "uint16_t", "uint16_t", "uint16_t", "uint8_t", "uint8_t", "char"]
     fielddisplays_by_name: Dict[str, str] = {}
     fieldenums_by_name: Dict[str, str] = {"flight_mode": "UAVF_FLIGHT_MODE"}
     fieldunits_by_name: Dict[str, str] = {}
-    native_format = bytearray(b"<IIHHHB")
-    orders = [0, 1, 2, 3, 4, 5]
-    lengths = [1, 1, 1, 1, 1, 1]
-    array_lengths = [0, 0, 0, 0, 0, 0]
+    native_format = bytearray(b"<IIHHHBBc")
+    orders = [0, 1, 2, 3, 4, 5, 6, 7]
+    lengths = [1, 1, 1, 1, 1, 1, 1, 1]
+    array_lengths = [0, 0, 0, 0, 0, 0, 0, 16]
     crc_extra = 70
-    unpacker = struct.Struct("<IIHHHB")
+    unpacker = struct.Struct("<IIHHHBB16s")
     instance_field = None
     instance_offset = -1
 
-    def __init__(self, map_version: int, gains_version: int, bad_crc: int, bad_signature: int, maps_rejected: int, flight_mode: int):
+    def __init__(self, map_version: int, gains_version: int, bad_crc: int, bad_signature: int, maps_rejected: int, flight_mode: int, autopilot_armed: int = 0, autopilot_mode: bytes = b""):
         MAVLink_message.__init__(self, MAVLink_uavf_link_status_message.id, MAVLink_uavf_link_status_message.msgname)
         self._fieldnames = MAVLink_uavf_link_status_message.fieldnames
         self._instance_field = MAVLink_uavf_link_status_message.instance_field
@@ -1265,9 +1266,12 @@ class MAVLink_uavf_link_status_message(MAVLink_message):
         self.bad_signature = bad_signature
         self.maps_rejected = maps_rejected
         self.flight_mode = flight_mode
+        self.autopilot_armed = autopilot_armed
+        self._autopilot_mode_raw = autopilot_mode
+        self.autopilot_mode = autopilot_mode.split(b"\x00", 1)[0].decode("ascii", errors="replace")
 
     def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
-        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.map_version, self.gains_version, self.bad_crc, self.bad_signature, self.maps_rejected, self.flight_mode), force_mavlink1=force_mavlink1)
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.map_version, self.gains_version, self.bad_crc, self.bad_signature, self.maps_rejected, self.flight_mode, self.autopilot_armed, self._autopilot_mode_raw), force_mavlink1=force_mavlink1)
 
 
 # Define name on the class for backwards compatibility (it is now msgname).
@@ -1371,6 +1375,51 @@ class MAVLink_uavf_state_pack_message(MAVLink_message):
 # Define name on the class for backwards compatibility (it is now msgname).
 # Done with setattr to hide the class variable from mypy.
 setattr(MAVLink_uavf_state_pack_message, "name", mavlink_msg_deprecated_name_property())
+
+
+class MAVLink_uavf_plan_message(MAVLink_message):
+    """
+    UAV to ground, when its danger-mode plan changes (at most every 2
+    s; count 0 once when it has none any more): the path it flies, for
+    the operator's map. Horizontal waypoints in local ENU, the UAV's
+    position first.
+    """
+
+    id = MAVLINK_MSG_ID_UAVF_PLAN
+    msgname = "UAVF_PLAN"
+    fieldnames = ["time_boot_ms", "map_version", "count", "x_m", "y_m"]
+    ordered_fieldnames = ["time_boot_ms", "map_version", "x_m", "y_m", "count"]
+    fieldtypes = ["uint32_t", "uint32_t", "uint8_t", "float", "float"]
+    fielddisplays_by_name: Dict[str, str] = {}
+    fieldenums_by_name: Dict[str, str] = {}
+    fieldunits_by_name: Dict[str, str] = {"time_boot_ms": "ms", "x_m": "m", "y_m": "m"}
+    native_format = bytearray(b"<IIffB")
+    orders = [0, 1, 4, 2, 3]
+    lengths = [1, 1, 16, 16, 1]
+    array_lengths = [0, 0, 16, 16, 0]
+    crc_extra = 97
+    unpacker = struct.Struct("<II16f16fB")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, time_boot_ms: int, map_version: int, count: int, x_m: Sequence[float], y_m: Sequence[float]):
+        MAVLink_message.__init__(self, MAVLink_uavf_plan_message.id, MAVLink_uavf_plan_message.msgname)
+        self._fieldnames = MAVLink_uavf_plan_message.fieldnames
+        self._instance_field = MAVLink_uavf_plan_message.instance_field
+        self._instance_offset = MAVLink_uavf_plan_message.instance_offset
+        self.time_boot_ms = time_boot_ms
+        self.map_version = map_version
+        self.count = count
+        self.x_m = x_m
+        self.y_m = y_m
+
+    def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_boot_ms, self.map_version, self.x_m[0], self.x_m[1], self.x_m[2], self.x_m[3], self.x_m[4], self.x_m[5], self.x_m[6], self.x_m[7], self.x_m[8], self.x_m[9], self.x_m[10], self.x_m[11], self.x_m[12], self.x_m[13], self.x_m[14], self.x_m[15], self.y_m[0], self.y_m[1], self.y_m[2], self.y_m[3], self.y_m[4], self.y_m[5], self.y_m[6], self.y_m[7], self.y_m[8], self.y_m[9], self.y_m[10], self.y_m[11], self.y_m[12], self.y_m[13], self.y_m[14], self.y_m[15], self.count), force_mavlink1=force_mavlink1)
+
+
+# Define name on the class for backwards compatibility (it is now msgname).
+# Done with setattr to hide the class variable from mypy.
+setattr(MAVLink_uavf_plan_message, "name", mavlink_msg_deprecated_name_property())
 
 
 class MAVLink_heartbeat_message(MAVLink_message):
@@ -2002,6 +2051,7 @@ mavlink_map: Dict[int, Type[MAVLink_message]] = {
     MAVLINK_MSG_ID_UAVF_LINK_STATUS: MAVLink_uavf_link_status_message,
     MAVLINK_MSG_ID_UAVF_STATE_BATCH: MAVLink_uavf_state_batch_message,
     MAVLINK_MSG_ID_UAVF_STATE_PACK: MAVLink_uavf_state_pack_message,
+    MAVLINK_MSG_ID_UAVF_PLAN: MAVLink_uavf_plan_message,
     MAVLINK_MSG_ID_HEARTBEAT: MAVLink_heartbeat_message,
     MAVLINK_MSG_ID_SET_MODE: MAVLink_set_mode_message,
     MAVLINK_MSG_ID_MISSION_COUNT: MAVLink_mission_count_message,
@@ -2617,7 +2667,7 @@ class MAVLink(object):
         """
         self.send(self.uavf_state_enu_encode(time_boot_ms, source_system, x_m, y_m, z_m, vx_m_s, vy_m_s, vz_m_s, ax_m_s2, ay_m_s2, az_m_s2), force_mavlink1=force_mavlink1)
 
-    def uavf_link_status_encode(self, map_version: int, gains_version: int, bad_crc: int, bad_signature: int, maps_rejected: int, flight_mode: int) -> MAVLink_uavf_link_status_message:
+    def uavf_link_status_encode(self, map_version: int, gains_version: int, bad_crc: int, bad_signature: int, maps_rejected: int, flight_mode: int, autopilot_armed: int = 0, autopilot_mode: bytes = b"") -> MAVLink_uavf_link_status_message:
         """
         UAV to ground, 1 Hz: what the UAV flies on and what its ground link
         rejected.
@@ -2628,11 +2678,13 @@ class MAVLink(object):
         bad_signature             : Frames rejected: unsigned, wrong signature, or replayed (wraps). (type:uint16_t)
         maps_rejected             : Map transfers rejected (checksum, content, stale) (wraps). (type:uint16_t)
         flight_mode               : Mode the UAV is in. (type:uint8_t, values:UAVF_FLIGHT_MODE)
+        autopilot_armed           : What the UAV's autopilot reports: 2 armed, 1 disarmed, 0 unknown (no autopilot state yet, or a sender without this field). (type:uint8_t)
+        autopilot_mode            : The autopilot's mode name as the UAV's backend reads it (e.g. offboard, GUIDED, LOITER; empty: unknown). (type:char)
 
         """
-        return MAVLink_uavf_link_status_message(map_version, gains_version, bad_crc, bad_signature, maps_rejected, flight_mode)
+        return MAVLink_uavf_link_status_message(map_version, gains_version, bad_crc, bad_signature, maps_rejected, flight_mode, autopilot_armed, autopilot_mode)
 
-    def uavf_link_status_send(self, map_version: int, gains_version: int, bad_crc: int, bad_signature: int, maps_rejected: int, flight_mode: int, force_mavlink1: bool = False) -> None:
+    def uavf_link_status_send(self, map_version: int, gains_version: int, bad_crc: int, bad_signature: int, maps_rejected: int, flight_mode: int, autopilot_armed: int = 0, autopilot_mode: bytes = b"", force_mavlink1: bool = False) -> None:
         """
         UAV to ground, 1 Hz: what the UAV flies on and what its ground link
         rejected.
@@ -2643,9 +2695,11 @@ class MAVLink(object):
         bad_signature             : Frames rejected: unsigned, wrong signature, or replayed (wraps). (type:uint16_t)
         maps_rejected             : Map transfers rejected (checksum, content, stale) (wraps). (type:uint16_t)
         flight_mode               : Mode the UAV is in. (type:uint8_t, values:UAVF_FLIGHT_MODE)
+        autopilot_armed           : What the UAV's autopilot reports: 2 armed, 1 disarmed, 0 unknown (no autopilot state yet, or a sender without this field). (type:uint8_t)
+        autopilot_mode            : The autopilot's mode name as the UAV's backend reads it (e.g. offboard, GUIDED, LOITER; empty: unknown). (type:char)
 
         """
-        self.send(self.uavf_link_status_encode(map_version, gains_version, bad_crc, bad_signature, maps_rejected, flight_mode), force_mavlink1=force_mavlink1)
+        self.send(self.uavf_link_status_encode(map_version, gains_version, bad_crc, bad_signature, maps_rejected, flight_mode, autopilot_armed, autopilot_mode), force_mavlink1=force_mavlink1)
 
     def uavf_state_batch_encode(self, count: int, entries: Sequence[int]) -> MAVLink_uavf_state_batch_message:
         """
@@ -2726,6 +2780,38 @@ class MAVLink(object):
 
         """
         self.send(self.uavf_state_pack_encode(time_boot_ms, origin_x_cm, origin_y_cm, origin_z_cm, count, flags, entries), force_mavlink1=force_mavlink1)
+
+    def uavf_plan_encode(self, time_boot_ms: int, map_version: int, count: int, x_m: Sequence[float], y_m: Sequence[float]) -> MAVLink_uavf_plan_message:
+        """
+        UAV to ground, when its danger-mode plan changes (at most every 2 s;
+        count 0 once when it has none any more): the path it flies,
+        for the operator's map. Horizontal waypoints in local ENU, the
+        UAV's position first.
+
+        time_boot_ms              : Time the plan was made (mission time at the UAV). [ms] (type:uint32_t)
+        map_version               : Map version the plan was made on (a UAV's own detections add 100000). (type:uint32_t)
+        count                     : Valid waypoints (0: no plan; at most 16, a longer plan is cut after its 16th). (type:uint8_t)
+        x_m                       : Waypoint x, east. [m] (type:float)
+        y_m                       : Waypoint y, north. [m] (type:float)
+
+        """
+        return MAVLink_uavf_plan_message(time_boot_ms, map_version, count, x_m, y_m)
+
+    def uavf_plan_send(self, time_boot_ms: int, map_version: int, count: int, x_m: Sequence[float], y_m: Sequence[float], force_mavlink1: bool = False) -> None:
+        """
+        UAV to ground, when its danger-mode plan changes (at most every 2 s;
+        count 0 once when it has none any more): the path it flies,
+        for the operator's map. Horizontal waypoints in local ENU, the
+        UAV's position first.
+
+        time_boot_ms              : Time the plan was made (mission time at the UAV). [ms] (type:uint32_t)
+        map_version               : Map version the plan was made on (a UAV's own detections add 100000). (type:uint32_t)
+        count                     : Valid waypoints (0: no plan; at most 16, a longer plan is cut after its 16th). (type:uint8_t)
+        x_m                       : Waypoint x, east. [m] (type:float)
+        y_m                       : Waypoint y, north. [m] (type:float)
+
+        """
+        self.send(self.uavf_plan_encode(time_boot_ms, map_version, count, x_m, y_m), force_mavlink1=force_mavlink1)
 
     def heartbeat_encode(self, type: int, autopilot: int, base_mode: int, custom_mode: int, system_status: int, mavlink_version: int = 3) -> MAVLink_heartbeat_message:
         """
