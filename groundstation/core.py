@@ -65,6 +65,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from groundstation.authority import GainsSender, MapAuthority, mission_gains
+from groundstation.goal import GoalTracker
 from groundstation.journal import MapJournal
 from onboard.errors import UavfError
 from onboard.link.codec import MavCodec, unix_time_s
@@ -325,6 +326,8 @@ class GroundCore:
         self.command_seq = 0
         #: the formation goal the operator set last (ENU m), None if none (the obstacle check keeps it clear)
         self.goal_m: tuple[float, float] | None = None
+        #: steers the formation to :attr:`goal_m` until it arrives (:mod:`groundstation.goal`; None: no goal)
+        self.goal: GoalTracker | None = None
         #: the mission with the formation (shape, spacing, course, speed) the operator commanded last: the gains'
         #: source (``formation``/``speed``/``course``, :mod:`groundstation.operator`); ``mission`` until then
         self.commanded: Scenario = mission
@@ -409,6 +412,8 @@ class GroundCore:
             self.finished = True
             self._journal_end(t_s)
             return
+        if self.goal is not None and self.goal.active:
+            self.goal.tick(self, t_s)
         if t_s - self._last_hb_s >= 1.0:
             self._last_hb_s = t_s
             ns = int(round(t_s * 1e9))

@@ -18,7 +18,8 @@ Commands (ENU metres, SI units)::
     formation SHAPE [SPACING_M]    new safe-mode gains (the next UAVF_GAINS version) for that formation
     speed M_S                      the same for the formation's speed
     course DEG                     the same for its compass course
-    goal X_M Y_M [Z_M]             MAV_CMD_UAVF_SET_GOAL
+    goal X_M Y_M                   the formation flies there (the course, re-aimed as it goes: new gains), then
+                                   every UAV holds (:mod:`groundstation.goal`)
     rtl [UAV] / land [UAV]         MAV_CMD_NAV_RETURN_TO_LAUNCH / MAV_CMD_NAV_LAND
     obstacle remove ID             the next map version without obstacle ID (1-based, as ``map`` lists them)
 
@@ -157,30 +158,39 @@ def _dispatch(core: GroundCore, cmd: str, rest: list[str], t_s: float) -> dict[s
         spacing = _number("SPACING_M", rest[1]) if len(rest) == 2 else core.commanded.formation.spacing_m
         if spacing <= 0:
             raise _Refused(f"SPACING_M must be > 0 m, got {spacing:g}")
-        return _new_formation(core, t_s, shape=shape, spacing_m=spacing)
+        return new_formation(core, t_s, shape=shape, spacing_m=spacing)
     if cmd == "speed":
         if len(rest) != 1:
             raise _Refused("usage: speed M_S")
         v = _number("M_S", rest[0])
         if not lim.speed_min_m_s <= v <= lim.speed_max_m_s:
             raise _Refused(f"speed {v:g} m/s outside the band [{lim.speed_min_m_s:g}, {lim.speed_max_m_s:g}] m/s")
-        return _new_formation(core, t_s, speed_m_s=v)
+        return new_formation(core, t_s, speed_m_s=v)
     if cmd == "course":
         if len(rest) != 1:
             raise _Refused("usage: course DEG")
         deg = _number("DEG", rest[0])
         if not 0.0 <= deg < 360.0:
             raise _Refused(f"course {deg:g} deg outside [0, 360)")
-        return _new_formation(core, t_s, course_deg=deg)
+        return new_formation(core, t_s, course_deg=deg)
     if cmd == "goal":
-        if len(rest) not in (2, 3):
-            raise _Refused("usage: goal X_M Y_M [Z_M]")
-        xyz = [_number(n, w) for n, w in zip(("X_M", "Y_M", "Z_M"), rest, strict=False)]
-        if max(abs(c) for c in xyz) > MAX_COORD_M:
+        if len(rest) != 2:
+            raise _Refused("usage: goal X_M Y_M (the formation flies there, then holds)")
+        x, y = (_number(n, w) for n, w in zip(("X_M", "Y_M"), rest, strict=True))
+        if max(abs(x), abs(y)) > MAX_COORD_M:
             raise _Refused(f"goal beyond the link's limit of {MAX_COORD_M:g} m")
-        ans = _send(core, mavlink.MAV_CMD_UAVF_SET_GOAL, tuple(xyz), list(core.uav_ids), t_s)
-        core.goal_m = (xyz[0], xyz[1])
-        return ans
+        from groundstation.goal import GoalTracker, bearing_deg, fleet_centre_m
+
+        tracker = GoalTracker((x, y), t_s)
+        v0 = core.mission.vehicles
+        centre = fleet_centre_m(core) or (sum(float(v.position_m[0]) for v in v0) / len(v0),
+                                          sum(float(v.position_m[1]) for v in v0) / len(v0))
+        if math.dist(centre, (x, y)) <= tracker.arrive_radius_m(core):
+            raise _Refused(f"the goal is within {tracker.arrive_radius_m(core):.0f} m of the fleet (its arrival radius: "
+                           "two turn radii at the commanded speed)")
+        ans = new_formation(core, t_s, course_deg=round(bearing_deg(centre, (x, y)), 1))
+        core.goal_m, core.goal = (x, y), tracker
+        return {**ans, "goal_m": [x, y]}
     if cmd in ("rtl", "land"):
         uavs = _targets(core, rest, f"{cmd} [UAV]")
         return _send(core, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH if cmd == "rtl" else mavlink.MAV_CMD_NAV_LAND, (), uavs, t_s)
@@ -203,7 +213,7 @@ def _dispatch(core: GroundCore, cmd: str, rest: list[str], t_s: float) -> dict[s
     return None
 
 
-def _new_formation(core: GroundCore, t_s: float, **changes: Any) -> dict[str, Any]:
+def new_formation(core: GroundCore, t_s: float, **changes: Any) -> dict[str, Any]:
     """New safe-mode gains for the commanded formation with ``changes``, sent to every UAV as the next gains version.
 
     The paper's safe-mode law ``u = -K x + u_ff`` carries the formation: its offsets, course and speed

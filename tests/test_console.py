@@ -229,7 +229,6 @@ def test_start_is_acknowledged(rig: Rig) -> None:
 
 
 @pytest.mark.parametrize("line, command, params", [
-    ("goal 2000 -50", mavlink.MAV_CMD_UAVF_SET_GOAL, (2000.0, -50.0, 0.0)),
     ("rtl", mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, ()),
     ("land 2", mavlink.MAV_CMD_NAV_LAND, ()),
 ])
@@ -655,3 +654,31 @@ def test_the_table_shows_each_autopilot_and_the_map_each_plan(rig: Rig, tmp_path
     assert {u["id"]: u for u in (rig.console.snapshot or {})["uavs"]}[3]["plan_m"] is None
     assert "+" not in "\n".join(render_text(scene_from(rig.console.snapshot, rig.console.map), 100, 30))
     assert map_png(scene, tmp_path / "plan.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_goal_aims_the_formation_re_aims_it_and_holds_on_arrival(rig: Rig) -> None:
+    """``goal X Y``: the course to the goal is the next gains version; the ground re-aims as the fleet moves (these
+    fake UAVs fly east whatever the course) and holds every UAV within two turn radii of the goal."""
+    from groundstation.goal import bearing_deg, fleet_centre_m
+
+    assert rig.do("goal 1").status == 2 and rig.do("goal 0 0").status == 2  # usage; the fleet is already there
+    centre = fleet_centre_m(rig.core)
+    assert centre is not None
+    r = rig.do("goal 900 250")
+    assert r.ok and r.lines[0].startswith("sent safe-mode gains v2 (goal (900, 250) m)"), r.lines
+    assert rig.core.commanded.formation.course_deg == pytest.approx(bearing_deg(centre, (900.0, 250.0)), abs=0.05)
+    assert not any(_sent(u, mavlink.MAV_CMD_UAVF_SET_GOAL) for u in rig.uavs.values())  # the gains are the command
+    rig.do("start")
+    tracker = rig.core.goal
+    assert tracker is not None and tracker.active
+    radius = tracker.arrive_radius_m(rig.core)
+    for _ in range(60):
+        rig.run(1.0)
+        if not tracker.active:
+            break
+    assert not tracker.active and tracker.reaims >= 1 and rig.core.gains_version == 2 + tracker.reaims
+    c = fleet_centre_m(rig.core)
+    assert c is not None and math.dist(c, (900.0, 250.0)) <= radius + 25.0 * 1.0  # arrived within a second's flight
+    holds = [u for u in rig.uavs.values() if any(m.param1 == mavlink.UAVF_FLIGHT_MODE_HOLD
+                                                   for m in _sent(u, mavlink.MAV_CMD_UAVF_SET_FLIGHT_MODE))]
+    assert len(holds) == 4 and any(e["kind"] == "goal" and "reached" in e["text"] for e in rig.core.events)

@@ -16,6 +16,7 @@ see to lists; nothing they return changes).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -27,6 +28,7 @@ import sitl_scenarios.fasttime.simulator as simulator
 from groundstation.core import GroundCore
 from onboard.core.node import OnboardNode
 from onboard.geometry.planar import distance_point_polygon
+from onboard.link.dialect import uavf_mavlink as mavlink
 from onboard.link.mapcodec import map_crc32
 from onboard.link.mapsync import APPLIED
 from onboard.mission.schema import Scenario, load_scenario
@@ -52,9 +54,12 @@ class Flight:
     metrics: dict[str, Any] = field(default_factory=dict)
 
 
-def _fly(scenario: Scenario, **kwargs: Any) -> Flight:
+def _fly(scenario: Scenario, operator: tuple[tuple[float, str], ...] = (), **kwargs: Any) -> Flight:
+    """Fly ``scenario`` in fast time, recording what crossed the links; ``operator``: (mission time s, command line)
+    given to the ground core as its operator's (the console's) commands."""
     nodes: dict[int, Any] = {}
     grounds: list[Any] = []
+    pending = sorted(operator)
 
     class Node(OnboardNode):
         def __init__(self, core: Any, *a: Any, **k: Any) -> None:
@@ -81,9 +86,16 @@ def _fly(scenario: Scenario, **kwargs: Any) -> Flight:
             grounds.append(self)
             self.rx: list[tuple[int, float, Any]] = []  # every accepted message, per UAV link
 
+            self.answers: list[dict[str, Any]] = []
+
         def on_uav_message(self, uav_id: int, msg: Any, t_s: float) -> None:
             self.rx.append((uav_id, t_s, msg))
             super().on_uav_message(uav_id, msg, t_s)
+
+        def tick(self, t_s: float) -> None:
+            while pending and self.t_start_s is not None and t_s - self.t_start_s >= pending[0][0]:
+                self.answers.append(self.on_operator(pending.pop(0)[1], t_s))
+            super().tick(t_s)
 
     trace: dict[int, dict[str, Any]] = {}
     with pytest.MonkeyPatch.context() as mp:
@@ -327,3 +339,33 @@ def test_each_uav_reports_its_plan_and_its_autopilot_to_the_ground(clean: Flight
         status = [m for _, m in rx if m.get_type() == "UAVF_LINK_STATUS"]
         assert status[-1].autopilot_armed == 2 and str(status[-1].autopilot_mode).rstrip("\0") == "offboard"
         assert clean.ground.uav(sid).plan is None and clean.ground.uav(sid).autopilot_mode == "offboard"
+
+
+def test_the_operators_goal_takes_the_real_formation_there_and_holds_it() -> None:
+    """``goal`` through the ground core in a fast-time flight of the whole stack: the square turns to the goal, keeps
+    its shape, and every UAV is in HOLD once its centre is within the arrival radius."""
+    from groundstation.goal import bearing_deg
+
+    sc = load_scenario(ROOT / "sitl_scenarios" / "paper_square.yaml")
+    goal = (2200.0, 500.0)
+    f = _fly(sc, operator=((40.0, f"goal {goal[0]} {goal[1]}"),))
+    assert f.ground.answers and f.ground.answers[0]["ok"], f.ground.answers
+    tracker = f.ground.goal
+    assert tracker is not None and not tracker.active  # arrived
+    arrived = next(e for e in f.ground.events if e["kind"] == "goal")
+    k = int(round((arrived["t_s"] - f.ground.t_start_s) / sc.controller.dt_s))
+    centre = f.result.position_m[:, :, :2].mean(axis=1)
+    assert math.dist(centre[k], goal) <= tracker.arrive_radius_m(f.ground) + 30.0
+    k40 = int(round(40.0 / sc.controller.dt_s))
+    assert math.dist(centre[k40], goal) > 1000.0  # it had to fly there
+    # the fleet's heading at the arrival points at the goal, and the square held its shape on the way
+    v = f.result.velocity_m_s[k, :, :2].mean(axis=0)
+    heading = math.degrees(math.atan2(v[0], v[1])) % 360.0
+    assert abs((heading - bearing_deg(tuple(centre[k]), goal) + 180.0) % 360.0 - 180.0) < 15.0
+    side = sc.formation.spacing_m  # the square, turned to the new course: its six distances, whatever the rotation
+    want = np.array([side] * 4 + [side * math.sqrt(2.0)] * 2)
+    for j in range(k40 + 300, k, 10):
+        p = f.result.position_m[j, :, :2]
+        d = np.sort([np.linalg.norm(p[a] - p[b]) for a in range(4) for b in range(a + 1, 4)])
+        assert np.max(np.abs(d - want)) < 1.0, (j, d)
+    assert all(nd.core.forced_mode == mavlink.UAVF_FLIGHT_MODE_HOLD for nd in f.nodes.values())
