@@ -9,7 +9,7 @@ no clock: time is passed in.  The drivers around them (``uavf onboard``,
   ArduPilot SITL's ``--speedup``), :class:`ManualClock` (fast time, tests).
 * :class:`Vehicle`: the autopilot seen by one onboard process: its state in
   the mission's ENU frame, start (enter the guided/offboard mode), a stream of
-  acceleration commands, hold, close.  Implemented by the MAVLink adapter
+  acceleration commands, hold, return to launch, land, close.  Implemented by the MAVLink adapter
   (:class:`onboard.autopilot.adapter.AutopilotLink`), the MAVSDK backend
   (:class:`onboard.autopilot.mavsdk_backend.MavsdkLink`) and the in-process
   model (:class:`onboard.autopilot.direct.DirectVehicle`).
@@ -151,6 +151,22 @@ class Vehicle(Protocol):
 
     def hold(self, timeout_s: float = 5.0) -> None:
         """Leave the stream for the autopilot's own hold/loiter."""
+        ...
+
+    def return_to_launch(self, timeout_s: float = 5.0) -> None:
+        """Leave the stream for the autopilot's return to launch: home, then land (multicopter) or circle it (fixed wing).
+
+        Returns once the autopilot confirmed the mode; raises an
+        :class:`~onboard.errors.AutopilotError` (a ``CommandRefusedError`` with its MAV_RESULT) otherwise.
+        """
+        ...
+
+    def land(self, timeout_s: float = 5.0) -> None:
+        """Leave the stream and land where the vehicle is (confirmed, or an ``AutopilotError``).
+
+        A fixed wing without a landing sequence refuses before anything is sent or stopped:
+        :class:`~onboard.autopilot.errors.LandingRefusedError` (MAV_RESULT_DENIED).
+        """
         ...
 
     def close(self) -> None:

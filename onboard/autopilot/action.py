@@ -1,4 +1,4 @@
-"""Action plugin: COMMAND_LONG with ACK and retry; arm, disarm, takeoff, flight modes."""
+"""Action plugin: COMMAND_LONG with ACK and retry; arm, disarm, takeoff, flight modes, RTL and LAND."""
 
 from __future__ import annotations
 
@@ -93,6 +93,40 @@ class MavlinkAction:
             raise ModeRejectedError(
                 f"UAV {ctx.name}: mode {mode} accepted but HEARTBEAT still shows {tel.mode_now()} after {timeout_s:.0f} s",
                 mav.MAV_CMD_DO_SET_MODE, result)
+
+    def nav_mode(self, mode: str, timeout_s: float = 5.0) -> None:
+        """Enter ``rtl`` or ``land`` and wait for the HEARTBEAT to show it.
+
+        PX4: MAV_CMD_NAV_RETURN_TO_LAUNCH / MAV_CMD_NAV_LAND (what MAVSDK's Action sends; PX4 answers
+        with AUTO.RTL / AUTO.LAND); ArduPilot: MAV_CMD_DO_SET_MODE with the profile's mode number
+        (ArduCopter RTL 6 / LAND 9, ArduPlane RTL 11).  An RTL that has already become LAND
+        (a multicopter above home) counts as confirmed.
+
+        Raises
+        ------
+        CommandRefusedError: refused, no ACK, or not in the HEARTBEAT within ``timeout_s``.
+        """
+        ctx, tel = self.ctx, self.telemetry
+        if mode not in ("rtl", "land"):
+            raise ValueError(f"nav_mode takes rtl or land, got {mode!r}")
+        if mode not in ctx.profile.modes:
+            raise CommandRefusedError(f"UAV {ctx.name}: profile {ctx.profile.name} has no {mode.upper()} mode",
+                                      mav.MAV_CMD_DO_SET_MODE, mav.MAV_RESULT_UNSUPPORTED)
+        if not ctx.profile.is_px4:
+            self.set_mode(mode, timeout_s)
+            return
+        cmd = mav.MAV_CMD_NAV_RETURN_TO_LAUNCH if mode == "rtl" else mav.MAV_CMD_NAV_LAND
+        name = str(mav.enums["MAV_CMD"][cmd].name)
+        result = self.command(cmd)
+        if result != mav.MAV_RESULT_ACCEPTED:
+            raise CommandRefusedError(
+                f"UAV {ctx.name}: {name} refused ({result_name(result)}); last message: {self._last_statustext()}",
+                cmd, result)
+        shown = ("rtl", "land") if mode == "rtl" else ("land",)
+        if not self.conn.wait(lambda: tel.mode_now() in shown, timeout_s):
+            raise ModeRejectedError(
+                f"UAV {ctx.name}: {name} accepted but HEARTBEAT still shows {tel.mode_now()} after {timeout_s:.0f} s",
+                cmd, result)
 
     def _armed(self) -> bool:
         return self.telemetry.state().armed

@@ -10,7 +10,7 @@ Lifecycle (all methods block with bounded waits)::
     link.takeoff(10.0)
     link.start_offboard()       # PX4: stream, then Offboard; ArduPilot: GUIDED
     link.send_acceleration(a_enu_m_s2, t_s)   # every 0.1 s from the MPC
-    link.hold(); link.close()
+    link.hold(); link.close()     # or link.return_to_launch() / link.land()
 
 :class:`AutopilotLink` is a facade over plugins cut along MAVSDK's lines, each
 in its own module: :class:`~onboard.autopilot.connection.MavlinkConnection`
@@ -204,6 +204,15 @@ class AutopilotLink:
     def hold(self, timeout_s: float = 5.0) -> None:
         """Stop streaming and command the profile's safe mode (PX4 Hold, ArduPilot LOITER)."""
         self.offboard.hold(timeout_s)
+
+    def return_to_launch(self, timeout_s: float = 5.0) -> None:
+        """Stop streaming and command RTL (PX4 NAV_RETURN_TO_LAUNCH, ArduPilot mode RTL), confirmed by the HEARTBEAT."""
+        self.offboard.return_to_launch(timeout_s)
+
+    def land(self, timeout_s: float = 5.0) -> None:
+        """Stop streaming and command LAND (PX4 NAV_LAND, ArduCopter mode LAND); a fixed wing refuses
+        (:class:`~onboard.autopilot.errors.LandingRefusedError`)."""
+        self.offboard.land(timeout_s)
 
     @property
     def streaming(self) -> bool:

@@ -10,6 +10,7 @@ __all__ = [
     "CommandRefusedError",
     "ArmRejectedError",
     "ModeRejectedError",
+    "LandingRefusedError",
     "InvalidSetpointError",
     "TimeoutWaitingError",
     "LinkError",
@@ -50,6 +51,16 @@ class ArmRejectedError(CommandRefusedError):
 
 class ModeRejectedError(CommandRefusedError):
     """A flight-mode change was refused or did not show in the HEARTBEAT."""
+
+
+class LandingRefusedError(CommandRefusedError):
+    """A fixed wing was told to land without a landing sequence: refused before anything was sent or stopped.
+
+    ``command`` is MAV_CMD_NAV_LAND (21), ``result`` MAV_RESULT_DENIED (2).
+    """
+
+    def __init__(self, message: str) -> None:
+        super().__init__(message, 21, 2)
 
 
 class InvalidSetpointError(AutopilotError):

@@ -296,6 +296,32 @@ class MavsdkLink:
         except Exception as exc:
             raise ModeRejectedError(f"UAV {self.name}: MAVSDK Offboard stop refused: {exc}", 176, None) from exc
 
+    def _action_mode(self, what: str, call: Any, command: int, shown: tuple[str, ...], timeout_s: float) -> None:
+        """Stop the stream, run MAVSDK Action ``call`` (it waits for the COMMAND_ACK), wait for the flight mode."""
+        _, action, _ = self._plugins()
+        self._streaming = False  # MAVSDK stops re-sending once its HEARTBEAT shows the new mode
+        self.watchdog.disarm()
+        try:
+            call(action)
+        except Exception as exc:  # ActionError: its result names the refusal
+            raise CommandRefusedError(f"UAV {self.name}: MAVSDK {what} refused: {exc}", command, None) from exc
+        clock = self.clock
+        deadline = clock.now_s() + timeout_s
+        while clock.now_s() < deadline:
+            if self.state().mode in shown:
+                return
+            clock_sleep(clock, 0.1)
+        raise ModeRejectedError(f"UAV {self.name}: MAVSDK {what} accepted but the flight mode is {self.state().mode} "
+                                f"after {timeout_s:.0f} s", command, None)
+
+    def return_to_launch(self, timeout_s: float = 5.0) -> None:
+        """Action.return_to_launch() (MAV_CMD_NAV_RETURN_TO_LAUNCH), confirmed by the flight mode (RETURN_TO_LAUNCH or LAND)."""
+        self._action_mode("return_to_launch", lambda a: a.return_to_launch(), 20, ("return_to_launch", "land"), timeout_s)
+
+    def land(self, timeout_s: float = 5.0) -> None:
+        """Action.land() (MAV_CMD_NAV_LAND), confirmed by the flight mode LAND (multicopters only: MAVSDK backend)."""
+        self._action_mode("land", lambda a: a.land(), 21, ("land",), timeout_s)
+
     def close(self) -> None:
         """Stop the watchdog thread and release MAVSDK (idempotent)."""
         self._streaming = False

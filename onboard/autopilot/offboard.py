@@ -22,7 +22,7 @@ from onboard.autopilot.action import MavlinkAction
 from onboard.autopilot.clock import clock_sleep
 from onboard.autopilot.common import LinkContext, Setpoint
 from onboard.autopilot.connection import MavlinkConnection, MavMessage
-from onboard.autopilot.errors import CommandRefusedError, InvalidSetpointError, ModeRejectedError
+from onboard.autopilot.errors import CommandRefusedError, InvalidSetpointError, LandingRefusedError, ModeRejectedError
 from onboard.autopilot.fixedwing import accel_to_attitude, euler_to_quaternion
 from onboard.autopilot.reference import Reference, ReferenceIntegrator
 from onboard.autopilot.telemetry import MavlinkTelemetry
@@ -235,10 +235,25 @@ class MavlinkOffboard:
         self.last_setpoint = sp
         return sp
 
-    def hold(self, timeout_s: float = 5.0) -> None:
-        """Stop streaming and command the profile's safe mode (PX4 Hold, ArduPilot LOITER)."""
+    def _stop_stream(self) -> None:
         self._streaming = False
         with self.conn.lock:
             self._handover = None
         self.watchdog.disarm()
+
+    def hold(self, timeout_s: float = 5.0) -> None:
+        """Stop streaming and command the profile's safe mode (PX4 Hold, ArduPilot LOITER)."""
+        self._stop_stream()
         self.action.set_mode(self.ctx.profile.hold_mode, timeout_s)
+
+    def return_to_launch(self, timeout_s: float = 5.0) -> None:
+        """Stop streaming and command RTL (:meth:`MavlinkAction.nav_mode`); a later :meth:`start_offboard` resumes."""
+        self._stop_stream()
+        self.action.nav_mode("rtl", timeout_s)
+
+    def land(self, timeout_s: float = 5.0) -> None:
+        """Stop streaming and command LAND; a fixed wing refuses first (:class:`LandingRefusedError`, stream untouched)."""
+        if self.ctx.profile.airframe == "fixedwing":
+            raise LandingRefusedError(f"UAV {self.ctx.name}: a fixed wing cannot land without a landing sequence")
+        self._stop_stream()
+        self.action.nav_mode("land", timeout_s)

@@ -50,6 +50,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from groundstation.core import GroundCore, GroundCoreSettings
+from onboard.autopilot.homing import HomingSettings
 from onboard.core.autonomy import AutonomyCore
 from onboard.core.node import OnboardNode
 from onboard.core.sensor import SimulatedSensor
@@ -199,8 +200,10 @@ def _vehicles(scenario: Scenario, clock: ManualClock, vehicle_model: str) -> lis
         else:
             speeds = np.linalg.norm(init[:, dim:], axis=1)
         return [ModelVehicle(FixedWingModel(s[:dim], s[dim:], airframe_limits(float(c), lim.speed_min_m_s), FixedWingSettings()),
-                             clock.now_s) for s, c in zip(init, speeds, strict=False)]
-    return [ModelVehicle(DoubleIntegrator(s[:dim], s[dim:]), clock.now_s) for s in init]
+                             clock.now_s, airframe="fixedwing") for s, c in zip(init, speeds, strict=False)]
+    # RTL / LAND (issue 14): the mission's speed and acceleration limits
+    homing = HomingSettings(speed_m_s=lim.speed_max_m_s, accel_m_s2=lim.accel_max_m_s2)
+    return [ModelVehicle(DoubleIntegrator(s[:dim], s[dim:]), clock.now_s, homing=homing) for s in init]
 
 
 def simulate(
