@@ -331,6 +331,11 @@ class GroundCore:
         #: the mission with the formation (shape, spacing, course, speed) the operator commanded last: the gains'
         #: source (``formation``/``speed``/``course``, :mod:`groundstation.operator`); ``mission`` until then
         self.commanded: Scenario = mission
+        #: the operator's formation changes: ``{"t_s" (ground), "gains_version", "shape", "spacing_m", "course_deg",
+        #: "speed_m_s"}`` each (:func:`groundstation.operator.new_formation`)
+        self.formation_history: list[dict[str, Any]] = []
+        #: the operator's obstacles: ``{"t_s" (ground), "map_version", "corners_m"}`` each (reports judge clearance)
+        self.operator_obstacles: list[dict[str, Any]] = []
 
     # ----------------------------------------------------------- access
     def uav(self, uav_id: int) -> UavState:
@@ -688,6 +693,8 @@ class GroundCore:
                 return {"ok": False, "error": str(exc)}
             if content is None:
                 return {"ok": True, "note": "already known"}
+            self.operator_obstacles.append({"t_s": t_s, "map_version": content.version,
+                                            "corners_m": self.authority.world.obstacles[-1].vertices_m.tolist()})
             self.publish_map(t_s)
             return {"ok": True, "map_version": content.version}
         from groundstation.operator import EXTENDED_COMMANDS
@@ -722,6 +729,8 @@ class GroundCore:
             "t_start_s": None if self.t_start_s is None else self.t_start_s - t0_s,
             "map_versions_s": {str(v): t - t0_s for v, t in self.map_versions_s.items()},
             "map_history": self.authority.history,
+            "formation_history": [dict(h, t_s=h["t_s"] - t0_s) for h in self.formation_history],
+            "operator_obstacles": [dict(o, t_s=o["t_s"] - t0_s) for o in self.operator_obstacles],
             "reports": reports,
             "events": [dict(e, t_s=e["t_s"] - t0_s) for e in self.events],
             "relay": self.relay.counters.as_dict(),

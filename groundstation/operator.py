@@ -235,11 +235,13 @@ def new_formation(core: GroundCore, t_s: float, **changes: Any) -> dict[str, Any
         raise _Refused(f"cannot fly that formation: {exc}") from None
     core.commanded, core.gains = mission, gains
     core.gains_version += 1
+    f = formation
+    core.formation_history.append({"t_s": t_s, "gains_version": core.gains_version, "shape": f.shape,
+                                   "spacing_m": f.spacing_m, "course_deg": f.course_deg, "speed_m_s": f.speed_m_s})
     for sid in core.uav_ids:
         u = core.uav(sid)
         u.gains.set_gains(core.gains_version, gains)
         u.gains_set_s, u.gains_warned = t_s, False
-    f = formation
     return {"ok": True, "sent": {"name": "UAVF_GAINS", "kind": "gains", "version": core.gains_version,
                                  "uavs": list(core.uav_ids),
                                  "formation": {"shape": f.shape, "spacing_m": f.spacing_m, "course_deg": f.course_deg,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -10,7 +11,8 @@ import numpy as np
 from onboard.mission.schema import Scenario
 from sitl_scenarios.fasttime.simulator import SimResult
 
-__all__ = ["FORMED_THRESHOLD_M", "compute_metrics", "formation_milestones", "Verdict", "evaluate_criteria"]
+__all__ = ["FORMED_THRESHOLD_M", "compute_metrics", "commanded_formation_error_m", "formation_milestones", "Verdict",
+           "evaluate_criteria"]
 
 #: The formation counts as formed once its shape error stays below this.
 FORMED_THRESHOLD_M = 1.0
@@ -55,6 +57,51 @@ def _transitions(flag: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.flatnonzero(d == 1) + 1, np.flatnonzero(d == -1) + 1
 
 
+def commanded_formation_error_m(scenario: Scenario, result: SimResult, changes: Sequence[dict[str, Any]]) -> np.ndarray:
+    """The shape error against the formation in force at each sample: the scenario's, then each operator change.
+
+    ``changes``: ``{"mission_time_s", "shape", "spacing_m", "course_deg", "speed_m_s"}`` in time order (the ground
+    station's formation history, :attr:`groundstation.core.GroundCore.formation_history`).
+    """
+    from dataclasses import replace
+
+    if not scenario.in_formation or not changes:
+        return np.asarray(result.formation_error_m, dtype=float)
+    err = np.asarray(result.formation_error_m, dtype=float).copy()
+    for c in changes:
+        model = replace(scenario, formation=replace(scenario.formation, shape=c["shape"], spacing_m=float(c["spacing_m"]),
+                                                    course_deg=float(c["course_deg"]),
+                                                    speed_m_s=float(c["speed_m_s"]))).formation_model()
+        for k in np.flatnonzero(result.t_s >= float(c["mission_time_s"]) - 1e-9):
+            err[k] = model.error_m(result.position_m[k])
+    return err
+
+
+def _change_windows(result: SimResult, err: np.ndarray, changes: Sequence[dict[str, Any]], threshold_m: float,
+                    glitch: int) -> tuple[list[dict[str, Any]], np.ndarray]:
+    """Per operator change: when the new shape settled (below ``threshold_m`` to the next change); the transition mask."""
+    t, x = result.t_s, result.position_m[:, :, 0].mean(axis=1)
+    starts = [int(np.searchsorted(t, float(c["mission_time_s"]) - 1e-9)) for c in changes]
+    transition = np.zeros(err.size, dtype=bool)
+    out = []
+    for i, (c, k0) in enumerate(zip(changes, starts, strict=True)):
+        k1 = starts[i + 1] if i + 1 < len(starts) else err.size
+        row = {"mission_time_s": float(c["mission_time_s"]), "gains_version": c.get("gains_version"), "shape": c["shape"],
+               "spacing_m": float(c["spacing_m"]), "course_deg": float(c["course_deg"]), "speed_m_s": float(c["speed_m_s"])}
+        ks = _settled_index(err[k0:k1], threshold_m, glitch) if k1 > k0 else None
+        row["reformed"] = ks is not None
+        if ks is not None and k0 + ks < err.size:
+            row.update(reformed_time_s=float(t[k0 + ks]), reformed_x_m=float(x[k0 + ks]))
+            transition[k0:k0 + ks] = True
+            seg = err[k0 + ks:k1]
+            if seg.size:
+                row["rms_error_after_reformed_m"] = float(np.sqrt(np.mean(seg**2)))
+        else:
+            transition[k0:k1] = True
+        out.append(row)
+    return out, transition
+
+
 def formation_milestones(result: SimResult, threshold_m: float = FORMED_THRESHOLD_M, glitch_s: float = 0.0) -> dict[str, Any]:
     """Forming before the first danger phase, break, regroup after the last one, at ``threshold_m``.
 
@@ -66,8 +113,13 @@ def formation_milestones(result: SimResult, threshold_m: float = FORMED_THRESHOL
 
 
 def _formation_metrics(result: SimResult, err: np.ndarray, glitch_s: float = 0.0,
-                       threshold_m: float = FORMED_THRESHOLD_M) -> dict[str, Any]:
-    """Forming before the first danger phase, break, regroup after the last one."""
+                       threshold_m: float = FORMED_THRESHOLD_M,
+                       changes: Sequence[dict[str, Any]] = ()) -> dict[str, Any]:
+    """Forming before the first danger phase (and the first operator change), break, regroup after the last one.
+
+    With operator ``changes`` (``err`` against the commanded formation, :func:`commanded_formation_error_m`), each
+    change's transition to its new shape is reported (``formation_changes``) and left out of the RMS.
+    """
     dt = float(result.t_s[1] - result.t_s[0]) if result.t_s.size > 1 else 1.0
     glitch = int(round(glitch_s / dt))
     t, x = result.t_s, result.position_m[:, :, 0].mean(axis=1)
@@ -75,7 +127,11 @@ def _formation_metrics(result: SimResult, err: np.ndarray, glitch_s: float = 0.0
     danger: np.ndarray = np.asarray(result.danger.any(axis=1)) if result.danger is not None else np.zeros(k_all, dtype=bool)
     on, off = _transitions(danger)
     first_break = int(on[0]) if on.size else (0 if danger[0] else k_all)
+    transition = np.zeros(k_all, dtype=bool)
     out: dict[str, Any] = {"threshold_m": threshold_m}
+    if changes:
+        out["formation_changes"], transition = _change_windows(result, err, changes, threshold_m, glitch)
+        first_break = min(first_break, int(np.searchsorted(t, float(changes[0]["mission_time_s"]) - 1e-9)))
     k_formed = _settled_index(err[:first_break], threshold_m, glitch) if first_break > 0 else None
     out["formed"] = k_formed is not None
     segments = []
@@ -96,6 +152,11 @@ def _formation_metrics(result: SimResult, err: np.ndarray, glitch_s: float = 0.0
                 segments.append(err[k_reg:])
         else:
             out["regrouped"] = False
+    if changes:  # after forming: every sample out of danger mode and out of a change's transition
+        keep = ~transition & ~danger
+        if k_formed is not None:
+            keep[:k_formed] = False
+            segments = [err[keep]] if keep.any() else []
     if segments:
         e = np.concatenate(segments)
         out.update(rms_error_after_formed_m=float(np.sqrt(np.mean(e**2))), max_error_after_formed_m=float(e.max()))
@@ -162,13 +223,19 @@ def _obstacle_metrics(scenario: Scenario, result: SimResult) -> list[dict[str, A
     return out
 
 
-def compute_metrics(scenario: Scenario, result: SimResult) -> dict[str, Any]:
-    """Deterministic metrics of one flight (JSON-ready)."""
+def compute_metrics(scenario: Scenario, result: SimResult,
+                    formation_changes: Sequence[dict[str, Any]] = ()) -> dict[str, Any]:
+    """Deterministic metrics of one flight (JSON-ready).
+
+    ``formation_changes``: the operator's formation commands during the flight (mission time, shape, spacing,
+    course, speed; :func:`commanded_formation_error_m`): the shape is judged against the formation in force.
+    """
     lim, tol = scenario.limits, scenario.criteria.limit_tolerance
     speed = np.linalg.norm(result.velocity_m_s, axis=2)
     accel = np.linalg.norm(result.accel_m_s2[:-1], axis=2)
-    err = result.formation_error_m
-    formation = (_formation_metrics(result, err, scenario.criteria.formed_glitch_s)
+    changes = sorted(formation_changes, key=lambda c: float(c["mission_time_s"])) if scenario.in_formation else []
+    err = commanded_formation_error_m(scenario, result, changes)
+    formation = (_formation_metrics(result, err, scenario.criteria.formed_glitch_s, changes=changes)
                  if scenario.in_formation else None)
     n = scenario.n_vehicles
     sep = np.inf

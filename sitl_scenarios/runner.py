@@ -572,7 +572,8 @@ class ScenarioRun:
             self._finish_failed(work, out, str(exc))
         result.popups_seen = popups_seen(sc, reports, len(result.t_s))
         result.safety = safety_from_onboard(onboard)
-        metrics = compute_metrics(sc, result)
+        metrics = compute_metrics(sc, result, formation_changes(gcs_m))
+        metrics["operator_obstacles"] = operator_obstacle_metrics(sc, result, gcs_m)
         # the onboard counters, every cycle from the mission start (as uavf sim counts), not the resampled
         # window after record_from_s, which missed the start's fallbacks (issue 16)
         metrics["mpc"] = mpc_metrics_from_onboard(onboard, metrics["mpc"], self.section.record_from_s)
@@ -784,6 +785,31 @@ def safety_from_onboard(onboard: dict[int, dict[str, Any]]) -> dict[int, dict[st
                   "mpc_slack_max_m": float(doc.get("mpc_slack_max_m", 0.0)),
                   "stream_reengagements": int(doc.get("stream_reengagements", 0))}
             for sid, doc in sorted(onboard.items())}
+
+
+def formation_changes(gcs_metrics: dict[str, Any]) -> list[dict[str, Any]]:
+    """The operator's formation commands of a run (the ground's ``formation_history``), in mission time (>= 0)."""
+    t0 = gcs_metrics.get("t_start_s")
+    if t0 is None:
+        return []
+    return [dict(h, mission_time_s=max(0.0, float(h["t_s"]) - float(t0))) for h in gcs_metrics.get("formation_history", [])]
+
+
+def operator_obstacle_metrics(scenario: Scenario, result: SimResult, gcs_metrics: dict[str, Any]) -> list[dict[str, Any]]:
+    """The operator's obstacles of a run: the closest any UAV came to each (raw polygon) after it was added."""
+    from onboard.geometry.planar import ConvexPolygon, distance_point_polygon
+
+    t0 = gcs_metrics.get("t_start_s")
+    out = []
+    for o in gcs_metrics.get("operator_obstacles", []):
+        poly = ConvexPolygon(np.asarray(o["corners_m"], dtype=float))
+        t_add = 0.0 if t0 is None else max(0.0, float(o["t_s"]) - float(t0))
+        ks = np.flatnonzero(result.t_s >= t_add - 1e-9)
+        pts = result.position_m[ks][:, :, :2].reshape(-1, 2)
+        d = min((float(distance_point_polygon(p, poly)) for p in pts), default=math.inf)
+        out.append({"added_mission_time_s": t_add, "map_version": o.get("map_version"), "corners_m": o["corners_m"],
+                    "min_distance_m": d, "inside_buffer": bool(d < scenario.danger.buffer_m - 1e-6)})
+    return out
 
 
 def result_from_trajectories(scenario: Scenario, tracks: list[np.ndarray], record_from_s: float = 0.0) -> SimResult:

@@ -206,9 +206,15 @@ def test_the_console_screen_shows_both_changes(flight: dict[str, Any]) -> None:
 
 def test_the_report_and_tlogs_show_both_changes(flight: dict[str, Any]) -> None:
     out: Path = flight["out"]
-    assert flight["status"] in (0, 1), flight["stderr"][-3000:]  # judged against the file's 20 m square: may fail
+    assert flight["status"] in (0, 1), flight["stderr"][-3000:]  # 1: a criterion failed (reported below)
     m = json.loads((out / "metrics.json").read_text())
     assert "error" not in m, m.get("error")
+    # metrics.json judges the shape against the commanded formation and the operator's obstacle from when it came
+    (change,) = m["formation"]["formation_changes"]
+    assert change["spacing_m"] == 30.0 and change["reformed"], change
+    assert m["formation"]["formed"] and m["formation"]["rms_error_after_formed_m"] < 1.0
+    (obstacle,) = m["operator_obstacles"]
+    assert obstacle["map_version"] == 2 and not obstacle["inside_buffer"] and obstacle["min_distance_m"] > 0.0
     # the ground's tlog of UAV 1's link: map v2 announced, gains v2 sent; UAV 1's own: both applied
     gcs = read_tlog(out / "tlogs" / "gcs_link1.tlog")
     assert any(x.get_type() == "UAVF_MAP_ANNOUNCE" and x.version == 2 for _, x in gcs)
