@@ -11,7 +11,7 @@ __all__ = ["register", "run"]
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser], name: str, help_text: str) -> None:
-    from sitl_scenarios.results.build import REPO_ROOT
+    from sitl_scenarios.results.build import default_out_dir
     from sitl_scenarios.results.cases import CASES
 
     p = sub.add_parser(
@@ -22,7 +22,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser], name: str
             "OUT/results.md with its figures and each case's metrics.json in OUT/results/. The previous document "
             "is replaced only when the new one is complete. Cases: " + ", ".join(c.key for c in CASES) + "."),
     )
-    p.add_argument("--out", type=Path, default=REPO_ROOT / "docs", metavar="DIR",
+    p.add_argument("--out", type=Path, default=default_out_dir(), metavar="DIR",
                    help="where results.md and results/ go (default: the checkout's docs/)")
     p.add_argument("--only", metavar="CASE,CASE", help="fly only these cases (comma-separated; the document shows what ran)")
     p.add_argument("--quick", action="store_true", help="fewer planner scenes and sizes (a reduced run, marked as such)")

@@ -22,12 +22,19 @@ from typing import Any
 from onboard.errors import ConfigError
 from sitl_scenarios.results.cases import CaseRun, fly_case, select_cases
 
-__all__ = ["ReportOptions", "build_report", "RESULTS_MD", "RESULTS_DIR", "REPO_ROOT"]
+__all__ = ["ReportOptions", "build_report", "default_out_dir", "RESULTS_MD", "RESULTS_DIR", "REPO_ROOT", "SCENARIO_DIR"]
 
 RESULTS_MD = "results.md"
 RESULTS_DIR = "results"
-#: The checkout this package lives in (scenario files, committed benchmark results).
+#: The checkout this package lives in (committed benchmark results, docs/; an installed copy has neither).
 REPO_ROOT = Path(__file__).resolve().parents[2]
+#: The scenario files (package data of ``sitl_scenarios``: there in a checkout and in an install).
+SCENARIO_DIR = Path(__file__).resolve().parents[1]
+
+
+def default_out_dir() -> Path:
+    """The checkout's ``docs/`` (an installed copy: ``./docs``)."""
+    return REPO_ROOT / "docs" if (REPO_ROOT / "pyproject.toml").is_file() else Path("docs")
 #: The planners the optimality section shows (the benchmark also times two gnn-paper ablations).
 PLANNERS_SHOWN = ("gnn", "gnn-paper", "dijkstra")
 
@@ -180,7 +187,7 @@ def build_report(
         for i, case in enumerate(cases):
             if progress is not None:
                 progress(case.key, i, len(cases))
-            run = fly_case(case, REPO_ROOT / "sitl_scenarios", seed=opts.seed)
+            run = fly_case(case, SCENARIO_DIR, seed=opts.seed)
             runs[case.key] = run
             (fig_dir / case.key).mkdir()
             (fig_dir / case.key / "metrics.json").write_text(json.dumps(run.metrics, indent=1) + "\n", encoding="utf-8")

@@ -699,7 +699,7 @@ def render(results: dict[str, Any]) -> str:
         f"(Python {meta['python']}), in {_num(meta['wall_time_s'], 0, 's')}. Every flight is the fast-time simulator "
         "(`uavf sim`): the real autonomy and ground cores over a model of each 115.2 kb/s link, seed "
         f"{meta['seed']}. Each case's `metrics.json` is in `docs/results/<case>/`; the numbers below are read from those "
-        "files and from `docs/results/results.json`."
+        "files and from `docs/results/results.json`. Rebuild: `.venv/bin/uavf report` after the README's install."
         + (" **Reduced run** (`--quick`): fewer planner scenes." if meta["quick"] else ""),
         "",
     ]
