@@ -369,3 +369,45 @@ def test_the_operators_goal_takes_the_real_formation_there_and_holds_it() -> Non
         d = np.sort([np.linalg.norm(p[a] - p[b]) for a in range(4) for b in range(a + 1, 4)])
         assert np.max(np.abs(d - want)) < 1.0, (j, d)
     assert all(nd.core.forced_mode == mavlink.UAVF_FLIGHT_MODE_HOLD for nd in f.nodes.values())
+
+
+def test_rtl_of_one_uav_takes_it_home_while_the_others_fly_on() -> None:
+    """``rtl 2`` through the ground core in a fast-time flight: UAV 2's core leaves the formation for its vehicle's
+    return to launch (the COMMAND_ACK is ACCEPTED once the vehicle confirmed, the status says RTL), UAV 2 flies back
+    to its start position and lands (2-D: stops and disarms), and the other three keep flying east in formation."""
+    sc = load_scenario(ROOT / "sitl_scenarios" / "paper_square.yaml")
+    t_rtl = 30.0
+    f = _fly(sc, operator=((t_rtl, "rtl 2"),))
+    assert f.ground.answers and f.ground.answers[0]["ok"], f.ground.answers
+    dt = sc.controller.dt_s
+    k_rtl = int(round(t_rtl / dt))
+    home = np.asarray(sc.vehicles[1].position_m, dtype=float)
+    p2 = f.result.position_m[:, 1, :2]
+    d_home = np.linalg.norm(p2 - home, axis=1)
+    assert d_home[k_rtl] > 600.0  # far out east when told
+    assert d_home[-1] < 2.0 and np.linalg.norm(f.result.velocity_m_s[-1, 1]) < 0.2  # home, stopped
+    core2 = f.nodes[2].core
+    assert core2.vehicle_mode == "land" or core2.mode_name in ("rtl", "land")
+    veh2 = f.nodes[2].vehicle
+    assert veh2.state().mode == "landed" and not veh2.state().armed
+    # acknowledged once the vehicle confirmed: the ground's command state, and the UAV's own words
+    c = f.ground.uav(2).commands[mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH]
+    assert c.state == "acked" and c.result == mavlink.MAV_RESULT_ACCEPTED
+    assert any("flight mode RTL" in e["text"] for e in core2.events)
+    status = [m for (u, _, m) in f.ground.rx if u == 2 and m.get_type() == "UAVF_LINK_STATUS"]
+    assert status[-1].flight_mode == mavlink.UAVF_FLIGHT_MODE_RTL
+    # the other three fly on: east at the formation's speed, far from their homes, at the square's distances
+    others = [0, 2, 3]
+    v_end = f.result.velocity_m_s[-1, others, :2]
+    assert np.all(v_end[:, 0] > sc.limits.speed_min_m_s) and np.all(np.abs(v_end[:, 1]) < 2.0)
+    side = sc.formation.spacing_m  # three corners of the square: two sides and a diagonal, once UAV 2 has gone
+    want = np.array([side, side, side * math.sqrt(2.0)])
+    for j in range(k_rtl + int(40.0 / dt), len(f.result.t_s), 10):
+        p = f.result.position_m[j, others, :2]
+        d = np.sort([np.linalg.norm(p[a] - p[b]) for a in range(3) for b in range(a + 1, 3)])
+        assert np.max(np.abs(d - want)) < 1.0, (j, d)
+    # UAV 2 braked and turned inside the formation: every pair kept the safety separation
+    p = f.result.position_m[k_rtl:, :, :2]
+    sep = min(float(np.min(np.linalg.norm(p[:, a] - p[:, b], axis=1))) for a in range(4) for b in range(a + 1, 4))
+    assert sep >= sc.safety.separation_min_m
+    assert all(f.nodes[s].core.vehicle_mode is None for s in (1, 3, 4))

@@ -154,7 +154,7 @@ class DirectVehicle:
     def land(self, timeout_s: float = 5.0) -> None:
         """Stop following commands and land here (disarmed on touchdown); a fixed wing refuses."""
         if self.airframe == "fixedwing":
-            raise LandingRefusedError("direct vehicle: a fixed wing cannot land without a landing sequence")
+            raise LandingRefusedError("fixed wing: no landing sequence")
         self._advance()
         self._flying = True
         self._homing = HomingFlight("land", self._home, self._model.position_m, fixedwing=False)

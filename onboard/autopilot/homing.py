@@ -13,8 +13,9 @@ RTL and LAND do (``docs/mavlink.md``, "RTL and LAND"), in simpler form:
   tightest circle the acceleration limit allows (``1.2 v^2 / a``), whichever is larger; LAND is not
   possible (no landing sequence), the backends refuse it.
 
-The guidance is a PD on the position: ``v_ref = clip(kp (target - p), speed)``,
-``a = clip(kv (v_ref - v), accel)``.
+The guidance: a velocity reference toward the target that can still stop there
+(``min(speed, sqrt_controller(distance))``, ArduPilot's square-root controller, at 80 % of the
+acceleration limit), then ``a = clip(kv (v_ref - v), accel)``.
 """
 
 from __future__ import annotations
@@ -59,6 +60,15 @@ class HomingSettings:
     arrive_m: float = 1.0
     arrive_speed_m_s: float = 0.3
     ground_z_m: float = 0.0
+
+
+def _sqrt_controller(error_m: float, kp_1_s: float, accel_m_s2: float) -> float:
+    """Speed toward a target ``error_m`` away that can still stop there at ``accel_m_s2`` (ArduPilot's
+    sqrt_controller): ``kp e`` near it, ``sqrt(2 a (e - a / (2 kp^2)))`` beyond ``a / kp^2``, m/s."""
+    linear_m = accel_m_s2 / (kp_1_s * kp_1_s)
+    if error_m <= linear_m:
+        return kp_1_s * error_m
+    return math.sqrt(2.0 * accel_m_s2 * (error_m - 0.5 * linear_m))
 
 
 def _clip(x: FloatArray, limit: float) -> FloatArray:
@@ -109,7 +119,10 @@ def homing_accel(
     target = p.copy()
     target[:2] = home[:2]
     v_ref = np.zeros(d)
-    v_ref[:2] = _clip(s.kp_1_s * (target[:2] - p[:2]), s.speed_m_s)
+    err = target[:2] - p[:2]
+    dist = float(np.linalg.norm(err))
+    if dist > 1e-9:
+        v_ref[:2] = err * (min(s.speed_m_s, _sqrt_controller(dist, s.kp_1_s, 0.8 * s.accel_m_s2)) / dist)
     nxt = mode
     if mode == "rtl":
         if d == 3:

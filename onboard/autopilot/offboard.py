@@ -254,6 +254,6 @@ class MavlinkOffboard:
     def land(self, timeout_s: float = 5.0) -> None:
         """Stop streaming and command LAND; a fixed wing refuses first (:class:`LandingRefusedError`, stream untouched)."""
         if self.ctx.profile.airframe == "fixedwing":
-            raise LandingRefusedError(f"UAV {self.ctx.name}: a fixed wing cannot land without a landing sequence")
+            raise LandingRefusedError(f"UAV {self.ctx.name}: fixed wing: no landing sequence")
         self._stop_stream()
         self.action.nav_mode("land", timeout_s)

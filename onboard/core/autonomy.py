@@ -134,12 +134,17 @@ class Command:
         Enter the guided/offboard mode first (once, at the mission start).
     hold:
         Leave the stream for the autopilot's hold (operator HOLD).
+    vehicle_mode:
+        ``rtl`` or ``land``: leave the stream for the autopilot's return to launch / landing
+        (:meth:`onboard.ports.Vehicle.return_to_launch` / ``land``), then report the outcome with
+        :meth:`AutonomyCore.vehicle_mode_result`; None: nothing to do.
     """
 
     accel_enu_m_s2: FloatArray | None = None
     start: bool = False
     hold: bool = False
     mission_time_s: float = 0.0
+    vehicle_mode: str | None = None
 
 
 @dataclass
@@ -290,6 +295,13 @@ class AutonomyCore:
         self.mode_name = "idle"
         self._released = False
         self._hold_pending = False
+        #: ``rtl`` / ``land`` once the autopilot confirmed it (the core commands nothing), else None
+        self.vehicle_mode: str | None = None
+        #: an operator's NAV_RETURN_TO_LAUNCH / NAV_LAND not yet done by the node: (mode, command, requester)
+        self._vehicle_request: tuple[str, int, tuple[int, int]] | None = None
+        self._vehicle_request_given = False
+        #: the previous own (mission time s, velocity) while the autopilot flies RTL / LAND (its acceleration)
+        self._prev_own: tuple[float, FloatArray] | None = None
         self._last_state_t = -math.inf
         self._last_status_s = -math.inf
         self._reports: list[_Report] = []
@@ -354,6 +366,15 @@ class AutonomyCore:
     # ------------------------------------------------------------ the cycle
     def step(self, state: VehicleState | None, t_s: float) -> Command:
         """One control cycle at ``t_s`` on the vehicle's ``state`` (None: not known yet)."""
+        cmd = self._step(state, t_s)
+        req = self._vehicle_request
+        if req is not None and not self._vehicle_request_given:
+            # once per request: the node calls the vehicle and answers with vehicle_mode_result
+            self._vehicle_request_given = True
+            return replace(cmd, vehicle_mode=req[0], accel_enu_m_s2=None, start=False)
+        return cmd
+
+    def _step(self, state: VehicleState | None, t_s: float) -> Command:
         hold, self._hold_pending = self._hold_pending, False
         if self._last_status_s == -math.inf:
             self.notice(f"onboard UAV {self.system_id} up", t_s)
@@ -380,12 +401,17 @@ class AutonomyCore:
             self.notice(f"control loop stalled {t_s - self._last_fly_s:.1f}s", t_s, mavlink.MAV_SEVERITY_WARNING)
         self._last_fly_s = t_s
         start = False
-        if not self._released and self.forced_mode != mavlink.UAVF_FLIGHT_MODE_HOLD:
+        away = self.vehicle_mode is not None or self._vehicle_request is not None  # the autopilot's RTL / LAND
+        if not self._released and self.forced_mode != mavlink.UAVF_FLIGHT_MODE_HOLD and not away:
             self._released = True
             start = True
         own, t = self._state_time(state, t_s)
-        if self.controller is None or self.forced_mode == mavlink.UAVF_FLIGHT_MODE_HOLD:
-            self._offer_if_new(own, t, None)
+        if self.controller is None or self.forced_mode == mavlink.UAVF_FLIGHT_MODE_HOLD or away:
+            # still seen by the ground and the fleet (separation); in RTL / LAND with the acceleration the
+            # autopilot flies (from the last two states), so the neighbours predict its braking or turning
+            self._offer_if_new(own, t, self._measured_accel(own, t) if away else None)
+            if away and self.vehicle_mode is not None:
+                self._set_mode_name(self.vehicle_mode, t)
             return Command(start=start, hold=hold, mission_time_s=t)
         fleet = self.fleet_state(own, t)
         if fleet is None:
@@ -409,7 +435,7 @@ class AutonomyCore:
         self.counters.autopilot_stale_cycles += 1
         if not self._autopilot_stale:
             self._autopilot_stale = True
-            hold = True
+            hold = self.vehicle_mode is None  # an autopilot flying its own RTL / LAND is left to it
             self._released = False  # re-enter the guided/offboard stream when the telemetry is back
             self.notice(f"autopilot telemetry stale {t_s - state.t_last_msg_s:.1f}s: HOLD", t_s,
                         mavlink.MAV_SEVERITY_CRITICAL)
@@ -445,6 +471,14 @@ class AutonomyCore:
         if t > self._last_state_t:  # else no new position since the last cycle (slow autopilot telemetry)
             self._last_state_t = t
             self._offer_state(own, t, accel)
+
+    def _measured_accel(self, own: FloatArray, t: float) -> FloatArray | None:
+        """The acceleration between the previous own state and this one (None for the first, or no time between)."""
+        d = self.dim
+        prev, self._prev_own = self._prev_own, (t, own[d:].copy())
+        if prev is None or not 0.0 < t - prev[0] <= 1.0:
+            return None
+        return np.asarray((own[d:] - prev[1]) / (t - prev[0]), dtype=float)
 
     def _own_vector(self, state: VehicleState) -> FloatArray:
         d = self.dim
@@ -739,6 +773,8 @@ class AutonomyCore:
             self.mode_name, mavlink.UAVF_FLIGHT_MODE_AUTO)
         if self.forced_mode == mavlink.UAVF_FLIGHT_MODE_HOLD:
             fm = mavlink.UAVF_FLIGHT_MODE_HOLD
+        if self.vehicle_mode is not None:
+            fm = mavlink.UAVF_FLIGHT_MODE_RTL if self.vehicle_mode == "rtl" else mavlink.UAVF_FLIGHT_MODE_LAND
         self.link.offer(self.link.mav.heartbeat_encode(
             mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
             mavlink.MAV_STATE_ACTIVE if self.t_start_s is not None else mavlink.MAV_STATE_STANDBY))
@@ -837,14 +873,71 @@ class AutonomyCore:
         if msg.command == mavlink.MAV_CMD_UAVF_SET_FLIGHT_MODE:
             mode = int(msg.param1)
             if mode in (mavlink.UAVF_FLIGHT_MODE_AUTO, mavlink.UAVF_FLIGHT_MODE_SAFE, mavlink.UAVF_FLIGHT_MODE_HOLD):
+                if self.vehicle_mode is not None and mode != mavlink.UAVF_FLIGHT_MODE_HOLD and self._autopilot_armed == 1:
+                    self._statustext(mavlink.MAV_SEVERITY_WARNING, f"{self.vehicle_mode}: landed, disarmed: no resume", t_s)
+                    return int(mavlink.MAV_RESULT_DENIED)
+                if self._vehicle_request is not None:
+                    return int(mavlink.MAV_RESULT_TEMPORARILY_REJECTED)  # an RTL / LAND is being entered
                 self.forced_mode = mode
                 if mode == mavlink.UAVF_FLIGHT_MODE_HOLD:
                     self._hold_pending = True
+                if self.vehicle_mode is not None:
+                    # back from the autopilot's RTL / LAND: the stream restarts (Command.start), or its hold
+                    self.vehicle_mode = None
+                    self._released = False
                 name = mavlink.enums["UAVF_FLIGHT_MODE"][mode].name[17:]
                 self._statustext(mavlink.MAV_SEVERITY_NOTICE, f"flight mode {name}", t_s)
                 return int(mavlink.MAV_RESULT_ACCEPTED)
             return int(mavlink.MAV_RESULT_UNSUPPORTED)
+        if msg.command in (mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, mavlink.MAV_CMD_NAV_LAND):
+            return self._request_vehicle_mode(msg, t_s)
         return int(mavlink.MAV_RESULT_UNSUPPORTED)
+
+    def _request_vehicle_mode(self, msg: Any, t_s: float) -> int:
+        """NAV_RETURN_TO_LAUNCH / NAV_LAND: the node enters it on the next cycle; IN_PROGRESS until then.
+
+        The final COMMAND_ACK (ACCEPTED once the autopilot confirmed, else its refusal) follows from
+        :meth:`vehicle_mode_result`.  A repeat of a request in progress is answered IN_PROGRESS, of
+        one done ACCEPTED (the ground re-sends until it has a final answer).
+        """
+        mode = "rtl" if msg.command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH else "land"
+        if self.t_start_s is None:
+            self._statustext(mavlink.MAV_SEVERITY_WARNING, f"{mode}: mission not started", t_s)
+            return int(mavlink.MAV_RESULT_DENIED)  # on the ground before the start: nothing to return from
+        if self.vehicle_mode == mode:
+            return int(mavlink.MAV_RESULT_ACCEPTED)
+        req = self._vehicle_request
+        if req is not None:
+            return int(mavlink.MAV_RESULT_IN_PROGRESS if req[0] == mode else mavlink.MAV_RESULT_TEMPORARILY_REJECTED)
+        self._vehicle_request = (mode, int(msg.command), (msg.get_srcSystem(), msg.get_srcComponent()))
+        self._vehicle_request_given = False
+        return int(mavlink.MAV_RESULT_IN_PROGRESS)
+
+    def vehicle_mode_result(self, mode: str, error: str | None, result: int | None, t_s: float) -> None:
+        """The node's outcome of :attr:`Command.vehicle_mode`: ``error`` None when the autopilot confirmed ``mode``.
+
+        Sends the final COMMAND_ACK to the operator who asked (ACCEPTED; else ``result``, the autopilot's
+        or the backend's MAV_RESULT, default FAILED) and a STATUSTEXT.  Confirmed: the core commands nothing
+        until AUTO / SAFE (the stream restarts) or HOLD; refused: it flies on as before (the stream restarted
+        if the backend had stopped it).
+        """
+        req = self._vehicle_request
+        if req is None or req[0] != mode:
+            return
+        self._vehicle_request = None
+        _, command, (sysid, compid) = req
+        if error is None:
+            self.vehicle_mode = mode
+            self._released = False  # AUTO / SAFE later: Command.start re-enters the stream
+            self._statustext(mavlink.MAV_SEVERITY_NOTICE, f"flight mode {mode.upper()}", t_s)
+            res = int(mavlink.MAV_RESULT_ACCEPTED)
+        else:
+            final = (mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_UNSUPPORTED, mavlink.MAV_RESULT_FAILED,
+                     mavlink.MAV_RESULT_TEMPORARILY_REJECTED)
+            res = int(result) if result is not None and int(result) in final else int(mavlink.MAV_RESULT_FAILED)
+            self._released = False  # the backend may have stopped the stream before the refusal: Command.start
+            self._statustext(mavlink.MAV_SEVERITY_WARNING, f"{mode} refused: {error}"[:50], t_s)
+        self.link.submit(self.link.mav.command_ack_encode(command, res, 0, 0, sysid, compid))
 
     # ------------------------------------------------------------ report
     def metrics(self) -> dict[str, Any]:

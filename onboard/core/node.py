@@ -13,6 +13,7 @@ two cannot drift apart (``tests/test_parity.py``).
 from __future__ import annotations
 
 import logging
+import re
 from dataclasses import dataclass
 from typing import Any
 
@@ -98,6 +99,9 @@ class OnboardNode:
                 _log.error("UAV %d: hold not confirmed by the autopilot: %s", core.system_id, exc)
                 core.notice(f"hold failed: {exc}"[:50], now_s, mavlink.MAV_SEVERITY_CRITICAL)
                 core.counters.hold_failures += 1
+        if cmd.vehicle_mode is not None:
+            self._vehicle_mode(cmd.vehicle_mode, now_s)
+            return cmd
         if cmd.start and not self.vehicle.streaming:
             self.vehicle.start_offboard()
         if cmd.accel_enu_m_s2 is not None and not self.vehicle.streaming:
@@ -109,6 +113,23 @@ class OnboardNode:
         elif self.options.prestream and not started and self.vehicle.streaming:
             self.vehicle.send_acceleration(np.zeros(core.dim), now_s)
         return cmd
+
+    def _vehicle_mode(self, mode: str, now_s: float) -> None:
+        """The operator's RTL / LAND: the vehicle's :meth:`~onboard.ports.Vehicle.return_to_launch` / ``land``
+        (it stops the stream first); the core acknowledges the outcome to the operator."""
+        core = self.core
+        self.service(now_s)  # what the core has to say goes first: the mode change can take the backend seconds
+        try:
+            if mode == "rtl":
+                self.vehicle.return_to_launch()
+            else:
+                self.vehicle.land()
+        except AutopilotError as exc:
+            _log.error("UAV %d: %s not confirmed by the autopilot: %s", core.system_id, mode, exc)
+            why = re.sub(r"^UAV \S+: ", "", str(exc))  # the STATUSTEXT has 50 bytes: without the backend's UAV name
+            core.vehicle_mode_result(mode, why, getattr(exc, "result", None), now_s)
+            return
+        core.vehicle_mode_result(mode, None, None, now_s)
 
     def _reengage(self, now_s: float) -> None:
         """The stream stopped under a command (the stall watchdog or the autopilot's offboard-loss failsafe

@@ -113,7 +113,7 @@ class ModelVehicle:
     def land(self, timeout_s: float = 5.0) -> None:
         """Stop the stream and land here; a fixed wing refuses (nothing changes)."""
         if self.airframe == "fixedwing":
-            raise LandingRefusedError("model vehicle: a fixed wing cannot land without a landing sequence")
+            raise LandingRefusedError("fixed wing: no landing sequence")
         self._streaming = False
         self.flying = True
         self.accel_m_s2 = np.zeros(self.dim)

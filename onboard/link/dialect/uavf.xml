@@ -69,6 +69,12 @@
       <entry value="3" name="UAVF_FLIGHT_MODE_HOLD">
         <description>Hold position / loiter.</description>
       </entry>
+      <entry value="4" name="UAVF_FLIGHT_MODE_RTL">
+        <description>Reported only: the UAV left the formation for its autopilot's return to launch (MAV_CMD_NAV_RETURN_TO_LAUNCH); AUTO or SAFE resumes.</description>
+      </entry>
+      <entry value="5" name="UAVF_FLIGHT_MODE_LAND">
+        <description>Reported only: the UAV left the formation for its autopilot's landing (MAV_CMD_NAV_LAND).</description>
+      </entry>
     </enum>
     <enum name="MAV_CMD">
       <entry value="43100" name="MAV_CMD_UAVF_SET_FLIGHT_MODE" hasLocation="false" isDestination="false">

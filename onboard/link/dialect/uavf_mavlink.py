@@ -404,8 +404,12 @@ UAVF_FLIGHT_MODE_DANGER = 2
 enums["UAVF_FLIGHT_MODE"][2] = EnumEntry("UAVF_FLIGHT_MODE_DANGER", """Force danger mode (independent avoidance).""")
 UAVF_FLIGHT_MODE_HOLD = 3
 enums["UAVF_FLIGHT_MODE"][3] = EnumEntry("UAVF_FLIGHT_MODE_HOLD", """Hold position / loiter.""")
-UAVF_FLIGHT_MODE_ENUM_END = 4
-enums["UAVF_FLIGHT_MODE"][4] = EnumEntry("UAVF_FLIGHT_MODE_ENUM_END", """""")
+UAVF_FLIGHT_MODE_RTL = 4
+enums["UAVF_FLIGHT_MODE"][4] = EnumEntry("UAVF_FLIGHT_MODE_RTL", """Reported only: the UAV left the formation for its autopilot's return to launch (MAV_CMD_NAV_RETURN_TO_LAUNCH); AUTO or SAFE resumes.""")
+UAVF_FLIGHT_MODE_LAND = 5
+enums["UAVF_FLIGHT_MODE"][5] = EnumEntry("UAVF_FLIGHT_MODE_LAND", """Reported only: the UAV left the formation for its autopilot's landing (MAV_CMD_NAV_LAND).""")
+UAVF_FLIGHT_MODE_ENUM_END = 6
+enums["UAVF_FLIGHT_MODE"][6] = EnumEntry("UAVF_FLIGHT_MODE_ENUM_END", """""")
 
 # MAV_CMD
 enums["MAV_CMD"] = Enum()
