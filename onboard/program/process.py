@@ -217,14 +217,16 @@ class OnboardProcess:
 
     # ------------------------------------------------------------ exit
     def shutdown(self) -> None:
-        """Write the metrics, hold the vehicle, close everything, write the metrics again."""
+        """Write the metrics, hold the vehicle (not one in the operator's RTL / LAND), close everything, write the
+        metrics again."""
         if self._stopping:
             return
         self._stopping = True
         self._tlog.flush()
         self._write_metrics_safely()  # before the hold's retries (seconds on a real autopilot)
         try:
-            self.vehicle.hold()
+            if self.core.vehicle_mode is None:  # an autopilot flying the operator's RTL / LAND is left to it
+                self.vehicle.hold()
         except UavfError as exc:
             _log.warning("UAV %d: hold failed at shutdown: %s", self.config.system_id, exc)
         try:

@@ -45,6 +45,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from groundstation.core import GroundCore, GroundCoreSettings
+from onboard.autopilot.errors import CommandRefusedError
 from onboard.core.autonomy import AutonomyCore
 from onboard.core.node import OnboardNode
 from onboard.core.sensor import SimulatedSensor
@@ -198,6 +199,18 @@ class _Autopilot:
         if not self.dead:
             self.inner.hold()
             self._last_setpoint_s = -math.inf
+
+    def return_to_launch(self, timeout_s: float = 5.0) -> None:
+        if self.dead:  # a dead autopilot answers nothing
+            raise CommandRefusedError("no COMMAND_ACK for MAV_CMD_NAV_RETURN_TO_LAUNCH", 20, None)
+        self.inner.return_to_launch()
+        self._last_setpoint_s = -math.inf
+
+    def land(self, timeout_s: float = 5.0) -> None:
+        if self.dead:
+            raise CommandRefusedError("no COMMAND_ACK for MAV_CMD_NAV_LAND", 21, None)
+        self.inner.land()
+        self._last_setpoint_s = -math.inf
 
     def close(self) -> None:
         self.inner.close()
