@@ -106,10 +106,11 @@ def test_tracks_a_feasible_reference_closely() -> None:
 def test_unsolvable_step_falls_back_and_never_applies_solver_output() -> None:
     m = MpcTracker(2, 0.1, LIM, MpcSettings(horizon_steps=10))
     m.setup()
-    x = np.array([0.0, 0.0, 5.0, 0.0])  # far below v_min: the speed constraint is infeasible
+    # far above v_max: the speed band cannot be regained within the horizon (below v_min the floor ramps up instead)
+    x = np.array([0.0, 0.0, 60.0, 0.0])
     r = m.step(x, np.zeros(2), _ref(x, 0.0, 25.0, np.zeros(2), 10))
     assert not r.solved and "not solved" in r.status
-    np.testing.assert_allclose(r.accel_m_s2, [LIM.accel_max_m_s2 * math.cos(math.pi / 16), 0.0])
+    np.testing.assert_allclose(r.accel_m_s2, [-LIM.accel_max_m_s2 * math.cos(math.pi / 16), 0.0])
     assert m.fallbacks == 1
     r = m.step(x, np.zeros(2), np.full((10, 4), np.nan))
     assert not r.solved and "non-finite" in r.status
@@ -271,12 +272,12 @@ def test_daqp_plans_satisfy_the_optimality_conditions() -> None:
 
 
 def test_daqp_falls_back_on_an_infeasible_qp_and_recovers() -> None:
-    # v_min and a_max cannot both hold from a standstill: DAQP reports infeasibility, the step falls
+    # v_max and a_max cannot both hold at 60 m/s within the horizon: DAQP reports infeasibility, the step falls
     # back (the solver output is never applied), and the next feasible step is solved from scratch.
     m = MpcTracker(2, 0.1, LIM, MpcSettings(horizon_steps=10))
     m.setup()
     ref = np.column_stack([25.0 * 0.1 * np.arange(1, 11), np.zeros(10), np.full(10, 25.0), np.zeros(10)])
-    bad = m.step(np.array([0.0, 0.0, 0.5, 0.0]), np.zeros(2), ref)
+    bad = m.step(np.array([0.0, 0.0, 60.0, 0.0]), np.zeros(2), ref)
     assert not bad.solved and "infeasible" in bad.status and m.fallbacks == 1
     good = m.step(np.array([0.0, 0.0, 25.0, 0.0]), np.zeros(2), ref)
     assert good.solved and np.linalg.norm(good.accel_m_s2) <= LIM.accel_max_m_s2 + 1e-9
@@ -304,3 +305,26 @@ def test_daqp_obstacle_free_steps_equal_the_full_qp() -> None:
         u = r1.accel_m_s2
         x = a @ x + b @ u
     assert worst < 1e-6, worst
+
+
+@pytest.mark.parametrize("solver", ["daqp", "osqp"])
+@pytest.mark.parametrize("heading", [0.0, math.pi / 2, -2.5])
+def test_a_copter_below_the_speed_floor_ramps_up_the_way_it_is_asked_to_go(solver: str, heading: float) -> None:
+    """From a hover (a copter after take-off, v = 0 < v_min) the floor was out of reach at the first steps: the QP was
+    infeasible and the MPC fell back (issue 16: 3-4 fallbacks per copter at the start).  The floor now ramps up from the
+    current speed along the reference's direction: the QP is solved and the UAV accelerates that way."""
+    lim = VehicleLimits(0.5, 8.0, 2.5)
+    m = MpcTracker(2, 0.1, lim, MpcSettings(horizon_steps=20, solver=solver))
+    m.setup()
+    x = np.array([0.0, 0.0, 0.0, 0.0])
+    u = np.zeros(2)
+    d = np.array([math.cos(heading), math.sin(heading)])
+    for k in range(30):
+        res = m.step(x, u, _ref(x, heading, 5.0, np.zeros(2), 20))
+        assert res.solved, (k, res.status)
+        assert np.linalg.norm(res.accel_m_s2) <= lim.accel_max_m_s2 + 1e-6
+        if k == 0:
+            assert float(res.accel_m_s2 @ d) > 0.5 * lim.accel_max_m_s2  # off the way it is asked to go
+        u = res.accel_m_s2
+        x = np.concatenate([x[:2] + 0.1 * x[2:] + 0.005 * u, x[2:] + 0.1 * u])
+    assert float(np.linalg.norm(x[2:])) >= lim.speed_min_m_s  # in the band within 3 s

@@ -34,6 +34,9 @@ from onboard.settings import SettingError, require_int_range, require_nonnegativ
 
 __all__ = ["VehicleLimits", "MpcSettings", "MpcResult", "MpcTracker", "QP_SOLVERS", "prediction_matrices"]
 
+#: Fraction of the acceleration limit the speed floor's ramp assumes reachable (a UAV below ``v_min``).
+REACH_RESERVE = 0.9
+
 log = logging.getLogger(__name__)
 FloatArray = NDArray[np.float64]
 
@@ -344,6 +347,8 @@ class MpcTracker:
                            np.hstack([np.zeros((ho, n_du)), np.eye(ho)])])
         self._n_acc = a_acc.shape[0]
         self._vmin_row0 = self._n_acc + np.arange(h) * self._sides  # first speed row of each step
+        #: (k+1) dt kf REACH_RESERVE per step: the speed gain the polygon-bounded acceleration allows by step k, per m/s^2
+        self._reach_steps = np.arange(1, h + 1) * self.dt_s * self._kf * REACH_RESERVE
         self._n_spd = a_spd.shape[0] - a_vert.shape[0]
         self._n_vert = a_vert.shape[0]
         self._obs_row0 = self._n_acc + self._n_spd + self._n_vert
@@ -549,10 +554,13 @@ class MpcTracker:
             f_p = f[self._pos_rows].reshape(h, d)  # = psi_p x + gamma_p u_prev
             rows = self._obs_row0 + np.flatnonzero(active)
             lower[rows] = (offsets - np.sum(normals * f_p, axis=1))[active]
-        dirs = self._linearisation_directions(x[d:])
+        dirs = self._linearisation_directions(x[d:], w[self._vel_rows].reshape(h, d))
         k_idx = closest_normals(dirs, self._normals)
         rows = self._vmin_row0 + k_idx
-        lower[rows] = lim.speed_min_m_s + st.speed_margin_m_s - spd[rows - self._n_acc]
+        # the floor each step can reach from the current speed (a copter taking off below v_min, a UAV slowed by its
+        # autopilot): n . v0 + (k+1) dt a_max, with a reserve; a floor out of reach made the QP infeasible (fallbacks)
+        reach = self._normals[k_idx] @ x[d:] + self._reach_steps * lim.accel_max_m_s2
+        lower[rows] = np.minimum(lim.speed_min_m_s + st.speed_margin_m_s, reach) - spd[rows - self._n_acc]
         if self._daqp is not None:
             if self._daqp_free is not None and not any_obstacle and not a_changed:
                 return self._solve_daqp_free(x, u_prev, f_v, lower, upper)
@@ -716,17 +724,22 @@ class MpcTracker:
             u_cmd = u_cmd * (lim.accel_max_m_s2 / mag)
         return MpcResult(accel_m_s2=u_cmd, solved=True, status=status, iterations=iters, inexact=inexact)
 
-    def _linearisation_directions(self, v_now: FloatArray) -> FloatArray:
+    def _linearisation_directions(self, v_now: FloatArray, v_ref: FloatArray) -> FloatArray:
         """Directions ``(H_z, dim)`` about which ``|v| >= v_min`` is linearised at each step.
 
         The previous solution's predicted velocities, shifted one step (as in
         sequential convex programming): this keeps the shifted previous plan
         feasible, so a reference that turns faster than the UAV can does not
         make the QP infeasible.  Without a previous solution (first step, after
-        a fallback) the current velocity direction is used at every step.
+        a fallback) the current velocity direction is used at every step, or,
+        below the speed floor (a copter after take-off), the reference's
+        velocity ``v_ref`` of each step: the floor then ramps up along the way
+        the UAV is asked to go, not along an arbitrary axis.
         """
         h = self.settings.horizon_steps
         if self._v_pred is None:
+            if float(np.linalg.norm(v_now)) < self.limits.speed_min_m_s and float(np.min(np.linalg.norm(v_ref, axis=1))) > 0.0:
+                return np.asarray(v_ref, dtype=float)
             return np.repeat(v_now[None, :], h, axis=0)
         dirs = np.empty_like(self._v_pred)
         dirs[:-1] = self._v_pred[1:]
