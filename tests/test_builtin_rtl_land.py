@@ -161,3 +161,15 @@ def test_arduplane_refuses_nav_land_px4_plane_lands() -> None:
     assert p.cmd(mav.MAV_CMD_NAV_LAND) == mav.MAV_RESULT_ACCEPTED and p.custom_mode() == PX4_LAND
     p.run_until(lambda: not p.state.armed, 120.0)
     assert not p.state.armed
+
+
+def test_copter_rtl_from_far_at_high_speed_stops_over_home_without_overshoot() -> None:
+    from sitl_scenarios.builtin_vehicle.dynamics import MulticopterLimits
+
+    # 600 m east of home at 40 m/s (uavf run's copters get 1.2 x the mission's top speed): the return brakes in time
+    v = Sim("ardupilot", start_enu_m=(600.0, 0.0, 20.0), multicopter=MulticopterLimits(max_speed_xy_m_s=40.0))
+    assert v.cmd(mav.MAV_CMD_NAV_RETURN_TO_LAUNCH) == mav.MAV_RESULT_ACCEPTED
+    track = v.run_until(lambda: _horizontal(v.pos()) < 1.0 and math.hypot(*v.physics.pos_vel()[1][:2]) < 0.5, 120.0)
+    assert _horizontal(v.pos()) < 1.0
+    assert max(math.hypot(*p[:2]) for p in track[len(track) // 4:]) < 600.0
+    assert min(p[1] for p in track) > -2.0  # east (NED y) never past home

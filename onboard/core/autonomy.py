@@ -409,9 +409,13 @@ class AutonomyCore:
         if self.controller is None or self.forced_mode == mavlink.UAVF_FLIGHT_MODE_HOLD or away:
             # still seen by the ground and the fleet (separation); in RTL / LAND with the acceleration the
             # autopilot flies (from the last two states), so the neighbours predict its braking or turning
-            self._offer_if_new(own, t, self._measured_accel(own, t) if away else None)
+            measured = self._measured_accel(own, t) if away else None
+            self._offer_if_new(own, t, measured)
             if away and self.vehicle_mode is not None:
                 self._set_mode_name(self.vehicle_mode, t)
+                if self.record_trajectory:  # the autopilot's flight home is part of the record (no MPC)
+                    a = measured if measured is not None else np.zeros(self.dim)
+                    self.trajectory.append([t, *own.tolist(), *a.tolist(), 0.0, 1.0, 0.0])
             return Command(start=start, hold=hold, mission_time_s=t)
         fleet = self.fleet_state(own, t)
         if fleet is None:

@@ -124,7 +124,11 @@ class CopterPhysics(Physics):
                 accel = c.accel_for([st.hold_point[0], st.hold_point[1], c.pos_ned_m[2]], [0.0, 0.0, v_dn], None)
                 accel[2] = c.limits.kv_1_s * (v_dn - c.vel_ned_m_s[2])
             elif mode == "rtl":
-                accel = c.accel_for(self._rtl_target(now_s), None, None)
+                target = self._rtl_target(now_s)
+                if st.rtl is not None and st.rtl.phase == "return":
+                    accel = c.accel_for([c.pos_ned_m[0], c.pos_ned_m[1], target[2]], self._return_velocity(target), None)
+                else:
+                    accel = c.accel_for(target, None, None)
             else:  # manual, no pilot: level, damp velocity
                 accel = c.accel_for(None, [0.0, 0.0, 0.0], None)
             if st.mode == "land" and c.on_ground:
@@ -134,6 +138,21 @@ class CopterPhysics(Physics):
                 accel[2] = 0.0
         c.step(accel, dt_s, st.armed)
 
+
+    def _return_velocity(self, target: list[float]) -> list[float]:
+        """Horizontal velocity toward ``target`` that can still stop there (the autopilots' square-root
+        position controller, at 80 % of the acceleration limit), at most the speed limit; NED m/s."""
+        c = self.model
+        lim = c.limits
+        dn, de = target[0] - c.pos_ned_m[0], target[1] - c.pos_ned_m[1]
+        dist = math.hypot(dn, de)
+        if dist < 1e-9:
+            return [0.0, 0.0, 0.0]
+        accel = 0.8 * lim.max_accel_m_s2
+        linear_m = accel / (lim.kp_1_s * lim.kp_1_s)
+        speed = lim.kp_1_s * dist if dist <= linear_m else math.sqrt(2.0 * accel * (dist - 0.5 * linear_m))
+        speed = min(speed, lim.max_speed_xy_m_s)
+        return [speed * dn / dist, speed * de / dist, 0.0]
 
     def _rtl_target(self, now_s: float) -> list[float]:
         """RTL's position target (local NED, home at the origin): climb, return, descend, loiter, then LAND."""
