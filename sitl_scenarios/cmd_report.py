@@ -27,6 +27,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser], name: str
     p.add_argument("--only", metavar="CASE,CASE", help="fly only these cases (comma-separated; the document shows what ran)")
     p.add_argument("--quick", action="store_true", help="fewer planner scenes and sizes (a reduced run, marked as such)")
     p.add_argument("--no-planning", action="store_true", help="skip the planner statistics (Fig. 16, optimality)")
+    p.add_argument("--no-runs", action="store_true",
+                   help="skip the uavf run flights (real processes, built-in vehicles; about 2 minutes)")
     p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the links and the random scenes [0]")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=run)
@@ -39,9 +41,10 @@ def run(args: argparse.Namespace) -> int:
     require("matplotlib", "sim", "uavf report's figures")
     only = None if args.only is None else [k.strip() for k in args.only.split(",") if k.strip()]
     words = ["uavf report"] + (["--quick"] if args.quick else []) + ([f"--only {args.only}"] if args.only else []) + \
-        (["--no-planning"] if args.no_planning else []) + ([f"--seed {args.seed}"] if args.seed else [])
+        (["--no-planning"] if args.no_planning else []) + (["--no-runs"] if args.no_runs else []) + \
+        ([f"--seed {args.seed}"] if args.seed else [])
     opts = ReportOptions(out_dir=args.out, only=only, quick=args.quick, seed=args.seed, planning=not args.no_planning,
-                         command=" ".join(words))
+                         runs=not args.no_runs, command=" ".join(words))
     bar: Any = None
     if not args.quiet and sys.stderr.isatty():
         from sitl_scenarios.extras import available

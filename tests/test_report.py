@@ -136,3 +136,25 @@ def test_keepout_swept_is_a_validated_setting() -> None:
     assert DangerSettings().keepout_swept is True
     with pytest.raises(SettingError, match="keepout_swept"):
         DangerSettings(keepout_swept="no")  # type: ignore[arg-type]
+
+
+def test_the_uavf_run_section_shows_each_runs_metrics(report: dict[str, Any]) -> None:
+    """The report's ``uavf run`` flights (not flown here: real processes, minutes) rendered from their metrics.json."""
+    import copy
+
+    from sitl_scenarios.results.document import render
+
+    res = copy.deepcopy(report["results"])
+    run = copy.deepcopy(res["cases"]["square"])
+    run["case"] = {"key": "run_square", "file": "paper_square.yaml", "title": "paper_square, processes", "args": ["--speedup", "4"],
+                   "exit_status": 0, "wall_s": 41.2}
+    run["formation"]["rms_error_after_formed_m"] = 0.2468
+    res["runs"] = {"run_square": run, "run_broken": {"case": dict(run["case"], key="run_broken", wall_s=3.0),
+                                                     "passed": False, "error": "onboard 2 exited", "criteria": []}}
+    md = render(res)
+    rows = {r[0].strip("`"): r for r in _table_after(md, "## Real processes")}
+    assert rows["run_square"][2] == "`uavf run sitl_scenarios/paper_square.yaml --speedup 4`"
+    assert rows["run_square"][4] == "0.247 m" and rows["run_square"][7] == "41 s" and rows["run_square"][8] == "pass"
+    assert rows["run_broken"][8] == "FAIL: onboard 2 exited"
+    trio = _table_after(md, "paper_square three ways")
+    assert [r[0] for r in trio][-1].startswith("`uavf run`") and trio[-1][3] == "0.247 m"

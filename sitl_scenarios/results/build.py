@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from onboard.errors import ConfigError
-from sitl_scenarios.results.cases import CaseRun, fly_case, select_cases
+from sitl_scenarios.results.cases import CaseRun, fly_case, fly_run, select_cases, select_runs
 
 __all__ = ["ReportOptions", "build_report", "default_out_dir", "RESULTS_MD", "RESULTS_DIR", "REPO_ROOT", "SCENARIO_DIR"]
 
@@ -48,6 +48,8 @@ class ReportOptions:
     quick: bool = False
     seed: int = 0
     planning: bool = True
+    #: fly the ``uavf run`` cases (real processes, built-in vehicles)
+    runs: bool = True
     command: str = "uavf report"
 
 
@@ -194,6 +196,20 @@ def build_report(
             log(
                 f"  {case.key}: {'pass' if run.metrics['passed'] else 'FAIL'} ({run.metrics['simulated_s']:.0f} s flown)"
             )
+        run_cases = select_runs(opts.only) if opts.runs else []
+        runs_m: dict[str, dict[str, Any]] = {}
+        if run_cases:
+            work = Path(tempfile.mkdtemp(prefix="uavf-report-runs-"))
+            try:
+                for rc in run_cases:
+                    if progress is not None:
+                        progress(rc.key, len(cases), len(cases))
+                    m = runs_m[rc.key] = fly_run(rc, SCENARIO_DIR, work)
+                    (fig_dir / rc.key).mkdir()
+                    (fig_dir / rc.key / "metrics.json").write_text(json.dumps(m, indent=1) + "\n", encoding="utf-8")
+                    log(f"  {rc.key}: {'pass' if m.get('passed') else 'FAIL'} ({m['case']['wall_s']:.0f} s wall)")
+            finally:
+                shutil.rmtree(work, ignore_errors=True)
         if progress is not None:
             progress("planner statistics", len(cases), len(cases))
         planning = _planning(opts.quick, opts.seed, log) if opts.planning else None
@@ -215,6 +231,7 @@ def build_report(
                 "cases": [c.key for c in cases],
             },
             "cases": {k: r.metrics for k, r in runs.items()},
+            "runs": runs_m,
             "planning": planning,
             "link": [analytic(n) for n in (4, 8, 16, 32)],
             "footprint": footprint,
@@ -225,7 +242,7 @@ def build_report(
         }
         results["figures"] = _figures(runs, planning, fig_dir)
         results["meta"]["wall_time_s"] = time.monotonic() - t0
-        top = {k: v for k, v in results.items() if k != "cases"}
+        top = {k: v for k, v in results.items() if k not in ("cases", "runs")}
         (fig_dir / "results.json").write_text(json.dumps(top, indent=1) + "\n", encoding="utf-8")
         (stage / RESULTS_MD).write_text(render(results), encoding="utf-8")
         _install(stage, opts.out_dir)

@@ -23,7 +23,8 @@ from onboard.mission.schema import Scenario, parse_scenario, read_scenario_docum
 from sitl_scenarios.fasttime.simulator import SimResult, simulate
 from sitl_scenarios.metrics import compute_metrics, evaluate_criteria, formation_milestones
 
-__all__ = ["Case", "CASES", "THRESHOLDS_M", "CaseRun", "case_scenario", "fly_case", "select_cases"]
+__all__ = ["Case", "CASES", "RunCase", "RUN_CASES", "THRESHOLDS_M", "CaseRun", "case_scenario", "fly_case", "fly_run",
+           "select_cases", "select_runs"]
 
 #: Formation-error thresholds at which the forming and regroup x are read (m); the criterion's is 1 m.
 THRESHOLDS_M: tuple[float, ...] = (1.0, 0.5, 0.2, 0.1)
@@ -40,6 +41,8 @@ class Case:
     file: str
     title: str
     overrides: Mapping[str, Any] = field(default_factory=dict)
+    #: the simulator's vehicle model (``double-integrator``: the MPC's own; ``fixedwing``: the built-in dynamics)
+    vehicle_model: str = "double-integrator"
 
 
 CASES: tuple[Case, ...] = (
@@ -60,6 +63,28 @@ CASES: tuple[Case, ...] = (
     Case("cuboids_paper_planner", "cuboids_paper.yaml", "three cuboids in 3-D, the paper's plane-of-motion planner",
          {"danger": {"planner3d_variant": "paper"}}),
     Case("copter_square", "copter_square.yaml", "copter_square (a uavf run file with a runner: section)"),
+    Case("square_fixedwing", "paper_square.yaml", "paper_square against the built-in fixed-wing dynamics (uavf sim)",
+         vehicle_model="fixedwing"),
+)
+
+
+@dataclass(frozen=True)
+class RunCase:
+    """A flight of the real programs as separate processes (``uavf run``, built-in vehicles) with ``args``."""
+
+    key: str
+    file: str
+    title: str
+    args: tuple[str, ...] = ()
+
+
+RUN_CASES: tuple[RunCase, ...] = (
+    RunCase("run_square", "paper_square.yaml", "paper_square, built-in PX4 fixed-wing, every process 4x faster",
+            ("--speedup", "4")),
+    RunCase("run_copter_px4", "copter_square.yaml", "copter_square, built-in PX4 multicopters, 2x faster",
+            ("--speedup", "2")),
+    RunCase("run_copter_ardupilot", "copter_square.yaml", "copter_square, built-in ArduCopter, 2x faster",
+            ("--personality", "ardupilot", "--speedup", "2")),
 )
 
 
@@ -67,11 +92,16 @@ def select_cases(keys: Sequence[str] | None) -> list[Case]:
     """The cases named by ``keys`` (None: all), in :data:`CASES` order; ConfigError for an unknown key."""
     if keys is None:
         return list(CASES)
-    known = {c.key for c in CASES}
+    known = [c.key for c in CASES] + [c.key for c in RUN_CASES]
     bad = [k for k in keys if k not in known]
     if bad:
-        raise ConfigError("--only", "", f"unknown case {bad[0]!r} (known: {', '.join(c.key for c in CASES)})")
+        raise ConfigError("--only", "", f"unknown case {bad[0]!r} (known: {', '.join(known)})")
     return [c for c in CASES if c.key in set(keys)]
+
+
+def select_runs(keys: Sequence[str] | None) -> list[RunCase]:
+    """The ``uavf run`` cases named by ``keys`` (None: all)."""
+    return list(RUN_CASES) if keys is None else [c for c in RUN_CASES if c.key in set(keys)]
 
 
 def _merge(base: dict[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
@@ -143,13 +173,14 @@ def fly_case(case: Case, scenario_dir: Path, *, seed: int = 0,
              progress: Callable[[int], None] | None = None) -> CaseRun:
     """Fly ``case`` in fast time over the link model; the metrics of ``uavf sim`` plus the report's."""
     scenario, had_runner = case_scenario(case, scenario_dir)
-    result = simulate(scenario, progress=progress, seed=seed)
+    result = simulate(scenario, progress=progress, seed=seed, vehicle_model=case.vehicle_model)
     m = compute_metrics(scenario, result)
     verdicts = evaluate_criteria(scenario, m)
     m["criteria"] = [{"name": v.name, "passed": v.passed, "detail": v.detail} for v in verdicts]
     m["passed"] = all(v.passed for v in verdicts)
     m["case"] = {"key": case.key, "file": case.file, "title": case.title, "overrides": dict(case.overrides),
-                 "runner_section_ignored": had_runner, "seed": seed, "link_model": "115.2 kb/s model"}
+                 "runner_section_ignored": had_runner, "seed": seed, "link_model": "115.2 kb/s model",
+                 "vehicle_model": case.vehicle_model}
     if scenario.in_formation:
         glitch = scenario.criteria.formed_glitch_s
         m["milestones"] = {f"{th:g}": formation_milestones(result, th, glitch) for th in THRESHOLDS_M}
@@ -167,3 +198,29 @@ def fly_case(case: Case, scenario_dir: Path, *, seed: int = 0,
                      "clearance_criterion_m": scenario.criteria.obstacle_clearance_min_m}
     m["simulated_s"] = float(result.t_s[-1])
     return CaseRun(case, scenario, result, m)
+
+
+def fly_run(case: RunCase, scenario_dir: Path, work_dir: Path) -> dict[str, Any]:
+    """Fly ``case`` with ``uavf run`` (separate processes) into ``work_dir``; its metrics.json plus the run's facts.
+
+    A run that fails to fly (exit 2, or no metrics.json) is recorded as such, with the tail of its error output.
+    """
+    import json
+    import subprocess
+    import sys
+    import time
+
+    out = work_dir / case.key
+    argv = [sys.executable, "-m", "onboard.program.cli", "run", str(scenario_dir / case.file), "--out", str(out),
+            "--no-plots", "--quiet", *case.args]
+    t0 = time.monotonic()
+    p = subprocess.run(argv, capture_output=True, text=True, timeout=900)
+    wall = time.monotonic() - t0
+    info = {"key": case.key, "file": case.file, "title": case.title, "args": list(case.args), "exit_status": p.returncode,
+            "wall_s": wall}
+    try:
+        m: dict[str, Any] = json.loads((out / "metrics.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {"case": info, "passed": False, "error": (p.stderr or p.stdout)[-500:], "criteria": []}
+    m["case"] = info
+    return m

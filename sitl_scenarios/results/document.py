@@ -43,7 +43,7 @@ _DASH = "–"
 def lookup(results: dict[str, Any], source: str) -> Any:
     """The value at ``source``: ``CASE:a/b/c`` in a case's metrics, or ``:a/b/c`` in the top-level results."""
     where, _, path = source.partition(":")
-    node: Any = results["cases"][where] if where else results
+    node: Any = (results["cases"][where] if where in results["cases"] else results["runs"][where]) if where else results
     for part in path.split("/"):
         node = node[int(part)] if isinstance(node, list) else node[part]
     return node
@@ -586,6 +586,41 @@ def _campaign(cp: dict[str, Any], source: str) -> list[str]:
     return out + (_table(["family", "passed", "scenes"], rows) if rows else [])
 
 
+def _runs(results: dict[str, Any]) -> list[str]:
+    """The ``uavf run`` flights, and paper_square three ways (the MPC's model, the fixed-wing model, real processes)."""
+    rows = []
+    for key, m in results["runs"].items():
+        c = m["case"]
+        f = m.get("formation") or {}
+        mpc = m.get("mpc") or {}
+        verdict = "pass" if m.get("passed") else "FAIL" + (f": {m['error']}" if m.get("error") else "")
+        rows.append([f"`{key}`", c["title"], f"`uavf run sitl_scenarios/{c['file']} {' '.join(c['args'])}`",
+                     _num(f.get("formed_time_s"), 1, "s"), _num(f.get("rms_error_after_formed_m"), 3, "m"),
+                     _num((m.get("separation") or {}).get("min_m"), 2, "m"), str(mpc.get("fallbacks", _DASH)),
+                     _num(c["wall_s"], 0, "s"), verdict])
+    out = ["Every program as its own process (`uavf run`): built-in MAVLink vehicles, `uavf onboard` per UAV, `uavf gcs`, the "
+           "simulated 115.2 kb/s serial links over pseudo-terminals; the clocks run faster than the wall clock by the factor "
+           "given (`--speedup`).", ""]
+    out += _table(["case", "what", "command", "formed at t", "RMS error after forming", "min separation", "MPC fallbacks",
+                   "wall time", "verdict"], rows)
+    trio = [("`uavf sim`, the MPC's double integrator", _case(results, "square")),
+            ("`uavf sim --vehicle-model fixedwing`", _case(results, "square_fixedwing")),
+            ("`uavf run`, built-in PX4 fixed-wing processes", results["runs"].get("run_square"))]
+    rows = []
+    for what, m in trio:
+        if m is None:
+            continue
+        f = m.get("formation") or {}
+        rows.append([what, _num(f.get("formed_time_s"), 1, "s"), _num(f.get("formed_x_m"), 0, "m"),
+                     _num(f.get("rms_error_after_formed_m"), 3, "m"), _num(f.get("max_error_after_formed_m"), 3, "m"),
+                     _num((m.get("separation") or {}).get("min_m"), 2, "m")])
+    if len(rows) > 1:
+        out += ["paper_square three ways:", ""]
+        out += _table(["flown by", "formed at t", "formed at x", "RMS error after forming", "max error after forming",
+                       "min separation"], rows)
+    return out
+
+
 def _departures(results: dict[str, Any]) -> list[str]:
     out = ["## Where this implementation departs from the paper", ""]
     eq = results.get("eq14") or []
@@ -770,6 +805,8 @@ def render(results: dict[str, Any]) -> str:
         out += ["## Onboard footprint", ""] + _footprint(results["footprint"], results["footprint_source"])
     if results.get("campaign"):
         out += ["## Safety campaign", ""] + _campaign(results["campaign"], results["campaign_source"])
+    if results.get("runs"):
+        out += ["## Real processes (`uavf run`)", ""] + _runs(results)
     out += _departures(results)
     if "copter_square" in cases:
         cs = cases["copter_square"]
