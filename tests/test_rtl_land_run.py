@@ -1,0 +1,96 @@
+"""``rtl 2`` from ``uavf console --cmd`` during a real ``uavf run`` (issue 14): every part a separate process.
+
+paper_square with built-in ArduCopter vehicles at ``--speedup 4``: once the mission runs, the console
+sends ``rtl 2``; its reply says UAV 2 acknowledged it. Afterwards the vehicle's own tlog shows what the
+autopilot did (HEARTBEAT custom_mode GUIDED 4 -> RTL 6 -> LAND 9, then disarmed), the report's
+trajectory has UAV 2 back at its start position and stopped, the other three still flying east, and
+UAV 2's onboard events name the confirmed mode.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+
+ROOT = Path(__file__).resolve().parents[1]
+UAVF = [sys.executable, "-m", "onboard.program.cli"]
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]
+
+
+def _operator(out: Path, proc: subprocess.Popen[str], timeout_s: float = 60.0) -> tuple[str, str]:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        for log in out.parent.glob(f".{out.name}.run-*/logs/runner.log"):
+            m = re.search(r"--gcs (\S+) --token-file (\S+)", log.read_text())
+            if m:
+                return m.group(1), m.group(2)
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.2)
+    raise AssertionError("uavf run did not log its operator port")
+
+
+def _started(gcs: str, token: str, timeout_s: float = 60.0) -> None:
+    from groundstation.console.client import UdpGroundClient
+
+    client = UdpGroundClient.open(gcs, token, timeout_s=1.0)
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            snap = client.request("snapshot").get("snapshot") or {}
+            uavs = snap.get("uavs") or []
+            if uavs and all(u.get("started") for u in uavs):
+                return
+        except Exception:  # noqa: BLE001 - the ground station is starting
+            pass
+        time.sleep(0.5)
+    raise AssertionError("the mission did not start")
+
+
+def test_console_rtl_takes_one_copter_home_and_lands_it(tmp_path: Path) -> None:
+    out = tmp_path / "paper_square"
+    run = subprocess.Popen(UAVF + ["run", str(ROOT / "sitl_scenarios" / "paper_square.yaml"), "--out", str(out),
+                                   "--no-plots", "--speedup", "4", "--duration-s", "160", "--personality", "ardupilot",
+                                   "--airframe", "multicopter"],
+                           cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        gcs, token = _operator(out, run)
+        _started(gcs, token)
+        time.sleep(5.0)  # 20 s of mission: UAV 2 well east of its home
+        reply = subprocess.run(UAVF + ["console", "--gcs", gcs, "--token-file", token, "--cmd", "rtl 2"], cwd=ROOT,
+                               capture_output=True, text=True, timeout=60)
+        assert reply.returncode == 0, reply.stdout + reply.stderr
+        assert "sent MAV_CMD_NAV_RETURN_TO_LAUNCH" in reply.stdout and "acknowledged by 2" in reply.stdout, reply.stdout
+        run.communicate(timeout=240)
+    finally:
+        if run.poll() is None:
+            run.terminate()
+            run.communicate(timeout=30)
+    # the autopilot's own record: GUIDED, then RTL, then LAND, then disarmed on the ground
+    tlog = mavutil.mavlink_connection(str(out / "tlogs" / "vehicle2.tlog"), dialect="ardupilotmega")
+    modes: list[tuple[int, bool]] = []
+    while (msg := tlog.recv_match(type="HEARTBEAT")) is not None:
+        if msg.get_srcSystem() == 2:
+            key = (int(msg.custom_mode), bool(msg.base_mode & 128))
+            if not modes or modes[-1] != key:
+                modes.append(key)
+    assert modes[-3:] == [(6, True), (9, True), (9, False)], modes
+    # the report: UAV 2 home (its start position) and stopped; the others far east, still at the formation's speed
+    rows = list(csv.DictReader((out / "trajectory.csv").open()))
+    last = {int(r["uav"]): r for r in rows}
+    home = (-40.0, -20.0)
+    p2 = (float(last[2]["east_m"]), float(last[2]["north_m"]))
+    assert math.dist(p2, home) < 2.0 and math.hypot(float(last[2]["vel_east_m_s"]), float(last[2]["vel_north_m_s"])) < 0.3
+    for u in (1, 3, 4):
+        assert float(last[u]["east_m"]) > 1000.0 and float(last[u]["vel_east_m_s"]) > 8.0, last[u]
+    events = json.loads((out / "processes" / "uav2_metrics.json").read_text())["events"]
+    assert any(e["text"] == "flight mode RTL" for e in events)
