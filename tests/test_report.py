@@ -146,8 +146,8 @@ def test_the_uavf_run_section_shows_each_runs_metrics(report: dict[str, Any]) ->
 
     res = copy.deepcopy(report["results"])
     run = copy.deepcopy(res["cases"]["square"])
-    run["case"] = {"key": "run_square", "file": "paper_square.yaml", "title": "paper_square, processes", "args": ["--speedup", "4"],
-                   "exit_status": 0, "wall_s": 41.2}
+    run["case"] = {"key": "run_square", "file": "paper_square.yaml", "title": "paper_square, processes",
+                   "args": ["--speedup", "4"], "exit_status": 0, "wall_s": 41.2}
     run["formation"]["rms_error_after_formed_m"] = 0.2468
     res["runs"] = {"run_square": run, "run_broken": {"case": dict(run["case"], key="run_broken", wall_s=3.0),
                                                      "passed": False, "error": "onboard 2 exited", "criteria": []}}
