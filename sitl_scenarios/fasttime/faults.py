@@ -381,6 +381,9 @@ def fly_with_faults(
             for e in gends:
                 e.read()  # bytes reaching a dead ground are lost
         # ---- vehicles, samples
+        if ground is not None and ground.t_start_s is not None and now >= ground.t_start_s:
+            for v in vehicles:  # airborne from the mission start, commanded or not (a late start flies on)
+                v.inner.flying = True
         for v in vehicles:
             v.advance(_TICK_S)
         clock.advance(_TICK_S)

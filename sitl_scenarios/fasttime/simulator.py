@@ -347,6 +347,8 @@ def simulate(
         clock.advance(min(tick, t0_s - clock.t_s))
     t_zero[0] = clock.t_s
     startup_s = clock.t_s
+    for v in vehicles:  # airborne from the mission start, commanded or not: a vehicle never stops in mid-air
+        v.flying = True
 
     pos = np.zeros((steps + 1, n, dim))
     vel = np.zeros((steps + 1, n, dim))
