@@ -14,6 +14,7 @@ shows in the title bar (red) and the console keeps retrying (it reattaches by it
 
 from __future__ import annotations
 
+import os
 import threading
 from pathlib import Path
 from typing import Any, ClassVar
@@ -179,17 +180,21 @@ class ScreenshotModule(ConsoleModule):
         if path.suffix.lower() not in (".svg", ".png"):
             raise UsageError(f"the file must end in .svg or .png, got {words[0]!r}")
         svg = self.app.call_from_thread(self.app.export_screenshot)
-        try:
-            if path.suffix.lower() == ".svg":
-                path.write_text(svg, encoding="utf-8")
-            else:
-                try:
-                    import cairosvg
-                except ImportError:
-                    return Reply.refused("screenshot FILE.png needs cairosvg: pip install 'uav-formation[console]' "
-                                         "(or save .svg)")
-                cairosvg.svg2png(bytestring=svg.encode(), write_to=str(path))
+        if path.suffix.lower() == ".svg":
+            data = svg.encode("utf-8")
+        else:
+            try:
+                import cairosvg
+            except ImportError:
+                return Reply.refused("screenshot FILE.png needs cairosvg: pip install 'uav-formation[console]' "
+                                     "(or save .svg)")
+            data = cairosvg.svg2png(bytestring=svg.encode())
+        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+        try:  # whole or not at all: a reader never sees a half-written image
+            tmp.write_bytes(data)
+            os.replace(tmp, path)
         except OSError as exc:
+            tmp.unlink(missing_ok=True)
             return Reply.refused(f"screenshot: cannot write {path}: {exc.strerror or exc}")
         return Reply.fine(f"screenshot saved to {path}")
 
