@@ -87,7 +87,9 @@ class GoalTracker:
             return
         if math.dist(centre, self.goal_m) <= self.arrive_radius_m(core):
             self.active = False
-            core.set_flight_mode(mavlink.UAVF_FLIGHT_MODE_HOLD, t_s)
+            away = (mavlink.UAVF_FLIGHT_MODE_RTL, mavlink.UAVF_FLIGHT_MODE_LAND)  # the autopilot flies those home / down
+            here = [s for s in core.uav_ids if core.uav(s).last_status.get("flight_mode") not in away]
+            core.set_flight_mode(mavlink.UAVF_FLIGHT_MODE_HOLD, t_s, here)
             core._event(t_s, None, "goal", f"goal ({self.goal_m[0]:g}, {self.goal_m[1]:g}) reached: every UAV in HOLD",
                         severity=mavlink.MAV_SEVERITY_NOTICE)  # noqa: SLF001 - the core's event log
             return

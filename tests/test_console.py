@@ -669,6 +669,7 @@ def test_goal_aims_the_formation_re_aims_it_and_holds_on_arrival(rig: Rig) -> No
     assert rig.core.commanded.formation.course_deg == pytest.approx(bearing_deg(centre, (900.0, 250.0)), abs=0.05)
     assert not any(_sent(u, mavlink.MAV_CMD_UAVF_SET_GOAL) for u in rig.uavs.values())  # the gains are the command
     rig.do("start")
+    rig.uavs[3].mode = mavlink.UAVF_FLIGHT_MODE_RTL  # UAV 3 reports its autopilot's return (an operator's rtl)
     tracker = rig.core.goal
     assert tracker is not None and tracker.active
     radius = tracker.arrive_radius_m(rig.core)
@@ -681,4 +682,5 @@ def test_goal_aims_the_formation_re_aims_it_and_holds_on_arrival(rig: Rig) -> No
     assert c is not None and math.dist(c, (900.0, 250.0)) <= radius + 25.0 * 1.0  # arrived within a second's flight
     holds = [u for u in rig.uavs.values() if any(m.param1 == mavlink.UAVF_FLIGHT_MODE_HOLD
                                                    for m in _sent(u, mavlink.MAV_CMD_UAVF_SET_FLIGHT_MODE))]
-    assert len(holds) == 4 and any(e["kind"] == "goal" and "reached" in e["text"] for e in rig.core.events)
+    assert sorted(u.sid for u in holds) == [1, 2, 4]  # UAV 3 is left to its return
+    assert any(e["kind"] == "goal" and "reached" in e["text"] for e in rig.core.events)
