@@ -415,7 +415,8 @@ def test_text_map_puts_things_where_they_are() -> None:
     assert [len(r) for r in render_text(scene, 3, 2)] == [8] * 4
 
 
-def test_map_save_writes_a_png(rig: Rig, tmp_path: Path) -> None:
+def test_map_save_writes_a_png(rig: Rig, tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    caplog.set_level("WARNING")
     rig.do("start")
     rig.do("obstacle add rect 400 -20 440 20")
     for _ in range(5):
@@ -428,6 +429,25 @@ def test_map_save_writes_a_png(rig: Rig, tmp_path: Path) -> None:
     assert r.ok and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     scene = scene_from(rig.console.snapshot, rig.console.map, mod.trails)
     assert len(scene.obstacles) == 1 and sorted(scene.uavs) == list(IDS)
+    assert not [r for r in caplog.records if r.name.startswith("matplotlib")]  # no warning written over the TUI
+
+
+def test_log_records_go_to_the_event_log_while_the_tui_runs(rig: Rig) -> None:
+    """A library's WARNING must not be printed over the terminal UI: the TUI's handler makes it a console event."""
+    import logging
+
+    from groundstation.console.cmd_console import _EventLogHandler
+
+    h = _EventLogHandler(rig.console)
+    log = logging.getLogger("test.console.tui")
+    log.addHandler(h)
+    try:
+        log.info("not shown")
+        log.warning("disk almost full")
+    finally:
+        log.removeHandler(h)
+    texts = [e["text"] for e in rig.console.events if e["kind"] == "log"]
+    assert texts == ["WARNING test.console.tui: disk almost full"]
 
 
 def test_forwarded_frames_carry_each_uavs_system_id_and_position(rig: Rig) -> None:

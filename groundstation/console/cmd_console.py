@@ -20,6 +20,7 @@ confirmation; ``--yes`` confirms them in scripts.
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from pathlib import Path
 from typing import Any, TextIO
@@ -158,6 +159,33 @@ def _tui(console: Any, rate_hz: float) -> int:
 
         raise ConfigError("uavf console", "", f"the terminal UI needs textual ({exc.name}): "
                           "pip install 'uav-formation[console]', or use --cmd / --script") from None
-    app = ConsoleApp(console, rate_hz=rate_hz)
-    app.run()
+    # log records must not be written over the screen: while the UI runs they go to the event log as "log"
+    # events (and its file), and the terminal handlers are set aside
+    root = logging.getLogger()
+    saved = [h for h in root.handlers if isinstance(h, logging.StreamHandler) and not isinstance(h, logging.FileHandler)]
+    handler = _EventLogHandler(console)
+    for h in saved:
+        root.removeHandler(h)
+    root.addHandler(handler)
+    try:
+        app = ConsoleApp(console, rate_hz=rate_hz)
+        app.run()
+    finally:
+        root.removeHandler(handler)
+        for h in saved:
+            root.addHandler(h)
     return 0
+
+
+class _EventLogHandler(logging.Handler):
+    """WARNING and above into the console's event log (the TUI shows it, the event file keeps it)."""
+
+    def __init__(self, console: Any) -> None:
+        super().__init__(logging.WARNING)
+        self.console = console
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            self.console.emit("log", f"{record.levelname} {record.name}: {record.getMessage()}"[:200])
+        except Exception:  # noqa: BLE001 - logging must never take the UI down
+            self.handleError(record)

@@ -179,7 +179,7 @@ def save_png(scene: MapScene, path: str | Path, title: str = "") -> Path:
             ax.plot(*scene.goal_m, "*", color="tab:red", ms=12, label="goal")
         ax.set_xlim(x0, x1)
         ax.set_ylim(y0, y1)
-        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_aspect("equal", adjustable="box")  # the limits are the scene's: the axes box takes the aspect
         ax.set_xlabel("east (m)")
         ax.set_ylabel("north (m)")
         ax.set_title(title or f"map v{scene.map_version}")
