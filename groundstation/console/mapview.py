@@ -177,9 +177,12 @@ def save_png(scene: MapScene, path: str | Path, title: str = "") -> Path:
             ax.annotate(str(sid), p, textcoords="offset points", xytext=(4, 4), fontsize=8)
         if scene.goal_m is not None:
             ax.plot(*scene.goal_m, "*", color="tab:red", ms=12, label="goal")
-        ax.set_xlim(x0, x1)
-        ax.set_ylim(y0, y1)
-        ax.set_aspect("equal", adjustable="box")  # the limits are the scene's: the axes box takes the aspect
+        # equal scale about the scene's bounds: matplotlib widens one axis to fill the figure (fixed limits with an
+        # equal data aspect logged a warning on every save)
+        ax.update_datalim([(x0, y0), (x1, y1)])
+        ax.margins(0.0)
+        ax.autoscale_view()
+        ax.set_aspect("equal", adjustable="datalim")
         ax.set_xlabel("east (m)")
         ax.set_ylabel("north (m)")
         ax.set_title(title or f"map v{scene.map_version}")
