@@ -173,3 +173,28 @@ def test_copter_rtl_from_far_at_high_speed_stops_over_home_without_overshoot() -
     assert _horizontal(v.pos()) < 1.0
     assert max(math.hypot(*p[:2]) for p in track[len(track) // 4:]) < 600.0
     assert min(p[1] for p in track) > -2.0  # east (NED y) never past home
+
+
+def test_px4_armed_again_after_a_landing_takes_off_within_the_land_detectors_delay() -> None:
+    """Landed in LAND and disarmed; armed again on the ground (still in LAND), a take-off 1 s later is accepted: the
+    land detector disarms after LAND_DISARM_S on the ground, not at once (it did at once, and a take-off that came
+    after the next physics step was DENIED: tests/test_rtl_land_backends.py under CI load)."""
+    from sitl_scenarios.builtin_vehicle.physics import LAND_DISARM_S
+
+    v = Sim("px4", start_enu_m=(0.0, 0.0, 6.0))
+    assert v.cmd(mav.MAV_CMD_NAV_LAND) == mav.MAV_RESULT_ACCEPTED
+    v.run_until(lambda: not v.state.armed, 60.0)
+    assert not v.state.armed and v.physics.on_ground
+    assert v.cmd(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == mav.MAV_RESULT_ACCEPTED
+    v.run_until(lambda: False, 0.5 * LAND_DISARM_S)
+    assert v.state.armed
+    assert v.cmd(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan) == mav.MAV_RESULT_ACCEPTED
+    v.run_until(lambda: -v.pos()[2] > 2.0, 30.0)
+    assert v.state.armed and -v.pos()[2] > 2.0
+    # left on the ground in LAND, armed, it disarms after the delay
+    w = Sim("px4", start_enu_m=(0.0, 0.0, 3.0))
+    assert w.cmd(mav.MAV_CMD_NAV_LAND) == mav.MAV_RESULT_ACCEPTED
+    w.run_until(lambda: not w.state.armed, 60.0)
+    assert w.cmd(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == mav.MAV_RESULT_ACCEPTED
+    w.run_until(lambda: not w.state.armed, 2.0 * LAND_DISARM_S)
+    assert not w.state.armed

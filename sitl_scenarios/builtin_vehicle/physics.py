@@ -35,6 +35,9 @@ RUDDER_YAW_RATE_RAD_S = math.radians(20.0)
 
 log = logging.getLogger(__name__)
 
+#: A multicopter in LAND disarms once it has been on the ground this long (PX4 COM_DISARM_LAND default 2 s), s.
+LAND_DISARM_S = 2.0
+
 
 class Physics:
     """One airframe's guidance and dynamics (see the module docstring)."""
@@ -71,6 +74,8 @@ class CopterPhysics(Physics):
 
     def __init__(self, cfg: VehicleConfig, state: FlightState) -> None:
         super().__init__(cfg, state)
+        #: vehicle time since when it sits armed on the ground in LAND (the land detector's clock), s
+        self._grounded_since_s: float | None = None
         _, _, sz = cfg.start_enu_m
         vx, vy, vz = cfg.start_vel_enu_m_s
         self.model = Multicopter(limits=cfg.multicopter, pos_ned_m=[0.0, 0.0, -sz], vel_ned_m_s=[vy, vx, -vz])
@@ -132,8 +137,17 @@ class CopterPhysics(Physics):
             else:  # manual, no pilot: level, damp velocity
                 accel = c.accel_for(None, [0.0, 0.0, 0.0], None)
             if st.mode == "land" and c.on_ground:
-                st.armed = False
-                log.info("landed, disarmed")
+                # the land detector: disarm once on the ground for LAND_DISARM_S (PX4's COM_DISARM_LAND); a vehicle
+                # armed again on the ground in LAND gets that long for its take-off command (it disarmed at once,
+                # so a take-off right after the re-arm was DENIED)
+                if self._grounded_since_s is None:
+                    self._grounded_since_s = now_s
+                elif now_s - self._grounded_since_s >= LAND_DISARM_S:
+                    st.armed = False
+                    self._grounded_since_s = None
+                    log.info("landed, disarmed")
+            else:
+                self._grounded_since_s = None
             if c.on_ground and st.mode == "manual" and accel[2] > 0:
                 accel[2] = 0.0
         c.step(accel, dt_s, st.armed)
