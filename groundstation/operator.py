@@ -304,7 +304,8 @@ def _slot_errors_m(core: GroundCore) -> dict[int, float]:
 def snapshot(core: GroundCore, t_s: float) -> dict[str, Any]:
     """Everything a console shows, JSON-ready (SI units; cumulative counters, the client takes rates).
 
-    Per UAV: ``mode`` (auto/safe/danger/hold from its UAVF_LINK_STATUS, ``-`` before one), ``lost``,
+    Per UAV: ``mode`` (auto/safe/danger/single_file/loiter/hold/rtl/land from its UAVF_LINK_STATUS, ``-`` before
+    one), ``lost``,
     ``started``, ``position_m`` / ``velocity_m_s`` (ENU, its last own state), ``speed_m_s``, ``course_deg``
     (compass), ``formation_error_m`` (distance to its slot of the mission's formation), ``map_acked`` (the
     version it reports), ``heartbeat_age_s``, ``states_rx``, ``link`` (codec counters, bytes sent by class,

@@ -411,3 +411,17 @@ def test_rtl_of_one_uav_takes_it_home_while_the_others_fly_on() -> None:
     sep = min(float(np.min(np.linalg.norm(p[:, a] - p[:, b], axis=1))) for a in range(4) for b in range(a + 1, 4))
     assert sep >= sc.safety.separation_min_m
     assert all(f.nodes[s].core.vehicle_mode is None for s in (1, 3, 4))
+
+
+def test_a_uav_in_single_file_reports_it_to_the_ground() -> None:
+    """The table's mode column (issue 14: safe/danger/single file/loiter): a UAV flying the narrow passage single
+    file says so in its UAVF_LINK_STATUS, and is back to safe mode after it."""
+    sc = load_scenario(ROOT / "sitl_scenarios" / "narrow_passage.yaml")
+    f = _fly(sc)
+    single = {sid for _, i in f.result.single_file for sid in [sc.vehicles[i].id]}
+    assert single  # the scenario's point: some UAVs went single file
+    for sid in sc.vehicles:
+        modes = [int(m.flight_mode) for u, _, m in f.ground.rx if u == sid.id and m.get_type() == "UAVF_LINK_STATUS"]
+        reported = mavlink.UAVF_FLIGHT_MODE_SINGLE_FILE in modes
+        assert reported == (sid.id in single), (sid.id, sorted(set(modes)))
+        assert modes[-1] == mavlink.UAVF_FLIGHT_MODE_SAFE

@@ -74,7 +74,7 @@ def _fmt(v: Any, spec: str) -> str:
     return "-" if v is None else format(v, spec)
 
 
-_WIDTHS = (5, 6, 9, 5, 8, 8, 9, 10, 10, 4, 8, 5)
+_WIDTHS = (5, 11, 9, 5, 8, 8, 9, 10, 10, 4, 8, 5)
 
 
 def armed_text(armed: bool | None) -> str:

@@ -775,6 +775,11 @@ class AutonomyCore:
         c = self.codec.counters
         fm = {"safe": mavlink.UAVF_FLIGHT_MODE_SAFE, "danger": mavlink.UAVF_FLIGHT_MODE_DANGER}.get(
             self.mode_name, mavlink.UAVF_FLIGHT_MODE_AUTO)
+        if fm == mavlink.UAVF_FLIGHT_MODE_DANGER and self.dim == 2 and self.modes is not None:
+            if self.modes.holding()[self.index] is not None:  # no path: a loiter circle or its own track back
+                fm = mavlink.UAVF_FLIGHT_MODE_LOITER
+            elif self.modes.single_file()[self.index]:
+                fm = mavlink.UAVF_FLIGHT_MODE_SINGLE_FILE
         if self.forced_mode == mavlink.UAVF_FLIGHT_MODE_HOLD:
             fm = mavlink.UAVF_FLIGHT_MODE_HOLD
         if self.vehicle_mode is not None:

@@ -433,6 +433,10 @@ class ModeManager:
         self._space_shared_circles(p)
         return self.mode
 
+    def single_file(self) -> list[bool]:
+        """Each UAV: flying single file on lane 0 through a narrow passage (danger mode)."""
+        return [u is not None and u.single_file for u in self._uav]
+
     def holding(self) -> list[str | None]:
         """Each UAV's no-path behaviour: ``"hold"``, ``"retrace"`` or None (a path, or safe mode)."""
         return [u.holding if u is not None else None for u in self._uav]

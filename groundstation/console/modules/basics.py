@@ -22,7 +22,7 @@ def status_lines(snap: dict[str, Any]) -> list[str]:
     t = snap.get("mission_time_s")
     head = (f"{snap.get('mission', '?')}: " + ("not started" if t is None else f"t = {t:.1f} / {snap.get('duration_s', 0):.0f} s")
             + f", map v{snap.get('map_version')}" + (", finished" if snap.get("finished") else ""))
-    lines = [head, f"{'UAV':>3} {'mode':<6} {'autopilot':<9} {'armed':<5} "
+    lines = [head, f"{'UAV':>3} {'mode':<11} {'autopilot':<9} {'armed':<5} "
                    f"{'east_m':>8} {'north_m':>8} {'speed_m_s':>9} {'course_deg':>10} "
                    f"{'form_err_m':>10} {'map':>4} {'hb_age_s':>8}"]
     for u in snap.get("uavs", []):
@@ -30,7 +30,7 @@ def status_lines(snap: dict[str, Any]) -> list[str]:
         mode = "LOST" if u.get("lost") else str(u.get("mode"))
         armed = "-" if u.get("armed") is None else ("yes" if u.get("armed") else "no")
         ap = (u.get("autopilot_mode") or "-")[:9]
-        lines.append(f"{u['id']:>3} {mode:<6} {ap:<9} {armed:<5} {_fmt(p[0], '8.1f'):>8} {_fmt(p[1], '8.1f'):>8} "
+        lines.append(f"{u['id']:>3} {mode:<11} {ap:<9} {armed:<5} {_fmt(p[0], '8.1f'):>8} {_fmt(p[1], '8.1f'):>8} "
                      f"{_fmt(u.get('speed_m_s'), '9.1f'):>9} {_fmt(u.get('course_deg'), '10.0f'):>10} "
                      f"{_fmt(u.get('formation_error_m'), '10.2f'):>10} {_fmt(u.get('map_acked'), '4d'):>4} "
                      f"{_fmt(u.get('heartbeat_age_s'), '8.1f'):>8}")

@@ -75,6 +75,12 @@
       <entry value="5" name="UAVF_FLIGHT_MODE_LAND">
         <description>Reported only: the UAV left the formation for its autopilot's landing (MAV_CMD_NAV_LAND).</description>
       </entry>
+      <entry value="6" name="UAVF_FLIGHT_MODE_SINGLE_FILE">
+        <description>Reported only: danger mode, in single file through a narrow passage (Sec. IV-C-1).</description>
+      </entry>
+      <entry value="7" name="UAVF_FLIGHT_MODE_LOITER">
+        <description>Reported only: danger mode, no path to the goal: holding on a loiter circle (or retracing its track).</description>
+      </entry>
     </enum>
     <enum name="MAV_CMD">
       <entry value="43100" name="MAV_CMD_UAVF_SET_FLIGHT_MODE" hasLocation="false" isDestination="false">

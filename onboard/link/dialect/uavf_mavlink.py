@@ -408,8 +408,12 @@ UAVF_FLIGHT_MODE_RTL = 4
 enums["UAVF_FLIGHT_MODE"][4] = EnumEntry("UAVF_FLIGHT_MODE_RTL", """Reported only: the UAV left the formation for its autopilot's return to launch (MAV_CMD_NAV_RETURN_TO_LAUNCH); AUTO or SAFE resumes.""")
 UAVF_FLIGHT_MODE_LAND = 5
 enums["UAVF_FLIGHT_MODE"][5] = EnumEntry("UAVF_FLIGHT_MODE_LAND", """Reported only: the UAV left the formation for its autopilot's landing (MAV_CMD_NAV_LAND).""")
-UAVF_FLIGHT_MODE_ENUM_END = 6
-enums["UAVF_FLIGHT_MODE"][6] = EnumEntry("UAVF_FLIGHT_MODE_ENUM_END", """""")
+UAVF_FLIGHT_MODE_SINGLE_FILE = 6
+enums["UAVF_FLIGHT_MODE"][6] = EnumEntry("UAVF_FLIGHT_MODE_SINGLE_FILE", """Reported only: danger mode, in single file through a narrow passage (Sec. IV-C-1).""")
+UAVF_FLIGHT_MODE_LOITER = 7
+enums["UAVF_FLIGHT_MODE"][7] = EnumEntry("UAVF_FLIGHT_MODE_LOITER", """Reported only: danger mode, no path to the goal: holding on a loiter circle (or retracing its track).""")
+UAVF_FLIGHT_MODE_ENUM_END = 8
+enums["UAVF_FLIGHT_MODE"][8] = EnumEntry("UAVF_FLIGHT_MODE_ENUM_END", """""")
 
 # MAV_CMD
 enums["MAV_CMD"] = Enum()
