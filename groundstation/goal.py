@@ -18,6 +18,7 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+from onboard.autopilot.frames import wrap_pi
 from onboard.link.dialect import uavf_mavlink as mavlink
 from onboard.settings import require_positive
 
@@ -59,7 +60,7 @@ def fleet_centre_m(core: GroundCore) -> tuple[float, float] | None:
 
 
 def _angle_deg(a: float, b: float) -> float:
-    return abs((a - b + 180.0) % 360.0 - 180.0)
+    return abs(math.degrees(wrap_pi(math.radians(a - b))))
 
 
 class GoalTracker:

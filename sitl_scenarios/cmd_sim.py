@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
     from onboard.mission.schema import read_scenario_document
     from sitl_scenarios.extras import available, require
     from sitl_scenarios.fasttime.simulator import simulate
-    from sitl_scenarios.metrics import compute_metrics, evaluate_criteria
+    from sitl_scenarios.metrics import compute_metrics, judge
     from sitl_scenarios.report import check_out_dir, write_report
 
     if not args.no_plots:
@@ -74,9 +74,7 @@ def run(args: argparse.Namespace) -> int:
         if bar is not None:
             bar.close()
     metrics = compute_metrics(scenario, result)
-    verdicts = evaluate_criteria(scenario, metrics)
-    metrics["criteria"] = [{"name": v.name, "passed": v.passed, "detail": v.detail} for v in verdicts]
-    metrics["passed"] = all(v.passed for v in verdicts)
+    verdicts = judge(scenario, metrics)
     metrics["vehicle_model"] = args.vehicle_model
     metrics["link_model"] = "ideal" if args.ideal_link else {
         "baud": scenario.link.baud, "latency_s": scenario.link.latency_s, "loss_prob": scenario.link.loss_prob,

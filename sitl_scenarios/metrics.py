@@ -11,7 +11,8 @@ import numpy as np
 from onboard.mission.schema import Scenario
 from sitl_scenarios.fasttime.simulator import SimResult
 
-__all__ = ["FORMED_THRESHOLD_M", "compute_metrics", "commanded_formation_error_m", "formation_milestones", "Verdict",
+__all__ = ["FORMED_THRESHOLD_M", "compute_metrics", "commanded_formation_error_m", "formation_milestones", "judge",
+           "min_distance_to_polygon_m", "Verdict",
            "evaluate_criteria"]
 
 #: The formation counts as formed once its shape error stays below this.
@@ -193,10 +194,26 @@ def _altitude_metrics(scenario: Scenario, result: SimResult) -> dict[str, Any]:
     }
 
 
-def _obstacle_metrics(scenario: Scenario, result: SimResult) -> list[dict[str, Any]]:
-    """Minimum distance of any UAV to every obstacle (raw polygon), and whether a buffer was entered."""
+def min_distance_to_polygon_m(pts: np.ndarray, poly: Any) -> float:
+    """Smallest distance of the points ``(K, 2)`` to the convex polygon ``poly`` (0 inside), m (inf: no points).
+
+    The bounding box's distance (a lower bound) sorts out the points farther than 200 m; beyond that the
+    box distance itself is returned.
+    """
     from onboard.geometry.planar import distance_point_polygon
 
+    if len(pts) == 0:
+        return float("inf")
+    bb = poly.bbox_m
+    dx = np.maximum(np.maximum(bb[0] - pts[:, 0], pts[:, 0] - bb[2]), 0.0)
+    dy = np.maximum(np.maximum(bb[1] - pts[:, 1], pts[:, 1] - bb[3]), 0.0)
+    box = np.hypot(dx, dy)  # a lower bound of the true distance
+    near = np.flatnonzero(box < 200.0)
+    return float(box.min()) if near.size == 0 else min(float(distance_point_polygon(pts[k], poly)) for k in near)
+
+
+def _obstacle_metrics(scenario: Scenario, result: SimResult) -> list[dict[str, Any]]:
+    """Minimum distance of any UAV to every obstacle (raw polygon), and whether a buffer was entered."""
     if scenario.dimension == 3:
         return _cuboid_metrics(scenario, result)
 
@@ -205,12 +222,7 @@ def _obstacle_metrics(scenario: Scenario, result: SimResult) -> list[dict[str, A
     seen = {oid: (t, i) for oid, t, i in result.popups_seen}
     out = []
     for o, poly in zip(scenario.obstacles, scenario.obstacle_polygons(), strict=True):
-        bb = poly.bbox_m
-        dx = np.maximum(np.maximum(bb[0] - pts[:, 0], pts[:, 0] - bb[2]), 0.0)
-        dy = np.maximum(np.maximum(bb[1] - pts[:, 1], pts[:, 1] - bb[3]), 0.0)
-        box = np.hypot(dx, dy)  # a lower bound of the true distance
-        near = np.flatnonzero(box < 200.0)
-        d = float(box.min()) if near.size == 0 else min(float(distance_point_polygon(pts[k], poly)) for k in near)
+        d = min_distance_to_polygon_m(pts, poly)
         row: dict[str, Any] = {"id": o.id, "popup": o.popup, "min_distance_m": d, "inside_buffer": bool(d < buffer_m - 1e-6)}
         if o.popup:
             row["detected_time_s"] = seen[o.id][0] if o.id in seen else None
@@ -292,6 +304,14 @@ def compute_metrics(scenario: Scenario, result: SimResult,
             "per_uav": {str(k): v for k, v in result.safety.items()},
         },
     }
+
+
+def judge(scenario: Scenario, metrics: dict[str, Any]) -> list[Verdict]:
+    """Evaluate the scenario's criteria and record them in ``metrics`` (``criteria``, ``passed``)."""
+    verdicts = evaluate_criteria(scenario, metrics)
+    metrics["criteria"] = [{"name": v.name, "passed": v.passed, "detail": v.detail} for v in verdicts]
+    metrics["passed"] = all(v.passed for v in verdicts)
+    return verdicts
 
 
 @dataclass(frozen=True)

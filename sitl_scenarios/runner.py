@@ -552,7 +552,7 @@ class ScenarioRun:
         raise RunFailedError(f"{reason} (every process stopped; logs in {out / 'logs'})")
 
     def _finish_report(self, work: Path, out: Path, proc_dir: Path, gcs_m: dict[str, Any], t_wall0: float) -> int:
-        from sitl_scenarios.metrics import compute_metrics, evaluate_criteria
+        from sitl_scenarios.metrics import compute_metrics, judge
         from sitl_scenarios.report import write_report_files
 
         sc = self.scenario
@@ -577,9 +577,7 @@ class ScenarioRun:
         # the onboard counters, every cycle from the mission start (as uavf sim counts), not the resampled
         # window after record_from_s, which missed the start's fallbacks (issue 16)
         metrics["mpc"] = mpc_metrics_from_onboard(onboard, metrics["mpc"], self.section.record_from_s)
-        verdicts = evaluate_criteria(sc, metrics)
-        metrics["criteria"] = [{"name": v.name, "passed": v.passed, "detail": v.detail} for v in verdicts]
-        metrics["passed"] = all(v.passed for v in verdicts)
+        verdicts = judge(sc, metrics)
         metrics["run"] = self._run_info()
         write_report_files(work, sc, result, metrics, plots=self.opt.plots)
         wall = time.monotonic() - t_wall0
@@ -797,7 +795,8 @@ def formation_changes(gcs_metrics: dict[str, Any]) -> list[dict[str, Any]]:
 
 def operator_obstacle_metrics(scenario: Scenario, result: SimResult, gcs_metrics: dict[str, Any]) -> list[dict[str, Any]]:
     """The operator's obstacles of a run: the closest any UAV came to each (raw polygon) after it was added."""
-    from onboard.geometry.planar import ConvexPolygon, distance_point_polygon
+    from onboard.geometry.planar import ConvexPolygon
+    from sitl_scenarios.metrics import min_distance_to_polygon_m
 
     t0 = gcs_metrics.get("t_start_s")
     out = []
@@ -806,7 +805,7 @@ def operator_obstacle_metrics(scenario: Scenario, result: SimResult, gcs_metrics
         t_add = 0.0 if t0 is None else max(0.0, float(o["t_s"]) - float(t0))
         ks = np.flatnonzero(result.t_s >= t_add - 1e-9)
         pts = result.position_m[ks][:, :, :2].reshape(-1, 2)
-        d = min((float(distance_point_polygon(p, poly)) for p in pts), default=math.inf)
+        d = min_distance_to_polygon_m(pts, poly)
         out.append({"added_mission_time_s": t_add, "map_version": o.get("map_version"), "corners_m": o["corners_m"],
                     "min_distance_m": d, "inside_buffer": bool(d < scenario.danger.buffer_m - 1e-6)})
     return out

@@ -310,8 +310,8 @@ class AutonomyCore:
         self._plan_pending: PlanEvent | None = None
         self._plan_shown = False
         self._plan_sent_s = -math.inf
-        self._autopilot_armed = 0  # UAVF_LINK_STATUS.autopilot_armed: 0 unknown, 1 disarmed, 2 armed
-        self._autopilot_mode = b""
+        #: the autopilot's (armed, mode) of the last state read; None before one (UAVF_LINK_STATUS, 1 Hz)
+        self._autopilot: tuple[bool, str] | None = None
         self._report_seq = 0
         self.record_trajectory = record_trajectory
         self.trajectory: list[list[float]] = []
@@ -384,8 +384,7 @@ class AutonomyCore:
             self._check_ground(t_s)
         t = self.mission_time_s(t_s)
         if state is not None:
-            self._autopilot_armed = 2 if state.armed else 1
-            self._autopilot_mode = str(state.mode).encode("ascii", "replace")[:16]
+            self._autopilot = (state.armed, state.mode)
         if state is not None and t_s - state.t_last_msg_s > AUTOPILOT_STALE_S:
             return self._autopilot_failsafe(state, t_s, t, hold)
         if self._autopilot_stale:
@@ -789,12 +788,19 @@ class AutonomyCore:
             mavlink.MAV_STATE_ACTIVE if self.t_start_s is not None else mavlink.MAV_STATE_STANDBY))
         self.link.offer(self.link.mav.uavf_link_status_encode(
             self.maps.current_version, self.gains_version, c.bad_crc & 0xFFFF, c.security_rejects & 0xFFFF,
-            (self.maps.counters.rejected + self.gains.rejected) & 0xFFFF, fm, self._autopilot_armed, self._autopilot_mode))
+            (self.maps.counters.rejected + self.gains.rejected) & 0xFFFF, fm, *self._autopilot_fields()))
         for r in self._reports:  # obstacle reports are repeated until the map holds them
             if not r.in_map and self._map_holds(r.poly):
                 r.in_map = True
             if not r.in_map and t_s - r.last_tx_s >= 1.0:
                 self._send_report(r, t_s)
+
+    def _autopilot_fields(self) -> tuple[int, bytes]:
+        """UAVF_LINK_STATUS's autopilot_armed (0 unknown, 1 disarmed, 2 armed) and autopilot_mode (<= 16 bytes)."""
+        if self._autopilot is None:
+            return 0, b""
+        armed, mode = self._autopilot
+        return (2 if armed else 1), str(mode).encode("ascii", "replace")[:16]
 
     def _on_neighbour_state(self, msg: Any) -> None:
         """A relayed ``UAVF_STATE_ENU``: kept if it is a fleet member's, finite, and newer than the one held."""
@@ -882,7 +888,8 @@ class AutonomyCore:
         if msg.command == mavlink.MAV_CMD_UAVF_SET_FLIGHT_MODE:
             mode = int(msg.param1)
             if mode in (mavlink.UAVF_FLIGHT_MODE_AUTO, mavlink.UAVF_FLIGHT_MODE_SAFE, mavlink.UAVF_FLIGHT_MODE_HOLD):
-                if self.vehicle_mode is not None and mode != mavlink.UAVF_FLIGHT_MODE_HOLD and self._autopilot_armed == 1:
+                landed = self._autopilot is not None and not self._autopilot[0]
+                if self.vehicle_mode is not None and mode != mavlink.UAVF_FLIGHT_MODE_HOLD and landed:
                     self._statustext(mavlink.MAV_SEVERITY_WARNING, f"{self.vehicle_mode}: landed, disarmed: no resume", t_s)
                     return int(mavlink.MAV_RESULT_DENIED)
                 if self._vehicle_request is not None:

@@ -21,7 +21,7 @@ import numpy as np
 from onboard.errors import ConfigError
 from onboard.mission.schema import Scenario, parse_scenario, read_scenario_document
 from sitl_scenarios.fasttime.simulator import SimResult, simulate
-from sitl_scenarios.metrics import compute_metrics, evaluate_criteria, formation_milestones
+from sitl_scenarios.metrics import compute_metrics, formation_milestones, judge
 
 __all__ = ["Case", "CASES", "RunCase", "RUN_CASES", "THRESHOLDS_M", "CaseRun", "case_scenario", "fly_case", "fly_run",
            "select_cases", "select_runs"]
@@ -175,9 +175,7 @@ def fly_case(case: Case, scenario_dir: Path, *, seed: int = 0,
     scenario, had_runner = case_scenario(case, scenario_dir)
     result = simulate(scenario, progress=progress, seed=seed, vehicle_model=case.vehicle_model)
     m = compute_metrics(scenario, result)
-    verdicts = evaluate_criteria(scenario, m)
-    m["criteria"] = [{"name": v.name, "passed": v.passed, "detail": v.detail} for v in verdicts]
-    m["passed"] = all(v.passed for v in verdicts)
+    judge(scenario, m)
     m["case"] = {"key": case.key, "file": case.file, "title": case.title, "overrides": dict(case.overrides),
                  "runner_section_ignored": had_runner, "seed": seed, "link_model": "115.2 kb/s model",
                  "vehicle_model": case.vehicle_model}

@@ -68,7 +68,8 @@ class _Rows:
     """The comparison table: each of our numbers with the key it was read from."""
 
     def __init__(self, results: dict[str, Any]) -> None:
-        self.results, self.rows = results, []  # type: ignore[var-annotated]
+        self.results = results
+        self.rows: list[list[str]] = []
 
     def add(
         self, what: str, paper: str, source: str, nd: int, unit: str, setting: str, why: str, scale: float = 1.0
@@ -396,7 +397,7 @@ def _three_d(results: dict[str, Any]) -> list[str]:
         m = _case(results, key)
         if m is None:
             continue
-        closest = min(o["min_distance_m"] for o in m["obstacles"])
+        closest = m["closest_obstacle_m"]
         alt = m.get("altitude") or {}
         rows.append(
             [
@@ -687,7 +688,7 @@ def _departures(results: dict[str, Any]) -> list[str]:
         ]
     ob = _case(results, "oblique_gap")
     if ob:
-        closest = min(o["min_distance_m"] for o in ob["obstacles"])
+        closest = ob["closest_obstacle_m"]
         out += [
             "### Curvature-limited references",
             "",
