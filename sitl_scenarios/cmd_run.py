@@ -39,9 +39,16 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser], name: str
                         "e.g. tcp:127.0.0.1:5760 or udpin:0.0.0.0:14540")
     p.add_argument("--profile", choices=("px4-copter", "px4-plane", "ardupilot-copter", "ardupilot-plane", "mavsdk-px4"),
                    help="adapter profile (default: from personality and airframe)")
+    p.add_argument("--sitl", type=Path, metavar="BINARY",
+                   help="launch one real SITL instance per UAV, home at its start position, each in its own working "
+                        "directory under DIR/sitl: an ArduPilot build/sitl/bin/arducopter or arduplane, or PX4's "
+                        "build/px4_sitl_sih/bin/px4 (docs/sitl.md); the profile follows from the binary")
+    p.add_argument("--sitl-params", dest="sitl_params", action="append", default=[], type=Path, metavar="FILE",
+                   help="ArduPilot with --sitl: an extra parameter file (NAME VALUE lines) after the tree's defaults")
     p.add_argument("--startup-timeout-s", type=float, default=120.0, metavar="S", help="time allowed until the mission starts, s")
-    p.add_argument("--connect-timeout-s", type=float, default=10.0, metavar="S",
-                   help="per autopilot: TCP connect budget and HEARTBEAT/EKF-origin wait, s")
+    p.add_argument("--connect-timeout-s", type=float, default=None, metavar="S",
+                   help="per autopilot: TCP connect budget and HEARTBEAT/EKF-origin wait, s [10; 90 with --sitl: "
+                        "ArduPilot sets its EKF origin about 20 s after boot]")
     p.add_argument("--speedup", type=float, default=1.0, metavar="K",
                    help="fly K times faster than real time (built-in vehicles, links, ground station and onboard programs "
                         "on a K times faster clock, as ArduPilot SITL's --speedup) [1]")
@@ -64,10 +71,18 @@ def run(args: argparse.Namespace) -> int:
     from sitl_scenarios.extras import require
     from sitl_scenarios.report import check_out_dir
     from sitl_scenarios.runner import RunOptions, ScenarioRun, homes_text
+    from sitl_scenarios.sitl_launch import SitlSettings
+
+    sitl = None
+    if args.sitl is not None:
+        sitl = SitlSettings(args.sitl, Path(args.out or ".") / "sitl", tuple(args.sitl_params))
+    elif args.sitl_params:
+        raise ConfigError("--sitl-params", "", "only with --sitl")
+    connect_timeout_s = args.connect_timeout_s if args.connect_timeout_s is not None else (90.0 if sitl else 10.0)
 
     if args.print_homes:
         runner = ScenarioRun(RunOptions(scenario=args.scenario, out=Path("."), personality=args.personality,
-                                        airframe=args.airframe, profile=args.profile))
+                                        airframe=args.airframe, profile=args.profile, sitl=sitl))
         sys.stdout.write(homes_text(runner.scenario, runner.profile, str(args.scenario)))
         return 0
     if args.out is None:
@@ -78,13 +93,14 @@ def run(args: argparse.Namespace) -> int:
     opts = RunOptions(
         scenario=args.scenario, out=args.out, duration_s=args.duration_s, personality=args.personality,
         airframe=args.airframe, autopilots=tuple(args.autopilots), profile=args.profile,
-        startup_timeout_s=args.startup_timeout_s, connect_timeout_s=args.connect_timeout_s, plots=not args.no_plots,
-        speedup=args.speedup, progress=not args.quiet, console=args.console,
+        startup_timeout_s=args.startup_timeout_s, connect_timeout_s=connect_timeout_s, plots=not args.no_plots,
+        speedup=args.speedup, progress=not args.quiet, console=args.console, sitl=sitl,
     )
     runner = ScenarioRun(opts)  # the scenario and options first (exit 2), then --out, before anything starts
     check_out_dir(args.out)
     if not args.quiet:
-        where = ", ".join(runner.external) if runner.external else f"built-in {runner.personality} {runner.airframe} vehicles"
+        where = (", ".join(runner.external) if runner.external else f"{args.sitl} SITL x {runner.scenario.n_vehicles}"
+                 if sitl else f"built-in {runner.personality} {runner.airframe} vehicles")
         print(f"{runner.scenario.name}: {runner.scenario.n_vehicles} UAVs, {runner.duration_s:.0f} s flight, "
               f"profile {runner.profile}, {where}", file=sys.stderr, flush=True)
     status = runner.run()

@@ -78,6 +78,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-accel", type=float, default=5.0, help="multicopter acceleration limit [m/s^2]")
     p.add_argument("--cruise-speed", type=float, default=20.0, help="fixed-wing trim airspeed [m/s]")
     p.add_argument("--stall-speed", type=float, default=11.0, help="fixed-wing stall speed [m/s]")
+    p.add_argument("--max-airspeed", type=float, default=30.0,
+                   help="fixed-wing highest airspeed (AIRSPEED_MAX / FW_AIRSPD_MAX) [m/s]")
     p.add_argument("--max-bank", type=float, default=45.0, help="fixed-wing bank limit [deg]")
     p.add_argument("--speedup", type=float, default=1.0,
                    help="vehicle time runs K times faster than real time (physics, rates, timeouts, time_boot_ms), "
@@ -108,7 +110,7 @@ def config_from_args(args: argparse.Namespace) -> VehicleConfig:
         telemetry_hz=args.telemetry_rate,
     )
     limits = (("max_speed", args.max_speed), ("max_accel", args.max_accel), ("cruise_speed", args.cruise_speed),
-              ("stall_speed", args.stall_speed))
+              ("stall_speed", args.stall_speed), ("max_airspeed", args.max_airspeed))
     for name, val in limits:
         if not (math.isfinite(val) and val > 0):
             raise ConfigError("uavf vehicle", name, f"expected a positive number, got {val}")
@@ -116,6 +118,10 @@ def config_from_args(args: argparse.Namespace) -> VehicleConfig:
     cfg.multicopter.max_accel_m_s2 = args.max_accel
     cfg.fixedwing = fixedwing_limits_for(args.cruise_speed, args.stall_speed, cfg.fixedwing)
     cfg.fixedwing.max_bank_rad = math.radians(args.max_bank)
+    if not args.max_airspeed > cfg.fixedwing.cruise_speed_m_s:
+        raise ConfigError("uavf vehicle", "max_airspeed", f"{args.max_airspeed} m/s must be above the cruise speed "
+                          f"{cfg.fixedwing.cruise_speed_m_s} m/s")
+    cfg.fixedwing.max_speed_m_s = args.max_airspeed
     return cfg
 
 

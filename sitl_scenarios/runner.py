@@ -44,9 +44,10 @@ from onboard.autopilot.frames import GeoOrigin
 from onboard.errors import ConfigError, UavfError
 from onboard.mission.schema import Scenario, parse_scenario
 from sitl_scenarios.fasttime.fixedwing import ALTITUDE_M as FIXEDWING_ALTITUDE_M
-from sitl_scenarios.fasttime.fixedwing import stall_speed_m_s
+from sitl_scenarios.fasttime.fixedwing import max_airspeed_m_s, stall_speed_m_s
 from sitl_scenarios.fasttime.simulator import SimResult
 from sitl_scenarios.process_run import ProcessRun
+from sitl_scenarios.sitl_launch import SitlFleet, SitlSettings, profile_for_sitl
 
 __all__ = ["popups_seen", "RunnerSection", "RunOptions", "RunFailedError", "RunInterruptedError", "ScenarioRun", "run_scenario",
            "load_run_scenario", "profile_for", "result_from_trajectories", "mpc_metrics_from_onboard", "safety_from_onboard",
@@ -154,6 +155,8 @@ class RunOptions:
     speedup: fly K times faster than real time: the built-in vehicles, the links, the ground station and the
         onboard programs all run on a clock K times faster (as ArduPilot SITL's ``--speedup``); built-in
         vehicles only (an external autopilot sets its own speed).
+    sitl: launch real SITL instances (one per UAV, homes at the start positions) instead of built-in vehicles
+        (:mod:`sitl_scenarios.sitl_launch`); None: built-in vehicles or ``autopilots``.
     """
 
     scenario: Path
@@ -171,6 +174,7 @@ class RunOptions:
     progress: bool = False
     #: ``uavf console`` attached to the ground station in this terminal (instead of the progress line)
     console: bool = False
+    sitl: SitlSettings | None = None
 
 
 def profile_for(personality: str, airframe: str) -> str:
@@ -278,13 +282,28 @@ class ScenarioRun:
             raise ConfigError("--airframe", "", f"expected one of {AIRFRAMES}")
         self.external = list(o.autopilots) or list(s.autopilots)
         n = self.scenario.n_vehicles
+        self.sitl = o.sitl
+        if self.sitl is not None:
+            if self.external:
+                raise ConfigError("--sitl", str(self.sitl.binary), "give either --sitl or --autopilot addresses, not both")
+            self.sitl.validate()
+            if self.sitl.kind == "arducopter" and o.airframe == "fixedwing" or \
+                    self.sitl.kind == "arduplane" and o.airframe == "multicopter":
+                raise ConfigError("--airframe", o.airframe or "", f"does not fly {self.sitl.kind}")
+            if self.sitl.kind.startswith("ardu"):
+                self.airframe = "fixedwing" if self.sitl.kind == "arduplane" else "multicopter"
+                self.personality = "ardupilot"
+            else:
+                self.personality = "px4"
         if self.external and len(self.external) != n:
             raise ConfigError("--autopilot", "", f"give one address per UAV: {n} UAVs, {len(self.external)} addresses")
         from onboard.autopilot import parse_address
 
         for a in self.external:
             parse_address(a)  # AddressError (exit 2) before anything starts
-        self.profile = o.profile or s.profile or profile_for(self.personality, self.airframe)
+        self.profile = o.profile or s.profile or (
+            profile_for_sitl(self.sitl.kind, self.airframe) if self.sitl is not None
+            else profile_for(self.personality, self.airframe))
         if self.profile not in PROFILES:
             raise ConfigError("--profile", "", f"expected one of {PROFILES}, got {self.profile!r}")
         self.start_mode = s.start or ("airborne" if self.airframe == "fixedwing" else "ground")
@@ -297,7 +316,7 @@ class ScenarioRun:
             raise ConfigError("--startup-timeout-s", "", "timeouts must be > 0 s")
         if not (math.isfinite(o.speedup) and 0 < o.speedup <= 100):
             raise ConfigError("--speedup", "", f"expected a finite number K with 0 < K <= 100, got {o.speedup}")
-        if o.speedup != 1.0 and self.external:
+        if o.speedup != 1.0 and (self.external or self.sitl is not None):
             raise ConfigError("--speedup", "", "external autopilots run at their own speed; start them with their own "
                               "--speedup and leave this at 1 (built-in vehicles only)")
         self.children: list[_Child] = []
@@ -319,7 +338,8 @@ class ScenarioRun:
         extra: list[str] = []
         if self.airframe == "fixedwing":
             f = sc.formation_model()
-            extra = ["--cruise-speed", repr(float(f.speed_m_s)), "--stall-speed", repr(stall_speed_m_s(lim.speed_min_m_s))]
+            extra = ["--cruise-speed", repr(float(f.speed_m_s)), "--stall-speed", repr(stall_speed_m_s(lim.speed_min_m_s)),
+                     "--max-airspeed", repr(max_airspeed_m_s(lim.speed_max_m_s))]
         else:
             extra = ["--max-speed", repr(max(12.0, 1.2 * lim.speed_max_m_s)),
                      "--max-accel", repr(max(5.0, 1.5 * lim.accel_max_m_s2))]
@@ -342,6 +362,19 @@ class ScenarioRun:
                          prearm_delay_s=self.section.prearm_delay_s, extra_args=extra, log_path=log, speedup=self.opt.speedup)
             self.children.append(_Child("vehicle", v.id, proc, log))
             addrs.append(connect_address(self.personality, port))
+        return addrs
+
+    def _spawn_sitl(self, workdir: Path) -> list[str]:
+        """Start one real SITL instance per UAV (``--sitl``), home at its start position; their addresses."""
+        from dataclasses import replace
+
+        assert self.sitl is not None
+        fleet = SitlFleet(replace(self.sitl, workdir=workdir), airframe=self.airframe)
+        homes = [(h.lat_deg, h.lon_deg, h.alt_m, h.heading_deg) for h in instance_homes(self.scenario)]
+        addrs = fleet.start(homes)
+        for i, (v, p) in enumerate(zip(self.scenario.vehicles, fleet.procs, strict=True)):
+            self.children.append(_Child("vehicle", v.id, p, workdir / str(i) / "sitl.log"))
+        _log.info("started %d %s SITL instances in %s: %s", len(addrs), self.sitl.kind, workdir, addrs)
         return addrs
 
     def _poll_cpu(self) -> None:
@@ -413,7 +446,9 @@ class ScenarioRun:
             mission = work / "mission.yaml"
             mission.write_text(yaml.safe_dump(doc, sort_keys=False))
             ids = [v.id for v in self.scenario.vehicles]
-            addrs = self.external or self._spawn_vehicles(log_dir, tlog_dir)
+            addrs = self.external or (self._spawn_sitl(work / "sitl") if self.sitl is not None
+                                      else self._spawn_vehicles(log_dir, tlog_dir))
+            external = bool(self.external) or self.sitl is not None
             from sitl_scenarios.builtin_vehicle import DEFAULT_ORIGIN
 
             origin = DEFAULT_ORIGIN  # the schema has no origin key yet (see docs/runner.md)
@@ -422,7 +457,7 @@ class ScenarioRun:
                           arm_timeout_s=self.section.arm_timeout_s, vehicle_tlog=str(tlog_dir / f"vehicle{sid}.tlog"),
                           # built-in airborne vehicles wait paused at their start state until commanded;
                           # external fixed-wing SITL circles in LOITER unless streamed to before the start
-                          prestream=bool(self.external)) for sid in ids]
+                          prestream=external) for sid in ids]
             procs = _Processes(proc_dir, mission, ids, self.duration_s, self.opt.startup_timeout_s, addrs, self.profile,
                                bring, log_dir,
                                speedup=self.opt.speedup)

@@ -77,9 +77,8 @@ def test_autopilot_link_is_a_vehicle() -> None:
 def test_mavsdk_link_is_a_vehicle() -> None:
     from onboard.autopilot.mavsdk_backend import MavsdkLink
 
-    for proto in (Vehicle, Telemetry, Action):
-        _conforms(MavsdkLink, proto)
-    assert not hasattr(MavsdkLink, "set_param")  # no Param role
+    for proto in (Vehicle, Telemetry, Action, Param):
+        _conforms(MavsdkLink, proto)  # Param: the bring-up reads and sets the profile's parameters
     if importlib.util.find_spec("mavsdk") is None:
         return
     from onboard.autopilot import connect
@@ -90,6 +89,7 @@ def test_mavsdk_link_is_a_vehicle() -> None:
     try:
         assert isinstance(link, MavsdkLink)
         assert isinstance(link, Vehicle) and isinstance(link, Telemetry) and isinstance(link, Action)
+        assert isinstance(link, Param)
         assert link.streaming is False  # the runner's VehicleProxy reads it before start_offboard
     finally:
         link.close()

@@ -19,5 +19,5 @@ def _vehicles(link: AutopilotLink, mavsdk: MavsdkLink, direct: DirectVehicle) ->
     vehicles: list[Vehicle] = [link, mavsdk, direct]
     telemetry: list[Telemetry] = [link, mavsdk, direct, link.telemetry]
     actions: list[Action] = [link, mavsdk, direct, link.action]
-    params: list[Param] = [link, link.param]
+    params: list[Param] = [link, mavsdk, link.param]
     del vehicles, telemetry, actions, params

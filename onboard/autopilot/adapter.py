@@ -188,6 +188,10 @@ class AutopilotLink:
         """ArduPilot: switch to GUIDED (before arming / takeoff); PX4: same as :meth:`start_offboard`."""
         self.action.start_guided(timeout_s)
 
+    def get_param(self, name: str, timeout_s: float | None = None) -> float | None:
+        """Read an autopilot parameter; None if it has none of that name (:meth:`MavlinkParam.get_param`)."""
+        return self.param.get_param(name, timeout_s)
+
     def set_param(self, name: str, value: float, timeout_s: float | None = None) -> None:
         """Set an autopilot parameter and wait for its PARAM_VALUE echo (:meth:`MavlinkParam.set_param`)."""
         self.param.set_param(name, value, timeout_s)

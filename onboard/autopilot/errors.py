@@ -13,6 +13,7 @@ __all__ = [
     "LandingRefusedError",
     "InvalidSetpointError",
     "TimeoutWaitingError",
+    "ParamMismatchError",
     "LinkError",
     "AutopilotError",
 ]
@@ -69,3 +70,14 @@ class InvalidSetpointError(AutopilotError):
 
 class TimeoutWaitingError(AutopilotError):
     """The vehicle did not reach a state (altitude, mode) within the timeout."""
+
+
+class ParamMismatchError(AutopilotError):
+    """The autopilot lacks a parameter the controller's limits depend on, or kept another value.
+
+    ``param`` is the parameter id.
+    """
+
+    def __init__(self, message: str, param: str) -> None:
+        super().__init__(message)
+        self.param = param

@@ -101,6 +101,7 @@ class MavsdkLink:
         self._telemetry: Any = None
         self._action: Any = None
         self._offboard: Any = None
+        self._param: Any = None
         self._map: FrameMap | None = None
         self._integrator = ReferenceIntegrator(settings.limits)
         self.watchdog = Watchdog(settings.stall_timeout_s, clock=self.clock)
@@ -170,6 +171,9 @@ class MavsdkLink:
         self._telemetry = Telemetry(system)
         self._action = Action(system)
         self._offboard = Offboard(system)
+        from mavsdk.plugins.param import Param
+
+        self._param = Param(system)
         while clock.now_s() < deadline:
             try:
                 o = self._telemetry.get_gps_global_origin()
@@ -231,6 +235,23 @@ class MavsdkLink:
                 return
             clock_sleep(clock, 0.1)
         raise TimeoutWaitingError(f"UAV {self.name}: did not reach {alt_m} m within {timeout_s:.0f} s")
+
+    def get_param(self, name: str, timeout_s: float | None = None) -> float | None:
+        """Read a REAL32 parameter through MAVSDK's Param plugin; None when the autopilot has none of that name."""
+        self._plugins()
+        try:
+            return float(self._param.get_param_float(name))
+        except Exception as exc:  # ParamError (DOES_NOT_EXIST, WRONG_TYPE, TIMEOUT)
+            log.info("UAV %s: parameter %s not read: %s", self.name, name, exc)
+            return None
+
+    def set_param(self, name: str, value: float, timeout_s: float | None = None) -> None:
+        """Set a REAL32 parameter through MAVSDK (which checks the echo); CommandRefusedError if not taken."""
+        self._plugins()
+        try:
+            self._param.set_param_float(name, float(value))
+        except Exception as exc:
+            raise CommandRefusedError(f"UAV {self.name}: parameter {name} = {value:g} not taken: {exc}", 180, None) from exc
 
     def _set_pva(self, p_enu: NDArray[np.float64], v_enu: NDArray[np.float64], a_enu: NDArray[np.float64],
                  yaw_enu_rad: float) -> None:

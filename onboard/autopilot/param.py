@@ -30,6 +30,22 @@ class MavlinkParam:
         name = (pid.decode("ascii", "replace") if isinstance(pid, bytes) else str(pid)).rstrip("\x00")
         self.values[name] = float(msg.param_value)
 
+    def get_param(self, name: str, timeout_s: float | None = None) -> float | None:
+        """Read a parameter (PARAM_REQUEST_READ by name); None when the autopilot does not answer (no such parameter)."""
+        ctx, conn = self.ctx, self.conn
+        target = conn.require_target()
+        if not 1 <= len(name) <= 16:
+            raise InvalidSetpointError(f"UAV {ctx.name}: parameter name {name!r} is not 1..16 characters")
+        per_try = timeout_s if timeout_s is not None else ctx.settings.ack_timeout_s
+        for _ in range(ctx.settings.command_retries):
+            with conn.lock:
+                self.values.pop(name, None)
+            conn.send(conn.mav.param_request_read_encode(target, conn.target_component, name.encode("ascii"), -1))
+            if conn.wait(lambda: name in self.values, per_try):
+                with conn.lock:
+                    return self.values[name]
+        return None
+
     def set_param(self, name: str, value: float, timeout_s: float | None = None) -> None:
         """Set an autopilot parameter (PARAM_SET, REAL32) and wait for its PARAM_VALUE echo.
 

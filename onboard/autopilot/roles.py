@@ -2,8 +2,8 @@
 
 Named after MAVSDK's plugins.  :class:`~onboard.autopilot.adapter.AutopilotLink`
 implements all of them (and so do its plugins, each its own role);
-:class:`~onboard.autopilot.mavsdk_backend.MavsdkLink` implements :class:`Telemetry`
-and :class:`Action`; :class:`~onboard.autopilot.direct.DirectVehicle` implements
+:class:`~onboard.autopilot.mavsdk_backend.MavsdkLink` implements :class:`Telemetry`,
+:class:`Action` and :class:`Param`; :class:`~onboard.autopilot.direct.DirectVehicle` implements
 :class:`Telemetry` and :class:`Action` (no-ops).  The offboard role is
 :class:`onboard.ports.Vehicle` itself.
 """
@@ -50,6 +50,10 @@ class Action(Protocol):
 @runtime_checkable
 class Param(Protocol):
     """Autopilot parameters."""
+
+    def get_param(self, name: str, timeout_s: float | None = None) -> float | None:
+        """Read a parameter; None when the autopilot has none of that name."""
+        ...
 
     def set_param(self, name: str, value: float, timeout_s: float | None = None) -> None:
         """Set a parameter and check that the autopilot took it."""

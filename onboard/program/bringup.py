@@ -7,6 +7,9 @@ with the settings of its config file:
 1. connect with the mission origin (every state and setpoint is ENU about it)
    and, if asked, a ``.tlog`` of the vehicle link;
 2. wait for HEARTBEAT, vehicle type, EKF origin and a position;
+   then make the autopilot's parameters fit the mission's limits
+   (:mod:`onboard.autopilot.bringup_params`: read every one, set those that are not right, check the
+   echoes; refused with the parameter named if the autopilot lacks one), unless ``check_params`` is off;
 3. if ``takeoff_alt_m > 0`` and the vehicle is on the ground (disarmed):
    GUIDED first on ArduCopter, arm (retrying through pre-arm failures),
    take off to ``takeoff_alt_m``;
@@ -48,6 +51,7 @@ class BringupSettings:
     takeoff_timeout_s: float = 60.0
     vehicle_tlog: str = ""
     prestream: bool = False
+    check_params: bool = True
 
 
 def open_vehicle(b: BringupSettings, mission: Scenario, index: int, clock: Clock) -> Vehicle:
@@ -72,6 +76,8 @@ def open_vehicle(b: BringupSettings, mission: Scenario, index: int, clock: Clock
         link.wait_ready(b.ready_timeout_s)
         st = link.state()
         _log.info("UAV %s ready: armed=%s mode=%s position %s", name, st.armed, st.mode, np.round(st.position_enu_m, 1))
+        if b.check_params:
+            _apply_profile_params(link, mission, name)
         if b.takeoff_alt_m > 0 and not st.armed:
             profile = getattr(link, "profile", None)
             if profile is not None and not profile.is_px4 and profile.takeoff_mode is None:
@@ -86,3 +92,22 @@ def open_vehicle(b: BringupSettings, mission: Scenario, index: int, clock: Clock
         link.close()
         raise
     return link
+
+
+def _apply_profile_params(link: Vehicle, mission: Scenario, name: str) -> None:
+    """Make the autopilot's parameters fit the mission's limits (:func:`onboard.autopilot.bringup_params.apply_params`)."""
+    import math
+
+    from onboard.autopilot.bringup_params import apply_params, required_params
+    from onboard.autopilot.roles import Param
+
+    profile = getattr(link, "profile", None)
+    if profile is None or not isinstance(link, Param):
+        return
+    lim = mission.limits
+    cruise = float(mission.formation.speed_m_s) if mission.formation.shape != "none" else None
+    settings = getattr(link, "settings", None)
+    bank = math.degrees(settings.fixedwing.max_bank_rad) if settings is not None else None
+    req = required_params(profile, lim.speed_min_m_s, lim.speed_max_m_s, lim.accel_max_m_s2, cruise, bank)
+    got = apply_params(name, req, link.get_param, link.set_param)
+    _log.info("UAV %s parameters: %s", name, ", ".join(f"{k}={v:g}" for k, v in got.items()))

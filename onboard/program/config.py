@@ -67,6 +67,9 @@ class OnboardConfig:
     prestream:
         Fixed-wing on an external autopilot: stream straight-and-level from the bring-up until the
         mission start (it would circle in its loiter mode otherwise).
+    check_params:
+        Bring-up: read the autopilot parameters the mission's limits depend on and set those that do
+        not fit (:mod:`onboard.autopilot.bringup_params`); off: fly with whatever the autopilot has.
     speedup:
         Run the program's clock this many times faster than real time (with built-in vehicles and
         links started with the same ``--speedup``; 1: real time).
@@ -99,6 +102,7 @@ class OnboardConfig:
     takeoff_timeout_s: float = 60.0
     vehicle_tlog: str = ""
     prestream: bool = False
+    check_params: bool = True
     speedup: float = 1.0
     insecure_key: bool = False
     metrics_period_s: float = 5.0

@@ -265,6 +265,7 @@ def _bringup(c: OnboardConfig) -> BringupSettings:
         origin_lat_deg=c.origin_lat_deg, origin_lon_deg=c.origin_lon_deg, origin_alt_m=c.origin_alt_m,
         ready_timeout_s=c.autopilot_timeout_s, takeoff_alt_m=c.takeoff_alt_m, arm_timeout_s=c.arm_timeout_s,
         takeoff_timeout_s=c.takeoff_timeout_s, vehicle_tlog=c.vehicle_tlog, prestream=c.prestream,
+        check_params=c.check_params,
     )
 
 

@@ -75,9 +75,8 @@ class ArduPilotPersonality(CommonBehaviour):
             "GUID_TIMEOUT": c.guided_timeout_s,
             "WPNAV_SPEED": c.multicopter.max_speed_xy_m_s * 100.0,
             "WPNAV_ACCEL": c.multicopter.max_accel_m_s2 * 100.0,
-            "ARSPD_FBW_MIN": c.fixedwing.min_speed_m_s,
-            "TRIM_ARSPD_CM": c.fixedwing.cruise_speed_m_s * 100.0,
-            "ROLL_LIMIT_DEG": math.degrees(c.fixedwing.max_bank_rad),
+            "PSC_JERK_XY": 5.0,  # ArduCopter's default (AC_PosControl POSCONTROL_JERK_NE_MSSS)
+            "ANGLE_MAX": 3000.0,  # ArduCopter's default, cdeg
             # RTL and LAND (ArduCopter's defaults, centimetres and milliseconds as upstream)
             "RTL_ALT": 1500.0,
             "RTL_ALT_FINAL": 0.0,
@@ -168,10 +167,16 @@ class ArduPlanePersonality(ArduPilotPersonality):
 
     def initial_params(self) -> dict[str, float]:
         params = super().initial_params()
+        c = self.cfg
         params["TKOFF_ALT"] = 50.0  # mode TAKEOFF climbs to it (m above home), default 50
+        params["TKOFF_DIST"] = 200.0  # mode TAKEOFF: loiter point this far ahead (m), default 200
+        params["AIRSPEED_MIN"] = c.fixedwing.min_speed_m_s
+        params["AIRSPEED_MAX"] = c.fixedwing.max_speed_m_s
+        params["AIRSPEED_CRUISE"] = c.fixedwing.cruise_speed_m_s
+        params["ROLL_LIMIT_DEG"] = math.degrees(c.fixedwing.max_bank_rad)
         params["RTL_ALTITUDE"] = 100.0  # mode RTL returns and loiters at it (m above home; -1: current)
         for name in ("RTL_ALT", "RTL_ALT_FINAL", "RTL_LOIT_TIME", "LAND_SPEED", "LAND_SPEED_HIGH", "WPNAV_SPEED_DN",
-                     "LAND_ALT_LOW"):
+                     "LAND_ALT_LOW", "WPNAV_SPEED", "WPNAV_ACCEL", "PSC_JERK_XY", "ANGLE_MAX", "GUID_TIMEOUT"):
             del params[name]  # ArduCopter's
         return params
 

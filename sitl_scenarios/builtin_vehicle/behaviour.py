@@ -120,6 +120,8 @@ class CommonBehaviour(Personality):
                 c.multicopter.max_speed_xy_m_s = value
             elif name == "WPNAV_SPEED":
                 c.multicopter.max_speed_xy_m_s = value / 100.0
+            elif name == "WPNAV_ACCEL" and value > 0:
+                c.multicopter.max_accel_m_s2 = value / 100.0
             elif name == "MIS_TAKEOFF_ALT":
                 c.takeoff_alt_m = value
         self._param_read(name, -1)

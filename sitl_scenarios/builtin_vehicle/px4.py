@@ -61,6 +61,9 @@ class Px4Personality(CommonBehaviour):
             "MIS_TAKEOFF_ALT": c.takeoff_alt_m,
             "FW_AIRSPD_TRIM": c.fixedwing.cruise_speed_m_s,
             "FW_AIRSPD_STALL": c.fixedwing.stall_speed_m_s,
+            "FW_AIRSPD_MIN": c.fixedwing.min_speed_m_s,
+            "FW_AIRSPD_MAX": c.fixedwing.max_speed_m_s,
+            "MPC_TILTMAX_AIR": 45.0,  # PX4's default, deg
             "FW_R_LIM": math.degrees(c.fixedwing.max_bank_rad),
             # Return mode (rtl_params.c) and Land mode (MPC_LAND_*), PX4's defaults
             "RTL_RETURN_ALT": 60.0,

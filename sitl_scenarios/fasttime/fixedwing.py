@@ -16,6 +16,7 @@ Frames: the scenario's ENU (x east, y north) outside, the dynamics' NED inside.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -23,7 +24,7 @@ from numpy.typing import NDArray
 from onboard.autopilot.fixedwing import FixedWingSettings, accel_to_attitude
 from sitl_scenarios.builtin_vehicle.dynamics import FixedWing, FixedWingLimits, fixedwing_limits_for
 
-__all__ = ["FixedWingModel", "ALTITUDE_M", "PHYSICS_HZ", "stall_speed_m_s", "airframe_limits"]
+__all__ = ["FixedWingModel", "ALTITUDE_M", "PHYSICS_HZ", "stall_speed_m_s", "max_airspeed_m_s", "airframe_limits"]
 
 FloatArray = NDArray[np.float64]
 
@@ -38,9 +39,17 @@ def stall_speed_m_s(speed_min_m_s: float) -> float:
     return min(11.0, 0.7 * speed_min_m_s)
 
 
-def airframe_limits(cruise_speed_m_s: float, speed_min_m_s: float) -> FixedWingLimits:
-    """The built-in fixed-wing's limits as ``uavf run`` starts it (``uavf vehicle --cruise-speed --stall-speed``)."""
-    return fixedwing_limits_for(cruise_speed_m_s, stall_speed_m_s(speed_min_m_s))
+def max_airspeed_m_s(speed_max_m_s: float | None) -> float:
+    """Highest airspeed the built-in fixed-wing gets for a scenario's ``speed_max_m_s`` (runner and fast time), m/s:
+    the mission's limit (whole m/s, as the bring-up checks ``AIRSPEED_MAX`` / ``FW_AIRSPD_MAX``), at least 30."""
+    return 30.0 if speed_max_m_s is None else max(30.0, float(math.ceil(speed_max_m_s)))
+
+
+def airframe_limits(cruise_speed_m_s: float, speed_min_m_s: float, speed_max_m_s: float | None = None) -> FixedWingLimits:
+    """The built-in fixed-wing's limits as ``uavf run`` starts it (``uavf vehicle --cruise-speed --stall-speed
+    --max-airspeed``)."""
+    return replace(fixedwing_limits_for(cruise_speed_m_s, stall_speed_m_s(speed_min_m_s)),
+                   max_speed_m_s=max_airspeed_m_s(speed_max_m_s))
 
 
 class FixedWingModel:

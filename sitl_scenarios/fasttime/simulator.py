@@ -199,7 +199,8 @@ def _vehicles(scenario: Scenario, clock: ManualClock, vehicle_model: str) -> lis
             speeds = np.full(len(init), scenario.formation.speed_m_s)
         else:
             speeds = np.linalg.norm(init[:, dim:], axis=1)
-        return [ModelVehicle(FixedWingModel(s[:dim], s[dim:], airframe_limits(float(c), lim.speed_min_m_s), FixedWingSettings()),
+        return [ModelVehicle(FixedWingModel(s[:dim], s[dim:], airframe_limits(float(c), lim.speed_min_m_s, lim.speed_max_m_s),
+                                            FixedWingSettings()),
                              clock.now_s, airframe="fixedwing") for s, c in zip(init, speeds, strict=False)]
     # RTL / LAND (issue 14): at most the mission's speed, and the acceleration an autopilot's RTL brakes and turns
     # with (ArduCopter WPNAV_ACCEL 2.5 m/s^2), within the mission's limit
