@@ -39,6 +39,7 @@ HELP = {
     "console": "operator console for a running ground station: fleet table, link gauges, live map, events, commands",
     "campaign": "seeded random scene families flown in fast time and scored (clearance, separation), failing seeds kept",
     "report": "rebuild docs/results.md and its figures: the paper's cases and numbers side by side with ours",
+    "identify": "fly acceleration steps on an autopilot, record them, fit the built-in vehicle to them",
     "run": "fly a scenario in real time with vehicles, onboard processes, ground station and links as separate processes",
 }
 

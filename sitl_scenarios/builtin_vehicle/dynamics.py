@@ -46,6 +46,10 @@ class MulticopterLimits:
     tau_s: first-order lag of the acceleration response, s.
     kp_1_s: position gain of the built-in position controller, 1/s.
     kv_1_s: velocity gain, 1/s.
+    jerk_max_m_s3: horizontal rate limit of the controller's acceleration demand, m/s^3 (ArduCopter's GUIDED
+        shaping, PSC_JERK_XY; inf: none).
+    delay_s: setpoints take effect this long after they arrive, s (transport, the autopilot's loop and
+        estimator; applied by the physics).
     """
 
     max_speed_xy_m_s: float = 12.0
@@ -55,6 +59,8 @@ class MulticopterLimits:
     tau_s: float = 0.15
     kp_1_s: float = 1.2
     kv_1_s: float = 2.2
+    jerk_max_m_s3: float = math.inf
+    delay_s: float = 0.0
 
 
 @dataclass
@@ -104,6 +110,8 @@ class Multicopter:
     vel_ned_m_s: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])
     acc_ned_m_s2: Vec3 = field(default_factory=lambda: [0.0, 0.0, 0.0])
     yaw_rad: float = 0.0
+    #: the horizontal demand after the jerk limit, m/s^2
+    demand_xy_m_s2: tuple[float, float] = (0.0, 0.0)
 
     @property
     def on_ground(self) -> bool:
@@ -135,10 +143,16 @@ class Multicopter:
         lim = self.limits
         if not armed:
             self.acc_ned_m_s2 = [0.0, 0.0, 0.0]
+            self.demand_xy_m_s2 = (0.0, 0.0)
             self.vel_ned_m_s = [0.0, 0.0, 0.0] if self.on_ground else [0.0, 0.0, lim.max_speed_down_m_s]
             self.pos_ned_m[2] = min(self.pos_ned_m[2] + self.vel_ned_m_s[2] * dt_s, 0.0)
             return
         ax, ay = _limit_norm2(accel_cmd_ned_m_s2[0], accel_cmd_ned_m_s2[1], lim.max_accel_m_s2)
+        if math.isfinite(lim.jerk_max_m_s3):
+            px, py = self.demand_xy_m_s2
+            dx, dy = _limit_norm2(ax - px, ay - py, lim.jerk_max_m_s3 * dt_s)
+            ax, ay = px + dx, py + dy
+        self.demand_xy_m_s2 = (ax, ay)
         az = _clamp(accel_cmd_ned_m_s2[2], -lim.max_accel_m_s2, lim.max_accel_m_s2)
         k = min(dt_s / lim.tau_s, 1.0) if lim.tau_s > 0 else 1.0
         acc = self.acc_ned_m_s2

@@ -24,7 +24,7 @@ from collections.abc import Callable
 
 from sitl_scenarios.builtin_vehicle.config import VehicleConfig
 from sitl_scenarios.builtin_vehicle.dynamics import G_M_S2, FixedWing, Multicopter
-from sitl_scenarios.builtin_vehicle.state import FlightState, RtlPlan
+from sitl_scenarios.builtin_vehicle.state import FlightState, RtlPlan, Setpoint
 
 __all__ = ["Physics", "CopterPhysics", "PlanePhysics", "physics_for", "ARDUPLANE_FULL_RUDDER_RAD", "RUDDER_YAW_RATE_RAD_S"]
 
@@ -79,6 +79,23 @@ class CopterPhysics(Physics):
         _, _, sz = cfg.start_enu_m
         vx, vy, vz = cfg.start_vel_enu_m_s
         self.model = Multicopter(limits=cfg.multicopter, pos_ned_m=[0.0, 0.0, -sz], vel_ned_m_s=[vy, vx, -vz])
+        #: setpoints as they arrived, (vehicle time, setpoint), while ``limits.delay_s`` > 0
+        self._arrived: list[tuple[float, Setpoint]] = []
+        self._now_s = 0.0
+
+    def _delayed(self, sp: Setpoint) -> Setpoint:
+        """The setpoint in effect ``limits.delay_s`` after arrival (the newest that old, else the oldest known)."""
+        delay = self.model.limits.delay_s
+        if delay <= 0.0:
+            self._arrived.clear()
+            return sp
+        arrived = self._arrived
+        if not arrived or arrived[-1][1] is not sp:
+            arrived.append((self._now_s, sp))
+        cut = self._now_s - delay
+        while len(arrived) > 1 and arrived[1][0] <= cut:
+            arrived.pop(0)
+        return arrived[0][1]
 
     def pos_vel(self) -> tuple[list[float], list[float], float]:
         c = self.model
@@ -103,10 +120,12 @@ class CopterPhysics(Physics):
             return c.accel_for(st.hold_point, None, None)
         if st.att is not None and st.att.t_rx_s > sp.t_rx_s:
             return self._attitude_accel()
+        sp = self._delayed(sp)
         return c.accel_for(sp.pos, sp.vel, sp.acc)
 
     def step(self, dt_s: float, now_s: float) -> None:
         st, c = self.state, self.model
+        self._now_s = now_s
         accel = [0.0, 0.0, 0.0]
         if st.armed:
             mode = st.mode
