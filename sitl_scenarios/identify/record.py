@@ -82,7 +82,7 @@ def record_steps(link: Any, program: StepProgram, settings: RecordSettings, name
         "format": FORMAT,
         "profile": link.profile.name,
         "provenance": {
-            "recorded_utc": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+            "recorded_utc": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
             "machine": platform.platform(), "address": str(getattr(link, "address", "")),
         },
         "params": params,
