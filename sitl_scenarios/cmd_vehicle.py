@@ -17,6 +17,7 @@ from onboard.errors import ConfigError
 from onboard.ports import Clock, MonotonicClock, ScaledClock
 from sitl_scenarios.builtin_vehicle.config import DEFAULT_ORIGIN, VehicleConfig
 from sitl_scenarios.builtin_vehicle.dynamics import fixedwing_limits_for
+from sitl_scenarios.builtin_vehicle.identified import apply_identified
 
 __all__ = ["register", "add_arguments", "config_from_args", "run", "speedup_clock", "READY_TAG", "MAX_SPEEDUP"]
 
@@ -78,6 +79,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-accel", type=float, default=5.0, help="multicopter acceleration limit [m/s^2]")
     p.add_argument("--cruise-speed", type=float, default=20.0, help="fixed-wing trim airspeed [m/s]")
     p.add_argument("--stall-speed", type=float, default=11.0, help="fixed-wing stall speed [m/s]")
+    p.add_argument("--no-identified", action="store_true",
+                   help="multicopter: the generic model, not the dynamics fitted to real SITL recordings "
+                        "(sitl_scenarios/builtin_vehicle/identified/) [flag]")
     p.add_argument("--max-airspeed", type=float, default=30.0,
                    help="fixed-wing highest airspeed (AIRSPEED_MAX / FW_AIRSPD_MAX) [m/s]")
     p.add_argument("--max-bank", type=float, default=45.0, help="fixed-wing bank limit [deg]")
@@ -116,6 +120,8 @@ def config_from_args(args: argparse.Namespace) -> VehicleConfig:
             raise ConfigError("uavf vehicle", name, f"expected a positive number, got {val}")
     cfg.multicopter.max_speed_xy_m_s = args.max_speed
     cfg.multicopter.max_accel_m_s2 = args.max_accel
+    if not args.no_identified:
+        cfg.multicopter = apply_identified(cfg.multicopter, args.personality, args.airframe)
     cfg.fixedwing = fixedwing_limits_for(args.cruise_speed, args.stall_speed, cfg.fixedwing)
     cfg.fixedwing.max_bank_rad = math.radians(args.max_bank)
     if not args.max_airspeed > cfg.fixedwing.cruise_speed_m_s:

@@ -70,7 +70,10 @@ def test_a_bad_recording_is_refused_with_the_file_named(tmp_path: Path) -> None:
 @pytest.mark.integration
 @pytest.mark.timeout(180)
 def test_identify_flies_the_builtin_vehicle_and_recovers_its_model(tmp_path: Path) -> None:
-    """The whole command against the built-in ArduCopter (its model is known: lag 0.15 s, kp 1.2, kv 2.2, no delay)."""
+    """The whole command against the built-in ArduCopter, whose model is known: the one fitted to real ArduCopter
+    (sitl_scenarios/builtin_vehicle/identified/ardupilot-copter.json).  Identifying it gives those numbers back
+    (plus the built-in vehicle's own telemetry latency in the delay)."""
+    from sitl_scenarios.builtin_vehicle.identified import identified
     from sitl_scenarios.builtin_vehicle.testing import running_vehicle
 
     out = tmp_path / "id"
@@ -83,5 +86,10 @@ def test_identify_flies_the_builtin_vehicle_and_recovers_its_model(tmp_path: Pat
     doc = json.loads((out / "identified.json").read_text())
     p = doc["params"]
     assert doc["rms_velocity_error_m_s"]["fitted"] <= doc["rms_velocity_error_m_s"]["builtin_default"]
-    assert 0.08 <= p["tau_s"] <= 0.25 and p["delay_s"] <= 0.1
+    truth = identified("ardupilot-copter")
+    assert truth is not None
+    t = truth["params"]
+    assert p["tau_s"] == pytest.approx(t["tau_s"], abs=0.05)
+    assert t["delay_s"] - 0.03 <= p["delay_s"] <= t["delay_s"] + 0.12
+    assert p["jerk_max_m_s3"] == pytest.approx(t["jerk_max_m_s3"], rel=0.3)
     assert (out / "vehicle.tlog").stat().st_size > 10_000

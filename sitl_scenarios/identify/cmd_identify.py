@@ -33,6 +33,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser], name: str
     p.add_argument("--accel-m-s2", type=float, default=2.5, help="step acceleration = the limit the parameters are set for")
     p.add_argument("--speed-max-m-s", type=float, default=8.0, help="speed limit the parameters are set for")
     p.add_argument("--altitude-m", type=float, default=10.0, help="take-off height")
+    p.add_argument("--keep-params", action="store_true",
+                   help="do not set the profile's parameters (fly the autopilot's own, e.g. its defaults); they are "
+                        "recorded either way")
     p.set_defaults(func=run)
     return p
 
@@ -98,7 +101,8 @@ def _fly(args: argparse.Namespace, out: Path) -> dict:  # type: ignore[type-arg]
         try:
             print(f"identify: {profile} at {address}: waiting for the autopilot, then take-off and steps", file=sys.stderr)
             rec = record_steps(link, step_program(args.accel_m_s2),
-                               RecordSettings(args.altitude_m, args.speed_max_m_s, args.accel_m_s2))
+                               RecordSettings(args.altitude_m, args.speed_max_m_s, args.accel_m_s2,
+                                              set_params=not args.keep_params))
         finally:
             link.close()
     finally:

@@ -37,12 +37,15 @@ class RecordSettings:
     altitude_m: take-off height, m.
     speed_max_m_s, accel_max_m_s2: the limits the bring-up sets the autopilot's parameters for (as a mission's).
     settle_s: zero-acceleration commands before the program, s.
+    set_params: set the profile's parameters for these limits first (the bring-up's); False: fly the autopilot
+        as it is (its parameters are recorded either way).
     """
 
     altitude_m: float = 10.0
     speed_max_m_s: float = 8.0
     accel_max_m_s2: float = 2.5
     settle_s: float = 3.0
+    set_params: bool = True
 
 
 def record_steps(link: Any, program: StepProgram, settings: RecordSettings, name: str = "uav1") -> dict[str, Any]:
@@ -50,7 +53,10 @@ def record_steps(link: Any, program: StepProgram, settings: RecordSettings, name
     s = settings
     link.wait_ready(90.0)
     reqs = required_params(link.profile, 0.5, s.speed_max_m_s, s.accel_max_m_s2)
-    params = apply_params(name, reqs, link.get_param, link.set_param)
+    if s.set_params:
+        params = apply_params(name, reqs, link.get_param, link.set_param)
+    else:
+        params = {r.name: v for r in reqs if (v := link.get_param(r.name)) is not None}
     st = link.state()
     if not st.armed:
         if not link.profile.is_px4:
