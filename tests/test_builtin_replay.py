@@ -47,4 +47,4 @@ def test_the_recordings_are_small_and_say_where_they_came_from() -> None:
     for f in DATA.glob("*.json"):
         assert f.stat().st_size < 100_000
         prov = read_recording(f)["provenance"]
-        assert "ArduCopter" in prov["autopilot"] and prov["command"].startswith("uavf identify")
+        assert ("ArduCopter" in prov["autopilot"] or "PX4" in prov["autopilot"]) and prov["command"].startswith("uavf identify")
