@@ -37,7 +37,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser], name: str
     p.add_argument("--autopilot", dest="autopilots", action="append", default=[], metavar="ADDRESS",
                    help="external autopilot of the next UAV (repeat once per UAV, in vehicles order), "
                         "e.g. tcp:127.0.0.1:5760 or udpin:0.0.0.0:14540")
-    p.add_argument("--profile", choices=("px4-copter", "px4-plane", "ardupilot-copter", "ardupilot-plane", "mavsdk-px4"),
+    p.add_argument("--profile", choices=("px4-copter", "px4-plane", "ardupilot-copter", "ardupilot-plane",
+                                         "ardupilot-plane-airspeed", "mavsdk-px4"),
                    help="adapter profile (default: from personality and airframe)")
     p.add_argument("--sitl", type=Path, metavar="BINARY",
                    help="launch one real SITL instance per UAV, home at its start position, each in its own working "

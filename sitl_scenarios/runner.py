@@ -64,7 +64,7 @@ PROFILE_FOR = {
     ("ardupilot", "multicopter"): "ardupilot-copter",
     ("ardupilot", "fixedwing"): "ardupilot-plane",
 }
-PROFILES = ("px4-copter", "px4-plane", "ardupilot-copter", "ardupilot-plane", "mavsdk-px4")
+PROFILES = ("px4-copter", "px4-plane", "ardupilot-copter", "ardupilot-plane", "ardupilot-plane-airspeed", "mavsdk-px4")
 
 
 class RunFailedError(UavfError):

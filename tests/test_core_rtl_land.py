@@ -172,3 +172,26 @@ def test_before_the_start_rtl_is_denied() -> None:
     r.send(RTL)
     r.run(0.5)
     assert r.acks(RTL) == [mavlink.MAV_RESULT_DENIED]
+
+
+def test_prestream_stopped_by_the_watchdog_before_the_start_is_re_entered_at_once() -> None:
+    """Fixed-wing prestream (straight and level until the start): a watchdog trip before the start is re-engaged on
+    the next cycle, counted; a hold the node commanded itself is not."""
+    from onboard.core.node import NodeOptions
+
+    r = Rig(airframe="fixedwing")
+    r.node = OnboardNode(r.core, r.vehicle, options=NodeOptions(prestream=True))
+    r.core.t_start_s = None  # not started
+    r.vehicle.start_offboard()  # the bring-up's prestream
+    r.run(1.0)
+    assert r.vehicle.streaming and r.core.counters.stream_reengagements == 0
+    r.vehicle.hold()  # what the adapter's stall watchdog does: stop streaming, the hold mode
+    assert not r.vehicle.streaming
+    r.run(0.2)
+    assert r.vehicle.streaming and r.vehicle.mode == "offboard"
+    assert r.core.counters.stream_reengagements == 1
+    assert "stream stopped: re-engaging (1)" in r.texts()
+    r.node._stopped_by_node = True  # as after a failsafe hold the node commanded
+    r.vehicle.hold()
+    r.run(0.5)
+    assert not r.vehicle.streaming and r.core.counters.stream_reengagements == 1

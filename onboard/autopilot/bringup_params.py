@@ -102,7 +102,7 @@ def required_params(profile: Profile, speed_min_m_s: float, speed_max_m_s: float
                              f"lean angle (cdeg) for {a_cmd:g} m/s^2", adjust=False),
             ParamRequirement("GUID_TIMEOUT", "set", timeout, "the adapter's stream-loss assumption (s)"),
         ]
-    elif profile.name == "ardupilot-plane":
+    elif profile.name in ("ardupilot-plane", "ardupilot-plane-airspeed"):
         cruise = cruise_speed_m_s if cruise_speed_m_s is not None else 0.5 * (speed_min_m_s + speed_max_m_s)
         out += [
             ParamRequirement("AIRSPEED_MIN", "max", math.floor(speed_min_m_s),

@@ -76,6 +76,7 @@ class Setpoint:
     roll_rad: float = 0.0
     pitch_rad: float = 0.0
     thrust: float = 0.0
+    airspeed_m_s: float = 0.0
 
 
 @dataclass

@@ -41,6 +41,7 @@ class FixedWingSettings:
     alt_gain_1_s: 2-D altitude hold: climb rate per metre of altitude error, 1/s.
     max_climb_m_s: climb rate limit, m/s.
     lead_s: airspeed target lead time for CHANGE_SPEED, s.
+    airspeed_slew_max_m_s2: largest slew sent with CHANGE_SPEED (the target's rate of change), m/s^2.
     """
 
     max_bank_rad: float = math.radians(45.0)
@@ -52,6 +53,7 @@ class FixedWingSettings:
     alt_gain_1_s: float = 0.5
     max_climb_m_s: float = 5.0
     lead_s: float = 1.0
+    airspeed_slew_max_m_s2: float = 5.0
 
 
 @dataclass(frozen=True)

@@ -53,6 +53,8 @@ class MavlinkOffboard:
         self._t_last_out = 0.0
         self.watchdog = Watchdog(ctx.settings.stall_timeout_s, clock=ctx.clock)
         self.last_setpoint: Setpoint | None = None
+        #: the last GUIDED_CHANGE_SPEED sent: (airspeed m/s, clock time s)
+        self._airspeed_sent: tuple[float, float] | None = None
         conn.spawn(self._stream_loop, "timer")
 
     @property
@@ -222,7 +224,9 @@ class MavlinkOffboard:
             cmd = accel_to_attitude(acc[:2] if a.shape[0] == 2 else acc, st.velocity_enu_m_s, float(st.position_enu_m[2]),
                                     hold if hold is not None else float(st.position_enu_m[2]), self.ctx.settings.fixedwing)
             msg = self._attitude_msg(cmd.roll_rad, cmd.pitch_rad, cmd.yaw_ned_rad, cmd.thrust)
-            sp = Setpoint(None, profile.attitude_mask, 0.0, cmd.roll_rad, cmd.pitch_rad, cmd.thrust)
+            sp = Setpoint(None, profile.attitude_mask, 0.0, cmd.roll_rad, cmd.pitch_rad, cmd.thrust, cmd.airspeed_m_s)
+            if profile.airspeed_command:
+                self._send_airspeed(cmd.airspeed_m_s)
         self.conn.send(msg)
         now = self.clock.now_s()
         with self.conn.lock:
@@ -231,9 +235,27 @@ class MavlinkOffboard:
         if not self.watchdog.armed:
             self.watchdog.arm()
         self.watchdog.feed()
-        sp = Setpoint(sp.reference, sp.mask, now, sp.roll_rad, sp.pitch_rad, sp.thrust)
+        sp = Setpoint(sp.reference, sp.mask, now, sp.roll_rad, sp.pitch_rad, sp.thrust, sp.airspeed_m_s)
         self.last_setpoint = sp
         return sp
+
+    def _send_airspeed(self, airspeed_m_s: float) -> None:
+        """MAV_CMD_GUIDED_CHANGE_SPEED (airspeed, slew) when the target moved by 0.01 m/s or 1 s passed; not waited
+        for (the 10 Hz loop must not block on an ACK; ArduPlane ignores a repeat of the same airspeed).  The target
+        leads the speed by ``a_lon * lead_s``: a speed loop of time constant ``lead_s`` then gives ``a_lon``, so
+        small corrections matter and a coarse threshold (0.1 m/s) cost a built-in paper_square 0.59 m RMS."""
+        fw = self.ctx.settings.fixedwing
+        target = round(min(fw.max_speed_m_s, max(fw.min_speed_m_s, airspeed_m_s)), 2)
+        now = self.clock.now_s()
+        last = self._airspeed_sent
+        if last is not None and abs(last[0] - target) < 0.01 and now - last[1] < 1.0:
+            return
+        # the target already leads the speed by a_lon * lead_s; slewing it slower than that would add a lag
+        slew = fw.airspeed_slew_max_m_s2
+        self.conn.send(self.conn.mav.command_long_encode(
+            self.conn.require_target(), self.conn.target_component, mav.MAV_CMD_GUIDED_CHANGE_SPEED, 0,
+            0.0, target, slew, 0.0, 0.0, 0.0, 0.0))
+        self._airspeed_sent = (target, now)
 
     def _stop_stream(self) -> None:
         self._streaming = False

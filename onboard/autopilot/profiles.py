@@ -34,6 +34,7 @@ __all__ = [
     "MASK_POS_ACC",
     "ATT_MASK_IGNORE_RATES",
     "ATT_MASK_ROLL_PITCH",
+    "ATT_MASK_ROLL_PITCH_NO_THRUST",
 ]
 
 MASK_PVA = 3072
@@ -49,6 +50,9 @@ ATT_MASK_IGNORE_RATES = 0b00000111
 #: full rudder): with the full quaternion real ArduPlane SITL banked as commanded but held a
 #: heading of +-180 deg instead of turning (docs/sitl.md).
 ATT_MASK_ROLL_PITCH = 0b10000100
+#: ArduPlane with its own speed loop: roll and pitch as above, the thrust field ignored too (bit 6), so that
+#: TECS holds the airspeed target of MAV_CMD_GUIDED_CHANGE_SPEED (ArduPlane forces a throttle it is sent)
+ATT_MASK_ROLL_PITCH_NO_THRUST = 0b11000100
 
 _COPTER_TYPES = frozenset(
     {
@@ -86,6 +90,8 @@ class Profile:
         ``TKOFF_ALT``, m above home: real ArduPlane SITL in TAKEOFF climbs to it, default 50 m,
         whatever the caller asked for); None: the takeoff command carries the altitude.
     attitude_mask: SET_ATTITUDE_TARGET type_mask of the fixed-wing setpoints.
+    airspeed_command: fixed-wing: the longitudinal command goes as an airspeed target
+        (MAV_CMD_GUIDED_CHANGE_SPEED, slewed), held by the autopilot's own speed loop, instead of a thrust.
     """
 
     name: str
@@ -103,6 +109,7 @@ class Profile:
     takeoff_param7_amsl: bool
     takeoff_alt_param: str | None = None
     attitude_mask: int = ATT_MASK_IGNORE_RATES
+    airspeed_command: bool = False
 
     @property
     def is_px4(self) -> bool:
@@ -147,6 +154,14 @@ PROFILES: dict[str, Profile] = {
         "ardupilot-plane", mav.MAV_AUTOPILOT_ARDUPILOTMEGA, _PLANE_TYPES, "fixedwing",
         {"manual": 0, "circle": 1, "fbwa": 5, "auto": 10, "rtl": 11, "loiter": 12, "takeoff": 13, "guided": 15},
         "guided", "loiter", "takeoff", frozenset(), 0, False, 3.0, False, "TKOFF_ALT", ATT_MASK_ROLL_PITCH,
+    ),
+    # experimental: the longitudinal command as an airspeed target held by TECS (docs/sitl.md: on real ArduPlane
+    # SITL it flew paper_square worse than the thrust path, so it is not the default)
+    "ardupilot-plane-airspeed": Profile(
+        "ardupilot-plane-airspeed", mav.MAV_AUTOPILOT_ARDUPILOTMEGA, _PLANE_TYPES, "fixedwing",
+        {"manual": 0, "circle": 1, "fbwa": 5, "auto": 10, "rtl": 11, "loiter": 12, "takeoff": 13, "guided": 15},
+        "guided", "loiter", "takeoff", frozenset(), 0, False, 3.0, False, "TKOFF_ALT", ATT_MASK_ROLL_PITCH_NO_THRUST,
+        airspeed_command=True,
     ),
     "px4-plane": Profile(
         "px4-plane", mav.MAV_AUTOPILOT_PX4, _PLANE_TYPES, "fixedwing", _PX4_MODES, "offboard", "hold", None,

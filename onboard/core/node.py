@@ -79,6 +79,8 @@ class OnboardNode:
         self.record_commands = False
         self._reengaged_s: list[float] = []
         self._gave_up = False
+        #: the node itself stopped the stream (a failsafe hold, RTL/LAND): not re-engaged before the start
+        self._stopped_by_node = False
 
     def cycle(self, now_s: float) -> Command:
         """One control cycle at ``now_s`` (the driver's clock)."""
@@ -93,6 +95,7 @@ class OnboardNode:
             # the failsafe's notice leaves first: against a dead autopilot the hold below can take
             # the adapter's retries (seconds) and fail
             self.service(now_s)
+            self._stopped_by_node = True
             try:
                 self.vehicle.hold()
             except AutopilotError as exc:  # the autopilot did not confirm: report it and keep the loop alive
@@ -100,8 +103,11 @@ class OnboardNode:
                 core.notice(f"hold failed: {exc}"[:50], now_s, mavlink.MAV_SEVERITY_CRITICAL)
                 core.counters.hold_failures += 1
         if cmd.vehicle_mode is not None:
+            self._stopped_by_node = True
             self._vehicle_mode(cmd.vehicle_mode, now_s)
             return cmd
+        if cmd.start:
+            self._stopped_by_node = False
         if cmd.start and not self.vehicle.streaming:
             self.vehicle.start_offboard()
         if cmd.accel_enu_m_s2 is not None and not self.vehicle.streaming:
@@ -110,8 +116,14 @@ class OnboardNode:
             self.vehicle.send_acceleration(cmd.accel_enu_m_s2, cmd.mission_time_s)
             if self.record_commands:
                 self.commands.append((cmd.mission_time_s, cmd.accel_enu_m_s2.copy()))
-        elif self.options.prestream and not started and self.vehicle.streaming:
-            self.vehicle.send_acceleration(np.zeros(core.dim), now_s)
+        elif self.options.prestream and not started:
+            # straight and level until the start: a stream the stall watchdog stopped (a late cycle while the
+            # map, gains and controller are set up) is re-entered at once, not left in the loiter mode until
+            # the start (real ArduPlane SITL: the planes circled away in the last second before the start)
+            if not self.vehicle.streaming and not self._stopped_by_node:
+                self._reengage(now_s)
+            if self.vehicle.streaming:
+                self.vehicle.send_acceleration(np.zeros(core.dim), now_s)
         return cmd
 
     def _vehicle_mode(self, mode: str, now_s: float) -> None:

@@ -62,14 +62,22 @@ def open_vehicle(b: BringupSettings, mission: Scenario, index: int, clock: Clock
         init = mission.initial_states()[index]
         d = mission.dimension
         return DirectVehicle(init[:d], init[d:], mission.limits.accel_max_m_s2, clock=clock.now_s)
+    from dataclasses import replace
+
     from onboard.autopilot import GeoOrigin, connect
     from onboard.autopilot.adapter import LinkSettings
+    from onboard.autopilot.fixedwing import FixedWingSettings
+    from onboard.autopilot.profiles import PROFILES
 
     name = f"uav{b.system_id}"
+    fw = FixedWingSettings()
+    prof = PROFILES.get(b.profile)
+    if prof is not None and prof.airspeed_command:  # airspeed targets within the mission's band (the bring-up checks it)
+        fw = replace(fw, min_speed_m_s=mission.limits.speed_min_m_s, max_speed_m_s=mission.limits.speed_max_m_s)
     link = connect(
         b.autopilot, b.profile, target_system=b.target_system,
         origin=GeoOrigin(b.origin_lat_deg, b.origin_lon_deg, b.origin_alt_m), name=name,
-        settings=LinkSettings(tlog_path=Path(b.vehicle_tlog) if b.vehicle_tlog else None),
+        settings=LinkSettings(tlog_path=Path(b.vehicle_tlog) if b.vehicle_tlog else None, fixedwing=fw),
         connect_timeout_s=b.ready_timeout_s, clock=clock,
     )
     try:

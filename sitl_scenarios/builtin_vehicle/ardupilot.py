@@ -220,7 +220,18 @@ class ArduPlanePersonality(ArduPilotPersonality):
             return m.FAILED
         st.paused = False
         if cmd == mav.MAV_CMD_GUIDED_CHANGE_SPEED and finite(prm[1]) and prm[1] > 0:
+            # ModeGuided::handle_change_airspeed: only airspeeds inside AIRSPEED_MIN..MAX; the demand slews at
+            # param3 (0: at once); attitude targets keep flying (forced roll/pitch, TECS throttle)
+            if int(prm[0]) != 0:
+                return m.DENIED
+            if not self.params["AIRSPEED_MIN"] <= prm[1] <= self.params["AIRSPEED_MAX"]:
+                return m.FAILED
+            if st.fw_speed_demand_m_s is None:
+                _, v, _ = self.physics.pos_vel()
+                st.fw_speed_demand_m_s = math.hypot(v[0], v[1])
             st.fw_speed_target_m_s = prm[1]
+            st.fw_speed_slew_m_s2 = abs(prm[2]) if finite(prm[2]) and prm[2] != 0 else math.inf
+            return m.ACCEPTED
         elif cmd == mav.MAV_CMD_GUIDED_CHANGE_HEADING and finite(prm[1]):
             st.fw_heading_target_rad = math.radians(prm[1])
         elif cmd == mav.MAV_CMD_GUIDED_CHANGE_ALTITUDE and finite(prm[6]):
@@ -243,5 +254,5 @@ class ArduPlanePersonality(ArduPilotPersonality):
         rudder = max(-1.0, min(1.0, yaw / ARDUPLANE_FULL_RUDDER_RAD)) if use_yaw else None
         return AttitudeTarget(
             roll if use_roll else prev.roll_rad, pitch if use_pitch else prev.pitch_rad, yaw,
-            msg.thrust if use_thrust else prev.thrust, self.now_s(), rudder,
+            msg.thrust if use_thrust else prev.thrust, self.now_s(), rudder, thrust_forced=use_thrust,
         )

@@ -268,7 +268,8 @@ class PlanePhysics(Physics):
         if st.mode == "guided" and att is not None:
             climb = pl.airspeed_m_s * math.sin(att.pitch_rad)
             rudder_rate = 0.0 if att.rudder is None else att.rudder * RUDDER_YAW_RATE_RAD_S
-            pl.step(att.roll_rad, climb, att.thrust, dt_s, True, yaw_rate_extra_rad_s=rudder_rate)
+            thrust = att.thrust if att.thrust_forced else self._speed_thrust(dt_s)
+            pl.step(att.roll_rad, climb, thrust, dt_s, True, yaw_rate_extra_rad_s=rudder_rate)
             return
         # loiter / heading hold / land: built-in guidance
         if st.mode == "rtl":  # home at the return altitude, then circle home at the final one
@@ -284,12 +285,24 @@ class PlanePhysics(Physics):
             bank = math.atan(pl.airspeed_m_s * 0.8 * err / G_M_S2)
         else:
             bank = self._loiter_bank()
-        thrust = lim.thrust_trim + (st.fw_speed_target_m_s - pl.airspeed_m_s) * 0.5 * (1.0 - lim.thrust_trim) \
-            / lim.thrust_accel_m_s2 * 2.0
-        pl.step(bank, climb, max(0.05, min(1.0, thrust)), dt_s, True)
+        pl.step(bank, climb, self._speed_thrust(dt_s), dt_s, True)
         if st.mode == "land" and alt < 0.1:
             st.armed = False
             pl.airspeed_m_s = 0.0
+
+    def _speed_thrust(self, dt_s: float) -> float:
+        """The autopilot's own speed loop (ArduPlane TECS throttle): toward the airspeed demand, which slews
+        to the GUIDED_CHANGE_SPEED target at its rate."""
+        st, pl, lim = self.state, self.model, self.model.limits
+        demand = st.fw_speed_demand_m_s
+        if demand is None or not math.isfinite(st.fw_speed_slew_m_s2):
+            demand = st.fw_speed_target_m_s
+        else:
+            step = st.fw_speed_slew_m_s2 * dt_s
+            demand += max(-step, min(step, st.fw_speed_target_m_s - demand))
+        st.fw_speed_demand_m_s = demand
+        thrust = lim.thrust_trim + (demand - pl.airspeed_m_s) * 0.5 * (1.0 - lim.thrust_trim) / lim.thrust_accel_m_s2 * 2.0
+        return max(0.05, min(1.0, thrust))
 
     def _loiter_bank(self) -> float:
         pl = self.model

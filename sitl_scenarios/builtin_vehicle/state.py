@@ -91,6 +91,8 @@ class AttitudeTarget:
     t_rx_s: float = 0.0
     #: ArduPlane: rudder -1..1 forced by the target's yaw field (None: coordinated yaw)
     rudder: float | None = None
+    #: the thrust field is used (ArduPlane: forced throttle); False: the speed controller holds the airspeed target
+    thrust_forced: bool = True
 
 
 @dataclass
@@ -137,6 +139,10 @@ class FlightState:
     takeoff_alt_m: float | None = None
     fw_alt_target_m: float = 0.0
     fw_speed_target_m_s: float = 20.0
+    #: GUIDED_CHANGE_SPEED's slew: the airspeed demand moves toward the target at this rate, m/s^2 (inf: at once)
+    fw_speed_slew_m_s2: float = math.inf
+    #: the slewed airspeed demand, m/s (None: the target)
+    fw_speed_demand_m_s: float | None = None
     fw_heading_target_rad: float | None = None
     fw_loiter_center: list[float] = field(default_factory=lambda: [0.0, 0.0])
     #: set when RTL / LAND is entered (the personality's parameters at that moment)
