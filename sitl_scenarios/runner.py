@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from onboard.autopilot.bringup_params import ACCEL_HEADROOM
 from onboard.autopilot.frames import GeoOrigin
 from onboard.errors import ConfigError, UavfError
 from onboard.mission.schema import Scenario, parse_scenario
@@ -342,7 +343,8 @@ class ScenarioRun:
                      "--max-airspeed", repr(max_airspeed_m_s(lim.speed_max_m_s))]
         else:
             extra = ["--max-speed", repr(max(12.0, 1.2 * lim.speed_max_m_s)),
-                     "--max-accel", repr(max(5.0, 1.5 * lim.accel_max_m_s2))]
+                     # the bring-up's headroom (bringup_params.ACCEL_HEADROOM): WPNAV_ACCEL / ANGLE_MAX fit it
+                     "--max-accel", repr(max(5.0, ACCEL_HEADROOM * lim.accel_max_m_s2))]
         addrs = []
         init = sc.initial_states()
         d = sc.dimension

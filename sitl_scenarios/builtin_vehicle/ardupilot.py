@@ -76,7 +76,8 @@ class ArduPilotPersonality(CommonBehaviour):
             "WPNAV_SPEED": c.multicopter.max_speed_xy_m_s * 100.0,
             "WPNAV_ACCEL": c.multicopter.max_accel_m_s2 * 100.0,
             "PSC_JERK_XY": 5.0,  # ArduCopter's default (AC_PosControl POSCONTROL_JERK_NE_MSSS)
-            "ANGLE_MAX": 3000.0,  # ArduCopter's default, cdeg
+            # ArduCopter's default 30 deg, or the lean the configured acceleration limit needs (cdeg)
+            "ANGLE_MAX": max(3000.0, round(100.0 * math.degrees(math.atan2(c.multicopter.max_accel_m_s2, 9.80665)))),
             # RTL and LAND (ArduCopter's defaults, centimetres and milliseconds as upstream)
             "RTL_ALT": 1500.0,
             "RTL_ALT_FINAL": 0.0,

@@ -50,6 +50,8 @@ class MulticopterLimits:
         shaping, PSC_JERK_XY; inf: none).
     delay_s: setpoints take effect this long after they arrive, s (transport, the autopilot's loop and
         estimator; applied by the physics).
+    extrapolate_setpoint: between setpoints the target advances with its own velocity and acceleration
+        (ArduCopter's ``AC_PosControl`` integrates its target every loop); False: held (PX4).
     """
 
     max_speed_xy_m_s: float = 12.0
@@ -61,6 +63,7 @@ class MulticopterLimits:
     kv_1_s: float = 2.2
     jerk_max_m_s3: float = math.inf
     delay_s: float = 0.0
+    extrapolate_setpoint: bool = False
 
 
 @dataclass
@@ -119,21 +122,26 @@ class Multicopter:
         return self.pos_ned_m[2] >= -0.05 and self.vel_ned_m_s[2] >= -1e-3
 
     def accel_for(
-        self, pos_ned_m: Vec3 | None, vel_ned_m_s: Vec3 | None, acc_ned_m_s2: Vec3 | None
+        self, pos_ned_m: Vec3 | None, vel_ned_m_s: Vec3 | None, acc_ned_m_s2: Vec3 | None, age_s: float = 0.0
     ) -> Vec3:
         """Acceleration command (m/s^2, NED) of the built-in controller for a setpoint.
 
         Any of position, velocity and acceleration may be absent; a missing velocity
-        with a position means "stop there" (velocity reference 0).
+        with a position means "stop there" (velocity reference 0).  ``age_s``: how long the setpoint has
+        been in effect; with ``limits.extrapolate_setpoint`` its position and velocity are advanced by it.
         """
         lim = self.limits
         out = [0.0, 0.0, 0.0]
+        ext = age_s if lim.extrapolate_setpoint and age_s > 0.0 else 0.0
         for i in range(3):
             a = acc_ned_m_s2[i] if acc_ned_m_s2 is not None else 0.0
             if vel_ned_m_s is not None or pos_ned_m is not None:
-                v_ref = vel_ned_m_s[i] if vel_ned_m_s is not None else 0.0
+                v_ref = (vel_ned_m_s[i] + a * ext) if vel_ned_m_s is not None else 0.0
                 if pos_ned_m is not None:
-                    v_ref += lim.kp_1_s * (pos_ned_m[i] - self.pos_ned_m[i])
+                    p_ref = pos_ned_m[i]
+                    if vel_ned_m_s is not None and ext > 0.0:
+                        p_ref += vel_ned_m_s[i] * ext + 0.5 * a * ext * ext
+                    v_ref += lim.kp_1_s * (p_ref - self.pos_ned_m[i])
                 a += lim.kv_1_s * (v_ref - self.vel_ned_m_s[i])
             out[i] = a
         return out

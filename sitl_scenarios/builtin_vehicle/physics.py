@@ -121,7 +121,7 @@ class CopterPhysics(Physics):
         if st.att is not None and st.att.t_rx_s > sp.t_rx_s:
             return self._attitude_accel()
         sp = self._delayed(sp)
-        return c.accel_for(sp.pos, sp.vel, sp.acc)
+        return c.accel_for(sp.pos, sp.vel, sp.acc, self._now_s - c.limits.delay_s - sp.t_rx_s)
 
     def step(self, dt_s: float, now_s: float) -> None:
         st, c = self.state, self.model

@@ -43,7 +43,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser], name: str
 def run(args: argparse.Namespace) -> int:
     """Fly (or read), fit, write; print the fit."""
     from onboard.errors import ConfigError
-    from sitl_scenarios.identify.fit import fit
+    from sitl_scenarios.identify.fit import extrapolates, fit
     from sitl_scenarios.identify.record import read_recording, write_recording
 
     if not (0.2 <= args.accel_m_s2 <= 10.0) or not (1.0 <= args.speed_max_m_s <= 40.0) or not (2.0 <= args.altitude_m <= 100.0):
@@ -63,7 +63,8 @@ def run(args: argparse.Namespace) -> int:
         write_recording(rec, out / "recording.json")
     result = fit(rec)
     doc = {"profile": rec["profile"], "recording": str(args.fit or out / "recording.json"),
-           "provenance": rec.get("provenance", {}), "autopilot_params": rec.get("params", {}), **result.as_dict()}
+           "provenance": rec.get("provenance", {}), "autopilot_params": rec.get("params", {}),
+           "extrapolate_setpoint": extrapolates(rec), **result.as_dict()}
     (out / "identified.json").write_text(json.dumps(doc, indent=2) + "\n")
     p = result.params
     print(f"{rec['profile']}: delay {p.delay_s:.3f} s, lag {p.tau_s:.3f} s, jerk {p.jerk_max_m_s3:.2f} m/s^3, "

@@ -43,9 +43,11 @@ class ModelParams:
         d = MulticopterLimits()
         return cls(d.tau_s, d.delay_s, d.jerk_max_m_s3, d.kp_1_s, d.kv_1_s)
 
-    def limits(self, accel_max_m_s2: float, base: MulticopterLimits | None = None) -> MulticopterLimits:
-        """``base`` with these numbers and this acceleration limit."""
-        return replace(base or MulticopterLimits(), max_accel_m_s2=accel_max_m_s2, max_speed_xy_m_s=100.0, **asdict(self))
+    def limits(self, accel_max_m_s2: float, base: MulticopterLimits | None = None,
+               extrapolate: bool = False) -> MulticopterLimits:
+        """``base`` with these numbers, this acceleration limit and the setpoint extrapolation."""
+        return replace(base or MulticopterLimits(), max_accel_m_s2=accel_max_m_s2, max_speed_xy_m_s=100.0,
+                       extrapolate_setpoint=extrapolate, **asdict(self))
 
 
 @dataclass(frozen=True)
@@ -64,6 +66,11 @@ class FitResult:
         p["jerk_max_m_s3"] = None if not math.isfinite(p["jerk_max_m_s3"]) else p["jerk_max_m_s3"]
         return {"params": p, "accel_max_m_s2": self.accel_max_m_s2, "rms_velocity_error_m_s":
                 {"builtin_default": self.rms_default_m_s, "fitted": self.rms_fitted_m_s}, "evaluations": self.evaluations}
+
+
+def extrapolates(recording: dict[str, Any]) -> bool:
+    """Whether the recording's autopilot advances its target between setpoints (ArduPilot: yes, PX4: no)."""
+    return str(recording.get("profile", "")).startswith("ardupilot")
 
 
 def accel_limit_of(recording: dict[str, Any]) -> float:
@@ -86,7 +93,7 @@ def replay(recording: dict[str, Any], params: ModelParams, accel_max_m_s2: float
     c = _columns(recording)
     t = c["t_s"]
     a_lim = accel_max_m_s2 if accel_max_m_s2 is not None else accel_limit_of(recording)
-    model = Multicopter(limits=params.limits(a_lim), pos_ned_m=[c["pe"][0], c["pn"][0], 0.0],
+    model = Multicopter(limits=params.limits(a_lim, extrapolate=extrapolates(recording)), pos_ned_m=[c["pe"][0], c["pn"][0], 0.0],
                         vel_ned_m_s=[c["ve"][0], c["vn"][0], 0.0])
     dt = 1.0 / PHYSICS_HZ
     out = np.empty((len(t), 4))
@@ -101,7 +108,7 @@ def replay(recording: dict[str, Any], params: ModelParams, accel_max_m_s2: float
             # steps of at most 1/PHYSICS_HZ that end where the setpoint changes: the cost is continuous in delay_s
             h = min(dt, t[i] - time, switch - time)
             a = model.accel_for([c["ref_pe"][k_sp], c["ref_pn"][k_sp], 0.0], [c["ref_ve"][k_sp], c["ref_vn"][k_sp], 0.0],
-                                [c["ref_ae"][k_sp], c["ref_an"][k_sp], 0.0])
+                                [c["ref_ae"][k_sp], c["ref_an"][k_sp], 0.0], time - params.delay_s - t[k_sp])
             a[2] = 0.0
             model.step(a, h, armed=True)
             model.pos_ned_m[2] = 0.0

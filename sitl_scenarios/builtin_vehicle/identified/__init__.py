@@ -39,4 +39,5 @@ def apply_identified(limits: MulticopterLimits, personality: str, airframe: str)
     p = doc["params"]
     jerk = p.get("jerk_max_m_s3")
     return replace(limits, tau_s=float(p["tau_s"]), delay_s=float(p["delay_s"]), kp_1_s=float(p["kp_1_s"]),
-                   kv_1_s=float(p["kv_1_s"]), jerk_max_m_s3=math.inf if jerk is None else float(jerk))
+                   kv_1_s=float(p["kv_1_s"]), jerk_max_m_s3=math.inf if jerk is None else float(jerk),
+                   extrapolate_setpoint=bool(doc.get("extrapolate_setpoint", False)))
