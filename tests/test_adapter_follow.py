@@ -10,6 +10,11 @@ The vehicle runs at ``--speedup 4`` and the adapter on ``ScaledClock(4)``: the
 waits, the command period and the sample times are clock-seconds (the vehicle's
 own rate), so each sequence takes a quarter of its vehicle time.
 
+The oracle is an ideal follower, so the built-in vehicles fly the generic model (``--no-identified``), not
+the dynamics fitted to real ArduCopter: that one lags a moving target by its measured 0.14 s delay and dips
+an airborne copter's speed at the switch (by up to 1.7 m/s from 8 m/s, depending on the telemetry's age),
+which is the real autopilot's behaviour, tested against its recording in tests/test_builtin_replay.py.
+
 This is the regression test of the "vehicles drift west at ~2 m/s instead of
 flying east at 8 m/s" report (tests/test_process_adapter.py): the adapter's
 ``start_offboard`` streamed a zero-velocity target at the mode switch (braking
@@ -56,7 +61,7 @@ def _mission_clock_fly(link: AutopilotLink, accel: list[float], seconds: float,
 def test_airborne_copter_keeps_its_velocity_until_and_through_the_switch(personality: str) -> None:
     """Spawned airborne at 8 m/s east: still 8 m/s east after a wait, through start_offboard, on zero commands."""
     with running_vehicle(personality, start_enu_m=START_ENU_M, start_vel_enu_m_s=START_VEL_ENU_M_S, prearm_delay_s=0.0,
-                         extra_args=["--max-speed", "16", "--max-accel", "5"], speedup=SPEEDUP) as (_, address):
+                         extra_args=["--max-speed", "16", "--max-accel", "5", "--no-identified"], speedup=SPEEDUP) as (_, address):
         link = connect(address, f"{personality}-copter", origin=DEFAULT_ORIGIN, name="uav1", target_system=1,
                        clock=ScaledClock(SPEEDUP))
         assert isinstance(link, AutopilotLink)
@@ -78,7 +83,7 @@ def test_airborne_copter_keeps_its_velocity_until_and_through_the_switch(persona
 def test_constant_acceleration_is_followed_on_the_mission_clock(personality: str) -> None:
     """From a hover, a = (1, -0.5) m/s^2 for 3 s: measured velocity ~ a t (mission clock far from the link's clock)."""
     with running_vehicle(personality, start_enu_m=(5.0, -3.0, 15.0), prearm_delay_s=0.0,
-                         speedup=SPEEDUP) as (_, address):
+                         extra_args=["--no-identified"], speedup=SPEEDUP) as (_, address):
         link = connect(address, f"{personality}-copter", origin=DEFAULT_ORIGIN, name="uav1", target_system=1,
                        clock=ScaledClock(SPEEDUP))
         assert isinstance(link, AutopilotLink)
