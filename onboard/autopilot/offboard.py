@@ -53,6 +53,9 @@ class MavlinkOffboard:
         self._t_last_out = 0.0
         self.watchdog = Watchdog(ctx.settings.stall_timeout_s, clock=ctx.clock)
         self.last_setpoint: Setpoint | None = None
+        #: the watchdog's hold command in flight (its own thread): start_offboard waits for it, or the hold could
+        #: land after the re-entered guided mode (real ArduCopter SITL: GUIDED -> BRAKE for the whole flight)
+        self._hold_thread: threading.Thread | None = None
         #: the last GUIDED_CHANGE_SPEED sent: (airspeed m/s, clock time s)
         self._airspeed_sent: tuple[float, float] | None = None
         conn.spawn(self._stream_loop, "timer")
@@ -78,7 +81,8 @@ class MavlinkOffboard:
                 log.error("UAV %s: onboard loop stalled > %.2f s: stop streaming, %s", self.ctx.name, settings.stall_timeout_s,
                           self.ctx.profile.hold_mode)
                 self._streaming = False
-                threading.Thread(target=self._watchdog_hold, daemon=True).start()
+                self._hold_thread = threading.Thread(target=self._watchdog_hold, daemon=True)
+                self._hold_thread.start()
             with self.conn.lock:
                 due = self._streaming and self._last_msg_out is not None and now - self._t_last_out >= sp_period
                 msg = self._last_msg_out
@@ -170,6 +174,10 @@ class MavlinkOffboard:
         is the altitude 2-D commands hold; default: the current altitude.
         """
         profile = self.ctx.profile
+        hold = self._hold_thread
+        if hold is not None and hold is not threading.current_thread():
+            hold.join(7.0)  # the watchdog's hold first (set_mode: 5 s at most), then the guided mode
+            self._hold_thread = None
         st = self.telemetry.state()
         with self.conn.lock:
             self.integrator.hold_altitude_m = hold_altitude_m if hold_altitude_m is not None else float(st.position_enu_m[2])
