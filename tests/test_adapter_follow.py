@@ -61,7 +61,8 @@ def _mission_clock_fly(link: AutopilotLink, accel: list[float], seconds: float,
 def test_airborne_copter_keeps_its_velocity_until_and_through_the_switch(personality: str) -> None:
     """Spawned airborne at 8 m/s east: still 8 m/s east after a wait, through start_offboard, on zero commands."""
     with running_vehicle(personality, start_enu_m=START_ENU_M, start_vel_enu_m_s=START_VEL_ENU_M_S, prearm_delay_s=0.0,
-                         extra_args=["--max-speed", "16", "--max-accel", "5", "--no-identified"], speedup=SPEEDUP) as (_, address):
+                         extra_args=["--max-speed", "16", "--max-accel", "5", "--no-identified"],
+                         speedup=SPEEDUP) as (_, address):
         link = connect(address, f"{personality}-copter", origin=DEFAULT_ORIGIN, name="uav1", target_system=1,
                        clock=ScaledClock(SPEEDUP))
         assert isinstance(link, AutopilotLink)
