@@ -76,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
 
     sitl = None
     if args.sitl is not None:
-        sitl = SitlSettings(args.sitl, Path(args.out or ".") / "sitl", tuple(args.sitl_params))
+        sitl = SitlSettings(args.sitl, tuple(args.sitl_params))
     elif args.sitl_params:
         raise ConfigError("--sitl-params", "", "only with --sitl")
     connect_timeout_s = args.connect_timeout_s if args.connect_timeout_s is not None else (90.0 if sitl else 10.0)

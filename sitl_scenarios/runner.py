@@ -368,10 +368,8 @@ class ScenarioRun:
 
     def _spawn_sitl(self, workdir: Path) -> list[str]:
         """Start one real SITL instance per UAV (``--sitl``), home at its start position; their addresses."""
-        from dataclasses import replace
-
         assert self.sitl is not None
-        fleet = SitlFleet(replace(self.sitl, workdir=workdir), airframe=self.airframe)
+        fleet = SitlFleet(self.sitl, workdir, airframe=self.airframe)
         homes = [(h.lat_deg, h.lon_deg, h.alt_m, h.heading_deg) for h in instance_homes(self.scenario)]
         addrs = fleet.start(homes)
         for i, (v, p) in enumerate(zip(self.scenario.vehicles, fleet.procs, strict=True)):

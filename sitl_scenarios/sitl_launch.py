@@ -68,13 +68,11 @@ class SitlSettings:
     Attributes
     ----------
     binary: the SITL executable.
-    workdir: parent of the per-instance working directories (created).
     param_files: extra ArduPilot parameter files appended to ``--defaults`` (NAME VALUE lines).
     px4_airframe: PX4 ``PX4_SIM_MODEL`` (default by airframe: ``sihsim_quadx`` / ``sihsim_airplane``).
     """
 
     binary: Path
-    workdir: Path
     param_files: tuple[Path, ...] = ()
     px4_airframe: str | None = None
 
@@ -115,9 +113,13 @@ class SitlSettings:
 
 @dataclass
 class SitlFleet:
-    """Running SITL instances; :meth:`start` them, :meth:`stop` them (also as a context manager)."""
+    """Running SITL instances; :meth:`start` them, :meth:`stop` them (also as a context manager).
+
+    ``workdir`` is the parent of the per-instance working directories (created).
+    """
 
     settings: SitlSettings
+    workdir: Path
     airframe: str = "multicopter"
     procs: list[subprocess.Popen[bytes]] = field(default_factory=list)
     addresses: list[str] = field(default_factory=list)
@@ -152,11 +154,11 @@ class SitlFleet:
     def start(self, homes: list[tuple[float, float, float, float]], speedup: float = 1.0) -> list[str]:
         """Start one instance per home ``(lat, lon, alt, heading_deg)``; their adapter addresses."""
         self.settings.validate()
-        self.settings.workdir.mkdir(parents=True, exist_ok=True)
+        self.workdir.mkdir(parents=True, exist_ok=True)
         try:
             for i, (lat, lon, alt, hdg) in enumerate(homes):
                 cmd, extra = self.command(i, lat, lon, alt, hdg, speedup)
-                wd = self.settings.workdir / str(i)
+                wd = self.workdir / str(i)
                 wd.mkdir(exist_ok=True)
                 env = dict(os.environ, **extra)
                 with open(wd / "sitl.log", "wb") as log:
@@ -166,7 +168,7 @@ class SitlFleet:
             time.sleep(0.5)
             for i, p in enumerate(self.procs):
                 if p.poll() is not None:
-                    log_tail = (self.settings.workdir / str(i) / "sitl.log").read_text(errors="replace")[-400:]
+                    log_tail = (self.workdir / str(i) / "sitl.log").read_text(errors="replace")[-400:]
                     raise ConfigError("--sitl", str(self.settings.binary),
                                       f"instance {i} exited at once with status {p.returncode}: {log_tail.strip()}")
         except BaseException:

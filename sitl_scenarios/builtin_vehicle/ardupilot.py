@@ -33,6 +33,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from sitl_scenarios.builtin_vehicle import messages as m
 from sitl_scenarios.builtin_vehicle.behaviour import CommonBehaviour
+from sitl_scenarios.builtin_vehicle.dynamics import G_M_S2
 from sitl_scenarios.builtin_vehicle.physics import ARDUPLANE_FULL_RUDDER_RAD
 from sitl_scenarios.builtin_vehicle.state import AttitudeTarget, LandPlan, RtlPlan, Setpoint, finite, quat_to_euler
 
@@ -77,7 +78,7 @@ class ArduPilotPersonality(CommonBehaviour):
             "WPNAV_ACCEL": c.multicopter.max_accel_m_s2 * 100.0,
             "PSC_JERK_XY": 5.0,  # ArduCopter's default (AC_PosControl POSCONTROL_JERK_NE_MSSS)
             # ArduCopter's default 30 deg, or the lean the configured acceleration limit needs (cdeg)
-            "ANGLE_MAX": max(3000.0, round(100.0 * math.degrees(math.atan2(c.multicopter.max_accel_m_s2, 9.80665)))),
+            "ANGLE_MAX": max(3000.0, round(100.0 * math.degrees(math.atan2(c.multicopter.max_accel_m_s2, G_M_S2)))),
             # RTL and LAND (ArduCopter's defaults, centimetres and milliseconds as upstream)
             "RTL_ALT": 1500.0,
             "RTL_ALT_FINAL": 0.0,

@@ -88,11 +88,11 @@ def _fly(args: argparse.Namespace, out: Path) -> dict:  # type: ignore[type-arg]
     address = args.autopilot
     profile = args.profile
     if args.sitl is not None:
-        settings = SitlSettings(args.sitl, out / "sitl")
+        settings = SitlSettings(args.sitl)
         if settings.kind == "arduplane":
             raise ConfigError("--sitl", str(args.sitl), "identify flies multicopters only (arducopter or px4)")
         profile = profile or profile_for_sitl(settings.kind, "multicopter")
-        fleet = SitlFleet(settings)
+        fleet = SitlFleet(settings, out / "sitl")
         address = fleet.start([(DEFAULT_ORIGIN.lat_deg, DEFAULT_ORIGIN.lon_deg, DEFAULT_ORIGIN.alt_m, 90.0)])[0]
     if profile is None:
         raise ConfigError("--profile", "", f"required with --autopilot: one of {MULTICOPTER_PROFILES}")
