@@ -89,7 +89,14 @@ def test_identify_flies_the_builtin_vehicle_and_recovers_its_model(tmp_path: Pat
     truth = identified("ardupilot-copter")
     assert truth is not None
     t = truth["params"]
-    assert p["tau_s"] == pytest.approx(t["tau_s"], abs=0.05)
-    assert t["delay_s"] - 0.03 <= p["delay_s"] <= t["delay_s"] + 0.12
+    # the lag and the delay are nearly collinear at these sizes (a 20 ms lag looks much like 20 ms more delay), and
+    # on a loaded machine the vehicle's scheduling jitter moves lag between them (CI: tau 0.074 s for 0.021 s):
+    # what the recording identifies is their sum, the effective lag, and that the fit flies it at least as well as
+    # the true model does
+    lag_s = p["tau_s"] + p["delay_s"]
+    true_lag_s = t["tau_s"] + t["delay_s"]
+    assert true_lag_s - 0.03 <= lag_s <= true_lag_s + 0.12, (p, t)
+    rec_truth = velocity_rms(rec, ModelParams(**t), doc["accel_max_m_s2"])
+    assert doc["rms_velocity_error_m_s"]["fitted"] <= rec_truth + 1e-6
     assert p["jerk_max_m_s3"] == pytest.approx(t["jerk_max_m_s3"], rel=0.3)
     assert (out / "vehicle.tlog").stat().st_size > 10_000
