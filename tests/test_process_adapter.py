@@ -22,7 +22,7 @@ import pytest
 
 from onboard.mission.schema import load_scenario
 from sitl_scenarios.builtin_vehicle.testing import running_vehicle
-from sitl_scenarios.process_run import ProcessRun, fleet_track
+from sitl_scenarios.process_run import ProcessRun, fleet_track, read_tlog
 
 pytestmark = pytest.mark.integration
 
@@ -94,10 +94,21 @@ def test_flew_the_commanded_course(flown: dict[str, Any]) -> None:
 
 def test_formation_error_fell(flown: dict[str, Any]) -> None:
     t, st = flown["track"]
-    # (nearly) every 10 Hz state reached the ground after the first 2 s; in those the onboard
-    # processes switch their autopilots to offboard (start_offboard streams setpoints until the
-    # mode is confirmed, ~1.3 s, without sending states: a clean-clone run had 95 of 120 in all)
-    assert t.min() < 2.0 and np.sum(t >= 2.0) > 0.8 * (FLIGHT_S - 2.0) / 0.1
+    # every state an onboard process sent after the first 2 s reached the ground (in those the onboard processes
+    # switch their autopilots to offboard: start_offboard streams setpoints until the mode is confirmed, ~1.3 s,
+    # without sending states).  Counted against the cycles the onboard process flew, not against 10 Hz of wall
+    # time: at 4x on a 2-core machine shared with the rest of the suite the onboard loop skips cycles (counted in
+    # its metrics), and a CI run had 75 grid instants for 80 expected while the link lost nothing.
+    assert t.min() < 2.0
+    for sid, m in flown["uav"].items():
+        flew = np.array(m["trajectory"])[:, 0]
+        end_s = FLIGHT_S - 0.5  # the ground's record ends with the flight
+        sent_after = int(np.sum((flew >= 2.0) & (flew < end_s)))
+        got = sum(1 for _, msg in read_tlog(Path(flown["wd"]) / f"gcs_link{sid}.tlog")
+                  if msg.get_type() == "UAVF_STATE_ENU" and msg.get_srcSystem() == sid
+                  and 2000 <= msg.time_boot_ms < 1000 * end_s)
+        assert sent_after > 0.5 * (FLIGHT_S - 2.5) / 0.1, f"UAV {sid} flew {sent_after} cycles after 2 s"
+        assert got >= sent_after - 2, f"UAV {sid}: {got} states at the ground for {sent_after} cycles flown"
     f = flown["mission"].formation_model()
     err = np.array([f.error_m(s[:, :2]) for s in st])
     assert err[0] > 4.0 and err[-1] < 0.5 * err[0], f"formation error {err[0]:.1f} m -> {err[-1]:.1f} m"
