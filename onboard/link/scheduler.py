@@ -207,15 +207,18 @@ class LinkScheduler:
         """Whether :meth:`poll` at ``now_s`` would return nothing and change nothing a later poll depends on: it is
         :attr:`quiescent`, or, with both buckets full, no command and every source idle, all that waits is states
         held back for more (``state_hold_s``).  A caller may then leave the poll out (the fast-time loop does)."""
-        if self.quiescent:
-            return True
+        # (quiescent's checks once: the fast-time loop asks this of every link every tick)
         if self._commands or self._last_s is None or self._tokens != self._cap or self._reserve != self._reserve_cap:
             return False
         for _, idle in self._sources:
             if idle is None or not idle():
                 return False
-        if not all(batchable(m) for m in self._telemetry.values()):
-            return False
+        tel = self._telemetry
+        if not tel:
+            return True  # quiescent
+        for m in tel.values():
+            if not batchable(m):
+                return False
         return self._states_since_s is not None and self._states_held(now_s)
 
     def offer(self, msg: Any, source: int | None = None, t_s: float | None = None) -> None:

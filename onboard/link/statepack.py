@@ -98,13 +98,17 @@ def quantise_cm(value: float) -> int:
 
 def quantise_state(msg: Any) -> QuantisedState:
     """The grid values of a ``UAVF_STATE_ENU`` (ValueError if a field is not finite)."""
-    q = quantise_cm
-    return QuantisedState(
-        int(msg.time_boot_ms), int(msg.source_system),
-        (q(msg.x_m), q(msg.y_m), q(msg.z_m)),
-        (q(msg.vx_m_s), q(msg.vy_m_s), q(msg.vz_m_s)),
-        (q(msg.ax_m_s2), q(msg.ay_m_s2), q(msg.az_m_s2)),
-    )
+    m = msg
+    try:
+        # quantise_cm on each field, in one expression (the relay and every pack quantise each state they touch):
+        # round() of an infinite float raises OverflowError and of a NaN ValueError; int() does for numpy scalars
+        x, y, z, vx, vy, vz, ax, ay, az = (int(round(v * 100.0)) for v in (
+            m.x_m, m.y_m, m.z_m, m.vx_m_s, m.vy_m_s, m.vz_m_s, m.ax_m_s2, m.ay_m_s2, m.az_m_s2))
+    except (OverflowError, ValueError):
+        vals = (m.x_m, m.y_m, m.z_m, m.vx_m_s, m.vy_m_s, m.vz_m_s, m.ax_m_s2, m.ay_m_s2, m.az_m_s2)
+        bad = next((v for v in vals if not math.isfinite(v * 100.0)), vals)
+        raise ValueError(f"cannot quantise {bad!r}") from None
+    return QuantisedState(int(m.time_boot_ms), int(m.source_system), (x, y, z), (vx, vy, vz), (ax, ay, az))
 
 
 def _quantised_packable(msg: Any) -> QuantisedState | None:
@@ -113,7 +117,11 @@ def _quantised_packable(msg: Any) -> QuantisedState | None:
         s = quantise_state(msg)
     except ValueError:
         return None
-    return s if all(abs(c) <= _I16 for c in (*s.vel_cm_s, *s.acc_cm_s2)) else None
+    v, a = s.vel_cm_s, s.acc_cm_s2
+    lim = _I16
+    ok = (-lim <= v[0] <= lim and -lim <= v[1] <= lim and -lim <= v[2] <= lim
+          and -lim <= a[0] <= lim and -lim <= a[1] <= lim and -lim <= a[2] <= lim)
+    return s if ok else None
 
 
 def packable(msg: Any) -> bool:
