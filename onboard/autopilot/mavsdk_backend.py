@@ -109,6 +109,9 @@ class MavsdkLink:
         self._streaming = False
         self._closed = False
         self._watch_thread: threading.Thread | None = None
+        #: held by the watchdog from its trip until its Offboard.stop() returned: a start waits for that stop
+        #: (as AutopilotLink.start_offboard waits for its hold thread), so it cannot land after the start
+        self._stop_lock = threading.Lock()
         self._yaw = 0.0
 
     @property
@@ -137,14 +140,15 @@ class MavsdkLink:
         """Stall watchdog (MAVSDK would keep re-sending the last setpoint of a stalled onboard loop)."""
         tick_s = self.settings.stall_timeout_s / 5
         while not self._closed:
-            if self.watchdog.check():
-                log.error("UAV %s: onboard loop stalled > %.2f s: stop streaming, Offboard stop (Hold)",
-                          self.name, self.settings.stall_timeout_s)
-                self._streaming = False
-                try:
-                    self._offboard.stop()
-                except Exception as exc:  # OffboardError
-                    log.error("UAV %s: watchdog could not stop Offboard: %s", self.name, exc)
+            with self._stop_lock:
+                if self.watchdog.check():
+                    log.error("UAV %s: onboard loop stalled > %.2f s: stop streaming, Offboard stop (Hold)",
+                              self.name, self.settings.stall_timeout_s)
+                    self._streaming = False
+                    try:
+                        self._offboard.stop()
+                    except Exception as exc:  # OffboardError
+                        log.error("UAV %s: watchdog could not stop Offboard: %s", self.name, exc)
             clock_sleep(self.clock, tick_s)
 
     def _plugins(self) -> tuple[Any, Any, Any]:
@@ -279,13 +283,14 @@ class MavsdkLink:
         self._integrator.invalidate()  # first command: from the measured state, caller's clock
         v = st.velocity_enu_m_s.copy()
         v[2] = 0.0  # continue the measured horizontal velocity instead of braking at the switch
-        self._set_pva(st.position_enu_m, v, np.zeros(3), self._yaw)
-        try:
-            self._offboard.start()
-        except Exception as exc:
-            raise ModeRejectedError(f"UAV {self.name}: MAVSDK Offboard start refused: {exc}", 176, None) from exc
-        self.watchdog.arm()
-        self._streaming = True
+        with self._stop_lock:  # a watchdog trip's Offboard.stop() in flight ends first, then this start
+            self._set_pva(st.position_enu_m, v, np.zeros(3), self._yaw)
+            try:
+                self._offboard.start()
+            except Exception as exc:
+                raise ModeRejectedError(f"UAV {self.name}: MAVSDK Offboard start refused: {exc}", 176, None) from exc
+            self.watchdog.arm()
+            self._streaming = True
         if self._watch_thread is None:
             self._watch_thread = threading.Thread(target=self._watch_loop, name=f"{self.name}-watchdog", daemon=True)
             self._watch_thread.start()
