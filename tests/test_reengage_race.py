@@ -12,6 +12,9 @@ built-in PX4 vehicle the race did not show, 3 of 3 runs passed before the wait w
 
 from __future__ import annotations
 
+import time
+from typing import Any
+
 import pytest
 
 from onboard.autopilot import connect
@@ -25,6 +28,22 @@ pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
 SPEEDUP = 4.0
 
 
+def _trip_and_reengage(link: Any, commands_after: int) -> None:
+    """Stream, stop commanding until the stall watchdog trips (a late cycle), re-engage at once (the node's
+    re-engagement) and stream ``commands_after`` more commands."""
+    link.start_offboard()
+    clock = link.clock
+    for _ in range(10):
+        link.send_acceleration([0.0, 0.0], clock.now_s())
+        clock_sleep(clock, 0.1)
+    while not link.watchdog.tripped:  # a late cycle: no command for longer than the stall timeout
+        clock_sleep(clock, 0.01)
+    link.start_offboard()  # the node's re-engagement, at once
+    for _ in range(commands_after):
+        link.send_acceleration([0.0, 0.0], clock.now_s())
+        clock_sleep(clock, 0.1)
+
+
 @pytest.mark.parametrize("personality", ["ardupilot", "px4"])
 def test_reengage_right_after_a_trip_flies_the_guided_mode(personality: str) -> None:
     with running_vehicle(personality, start_enu_m=(0.0, 0.0, 10.0), prearm_delay_s=0.0, speedup=SPEEDUP) as (_, address):
@@ -33,17 +52,7 @@ def test_reengage_right_after_a_trip_flies_the_guided_mode(personality: str) -> 
         assert isinstance(link, AutopilotLink)
         try:
             link.wait_ready(20.0)
-            link.start_offboard()
-            clock = link.clock
-            for _ in range(10):
-                link.send_acceleration([0.0, 0.0], clock.now_s())
-                clock_sleep(clock, 0.1)
-            while not link.watchdog.tripped:  # a late cycle: no command for longer than the stall timeout
-                clock_sleep(clock, 0.02)
-            link.start_offboard()  # the node's re-engagement, at once
-            for _ in range(20):
-                link.send_acceleration([0.0, 0.0], clock.now_s())
-                clock_sleep(clock, 0.1)
+            _trip_and_reengage(link, 20)
             assert link.streaming and link.state().mode == link.profile.guided_mode
         finally:
             link.close()
@@ -61,17 +70,7 @@ def test_mavsdk_reengage_right_after_a_trip_flies_offboard() -> None:
         assert isinstance(link, MavsdkLink)
         try:
             link.wait_ready(20.0)
-            link.start_offboard()
-            clock = link.clock
-            for _ in range(10):
-                link.send_acceleration([0.0, 0.0], clock.now_s())
-                clock_sleep(clock, 0.1)
-            while not link.watchdog.tripped:  # a late cycle: no command for longer than the stall timeout
-                clock_sleep(clock, 0.01)
-            link.start_offboard()  # the node's re-engagement, at once
-            for _ in range(30):
-                link.send_acceleration([0.0, 0.0], clock.now_s())
-                clock_sleep(clock, 0.1)
+            _trip_and_reengage(link, 30)
             assert link.streaming and link.state().mode == "offboard"
         finally:
             link.close()
@@ -89,8 +88,6 @@ class _SlowStopOffboard:
         self.active = True
 
     def stop(self) -> None:
-        import time
-
         self.log.append("stop-begin")
         time.sleep(0.4)
         self.active = False

@@ -13,6 +13,7 @@ from __future__ import annotations
 import logging
 import math
 import threading
+from dataclasses import replace
 
 import numpy as np
 import numpy.typing as npt
@@ -243,7 +244,7 @@ class MavlinkOffboard:
         if not self.watchdog.armed:
             self.watchdog.arm()
         self.watchdog.feed()
-        sp = Setpoint(sp.reference, sp.mask, now, sp.roll_rad, sp.pitch_rad, sp.thrust, sp.airspeed_m_s)
+        sp = replace(sp, t_wire_s=now)
         self.last_setpoint = sp
         return sp
 

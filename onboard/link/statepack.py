@@ -99,13 +99,12 @@ def quantise_cm(value: float) -> int:
 def quantise_state(msg: Any) -> QuantisedState:
     """The grid values of a ``UAVF_STATE_ENU`` (ValueError if a field is not finite)."""
     m = msg
+    vals = (m.x_m, m.y_m, m.z_m, m.vx_m_s, m.vy_m_s, m.vz_m_s, m.ax_m_s2, m.ay_m_s2, m.az_m_s2)
     try:
         # quantise_cm on each field, in one expression (the relay and every pack quantise each state they touch):
         # round() of an infinite float raises OverflowError and of a NaN ValueError; int() does for numpy scalars
-        x, y, z, vx, vy, vz, ax, ay, az = (int(round(v * 100.0)) for v in (
-            m.x_m, m.y_m, m.z_m, m.vx_m_s, m.vy_m_s, m.vz_m_s, m.ax_m_s2, m.ay_m_s2, m.az_m_s2))
+        x, y, z, vx, vy, vz, ax, ay, az = (int(round(v * 100.0)) for v in vals)
     except (OverflowError, ValueError):
-        vals = (m.x_m, m.y_m, m.z_m, m.vx_m_s, m.vy_m_s, m.vz_m_s, m.ax_m_s2, m.ay_m_s2, m.az_m_s2)
         bad = next((v for v in vals if not math.isfinite(v * 100.0)), vals)
         raise ValueError(f"cannot quantise {bad!r}") from None
     return QuantisedState(int(m.time_boot_ms), int(m.source_system), (x, y, z), (vx, vy, vz), (ax, ay, az))
