@@ -128,3 +128,61 @@ def test_builtin_plane_too_slow_for_the_mission_is_refused() -> None:
             assert not math.isclose(before or 0.0, 25.0)
         finally:
             link.close()
+
+
+def test_the_adapters_clamps_are_what_the_bringup_requires_of_the_autopilot() -> None:
+    """The adapter integrates the MPC's accelerations into position/velocity targets and clamps them; the clamps
+    come from the mission, at the speed and acceleration the bring-up raises WPNAV_SPEED / WPNAV_ACCEL to.  A
+    fixed 12 m/s clamp flew paper_square's 25 m/s copters at 12 m/s against the mission's 17.9 m/s floor."""
+    import numpy as np
+
+    from onboard.autopilot.reference import ReferenceIntegrator, ReferenceLimits
+
+    lim = ReferenceLimits.for_mission(PAPER["speed_max_m_s"], PAPER["accel_max_m_s2"])
+    r = _by_name(required_params(get_profile("ardupilot-copter"), **PAPER))
+    assert lim.max_speed_xy_m_s * 100.0 == pytest.approx(r["WPNAV_SPEED"].value, abs=0.5)
+    assert lim.max_accel_xy_m_s2 * 100.0 == pytest.approx(r["WPNAV_ACCEL"].value, abs=0.5)
+    px4 = _by_name(required_params(get_profile("px4-copter"), **PAPER))
+    assert lim.max_speed_xy_m_s == pytest.approx(px4["MPC_XY_VEL_MAX"].value, abs=0.01)
+    integ = ReferenceIntegrator(lim)
+    integ.reset([0.0, 0.0, 10.0], [25.0, 0.0, 0.0], 0.0)
+    ref = integ.step(np.array([0.0, 0.0]), 0.1, [2.5, 0.0, 10.0], [25.0, 0.0, 0.0])
+    assert ref.velocity_enu_m_s[0] == pytest.approx(25.0)  # the mission's speed goes out unclipped
+    ref = integ.step(np.array([60.0, 0.0]), 0.2, [5.0, 0.0, 10.0], [25.0, 0.0, 0.0])
+    assert ref.velocity_enu_m_s[0] == pytest.approx(25.0 + 9.8 * 0.1)  # 60 m/s^2 clamped to 2 x 4.9
+    integ.reset([0.0, 0.0, 10.0], [30.0, 30.0, 0.0], 0.0)
+    assert integ.current is not None  # 42.4 m/s clipped to 1.1 x 35.7
+    assert math.hypot(*integ.current.velocity_enu_m_s[:2]) == pytest.approx(lim.max_speed_xy_m_s)
+    default = ReferenceIntegrator(ReferenceLimits())
+    default.reset([0.0, 0.0, 10.0], [25.0, 0.0, 0.0], 0.0)
+    assert default.current is not None and default.current.velocity_enu_m_s[0] == pytest.approx(12.0)  # the old clip
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(60)
+def test_the_onboard_bringup_gives_the_adapter_the_missions_clamps() -> None:
+    """``uavf onboard``'s bring-up against the built-in ArduCopter (12 m/s) with copter_square flown up to 20 m/s:
+    the autopilot's WPNAV_SPEED is raised to 1.1 x 20 m/s and the adapter it returns clamps at the same speed."""
+    import yaml
+
+    from onboard.mission.schema import parse_scenario
+    from onboard.ports import MonotonicClock
+    from onboard.program.bringup import BringupSettings, open_vehicle
+    from sitl_scenarios.builtin_vehicle import DEFAULT_ORIGIN
+    from sitl_scenarios.builtin_vehicle.testing import running_vehicle
+
+    raw = yaml.safe_load((Path(__file__).resolve().parents[1] / "sitl_scenarios" / "copter_square.yaml").read_text())
+    raw["limits"]["speed_max_m_s"] = 20.0
+    raw.pop("runner")
+    mission = parse_scenario(raw, "<copter_square at 20 m/s>")
+    with running_vehicle("ardupilot", prearm_delay_s=1.0, extra_args=["--max-speed", "12"]) as (_, address):
+        b = BringupSettings(autopilot=address, profile="ardupilot-copter", system_id=1, target_system=1,
+                            origin_lat_deg=DEFAULT_ORIGIN.lat_deg, origin_lon_deg=DEFAULT_ORIGIN.lon_deg,
+                            origin_alt_m=DEFAULT_ORIGIN.alt_m, ready_timeout_s=20.0)
+        link = open_vehicle(b, mission, 0, MonotonicClock())
+        try:
+            assert link.get_param("WPNAV_SPEED") == pytest.approx(2200.0)  # type: ignore[attr-defined]
+            limits = link.settings.limits  # type: ignore[attr-defined]
+            assert limits.max_speed_xy_m_s == pytest.approx(22.0) and limits.max_accel_xy_m_s2 == pytest.approx(5.0)
+        finally:
+            link.close()

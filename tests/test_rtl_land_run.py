@@ -1,10 +1,14 @@
 """``rtl 2`` from ``uavf console --cmd`` during a real ``uavf run`` (issue 14): every part a separate process.
 
-paper_square with built-in ArduCopter vehicles at ``--speedup 4``: once the mission runs, the console
-sends ``rtl 2``; its reply says UAV 2 acknowledged it. Afterwards the vehicle's own tlog shows what the
-autopilot did (HEARTBEAT custom_mode GUIDED 4 -> RTL 6 -> LAND 9, then disarmed), the report's
-trajectory has UAV 2 back at its start position and stopped, the other three still flying east, and
-UAV 2's onboard events name the confirmed mode.
+copter_square (the copters' mission: 5 m/s, the 5 m square) for 90 s with built-in ArduCopter vehicles at
+``--speedup 4``: once the mission runs, the console sends ``rtl 2``; its reply says UAV 2 acknowledged it.
+Afterwards the vehicle's own tlog shows what the autopilot did (HEARTBEAT custom_mode GUIDED 4 -> RTL 6 ->
+LAND 9, then disarmed), the report's trajectory has UAV 2 back at its start position and stopped, the other
+three still flying east at the formation's speed and at three corners of the square, and UAV 2's onboard
+events name the confirmed mode.
+
+(It flew paper_square before, a fixed-wing mission at 25 m/s with a 17.9 m/s speed floor: the adapter clipped
+the copters' references to 12 m/s, and under load UAV 1 weaved at +-8 m/s north and slowed below 8 m/s east.)
 """
 
 from __future__ import annotations
@@ -57,15 +61,15 @@ def _started(gcs: str, token: str, timeout_s: float = 60.0) -> None:
 
 
 def test_console_rtl_takes_one_copter_home_and_lands_it(tmp_path: Path) -> None:
-    out = tmp_path / "paper_square"
-    run = subprocess.Popen(UAVF + ["run", str(ROOT / "sitl_scenarios" / "paper_square.yaml"), "--out", str(out),
-                                   "--no-plots", "--speedup", "4", "--duration-s", "160", "--personality", "ardupilot",
+    out = tmp_path / "copter_square"
+    run = subprocess.Popen(UAVF + ["run", str(ROOT / "sitl_scenarios" / "copter_square.yaml"), "--out", str(out),
+                                   "--no-plots", "--speedup", "4", "--duration-s", "90", "--personality", "ardupilot",
                                    "--airframe", "multicopter"],
                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         gcs, token = _operator(out, run)
         _started(gcs, token)
-        time.sleep(5.0)  # 20 s of mission: UAV 2 well east of its home
+        time.sleep(5.0)  # 20 s of mission: UAV 2 about 100 m east of its home
         reply = subprocess.run(UAVF + ["console", "--gcs", gcs, "--token-file", token, "--cmd", "rtl 2"], cwd=ROOT,
                                capture_output=True, text=True, timeout=60)
         assert reply.returncode == 0, reply.stdout + reply.stderr
@@ -87,10 +91,27 @@ def test_console_rtl_takes_one_copter_home_and_lands_it(tmp_path: Path) -> None:
     # the report: UAV 2 home (its start position) and stopped; the others far east, still at the formation's speed
     rows = list(csv.DictReader((out / "trajectory.csv").open()))
     last = {int(r["uav"]): r for r in rows}
-    home = (-40.0, -20.0)
+    home = (-10.0, -5.0)
     p2 = (float(last[2]["east_m"]), float(last[2]["north_m"]))
     assert math.dist(p2, home) < 2.0 and math.hypot(float(last[2]["vel_east_m_s"]), float(last[2]["vel_north_m_s"])) < 0.3
     for u in (1, 3, 4):
-        assert float(last[u]["east_m"]) > 1000.0 and float(last[u]["vel_east_m_s"]) > 8.0, last[u]
+        assert float(last[u]["east_m"]) > 350.0, last[u]
+        # 60-85 s (the last cycles are the shutdown's): east at the formation's 5 m/s
+        late = [r for r in rows if int(r["uav"]) == u and 60.0 <= float(r["t_s"]) <= 85.0]
+        assert len(late) > 200
+        for r in late:
+            assert abs(float(r["vel_east_m_s"]) - 5.0) < 0.5 and abs(float(r["vel_north_m_s"])) < 0.5, r
+    # from 40 s on (20 s after the RTL): three corners of the 5 m square, whatever UAV 2 did
+    by_t: dict[str, dict[int, tuple[float, float]]] = {}
+    for r in rows:
+        by_t.setdefault(r["t_s"], {})[int(r["uav"])] = (float(r["east_m"]), float(r["north_m"]))
+    want = sorted([5.0, 5.0, 5.0 * math.sqrt(2.0)])
+    checked = 0
+    for t, p in by_t.items():
+        if float(t) >= 40.0 and all(u in p for u in (1, 3, 4)):
+            d = sorted(math.dist(p[a], p[b]) for a, b in ((1, 3), (1, 4), (3, 4)))
+            assert max(abs(x - y) for x, y in zip(d, want, strict=True)) < 1.0, (t, d)
+            checked += 1
+    assert checked > 100
     events = json.loads((out / "processes" / "uav2_metrics.json").read_text())["events"]
     assert any(e["text"] == "flight mode RTL" for e in events)

@@ -50,6 +50,20 @@ class ReferenceLimits:
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"ReferenceLimits.{name} must be a positive number, got {value}")
 
+    @classmethod
+    def for_mission(cls, speed_max_m_s: float, accel_max_m_s2: float) -> ReferenceLimits:
+        """The clamps for a mission with these limits: what the bring-up requires of the autopilot.
+
+        Horizontal speed ``SPEED_HEADROOM`` x ``speed_max_m_s`` (WPNAV_SPEED / MPC_XY_VEL_MAX are
+        raised to it), horizontal acceleration ``ACCEL_HEADROOM`` x ``accel_max_m_s2`` (WPNAV_ACCEL).
+        The defaults (12 m/s) clipped a 25 m/s mission's references: the MPC planned speeds the
+        adapter never sent (paper_square on copters flew 12 m/s and weaved against its 17.9 m/s
+        speed floor).  The vertical clamps stay the defaults.
+        """
+        from onboard.autopilot.bringup_params import ACCEL_HEADROOM, SPEED_HEADROOM
+
+        return cls(max_speed_xy_m_s=SPEED_HEADROOM * speed_max_m_s, max_accel_xy_m_s2=ACCEL_HEADROOM * accel_max_m_s2)
+
 
 @dataclass(frozen=True)
 class Reference:

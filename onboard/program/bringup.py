@@ -68,6 +68,7 @@ def open_vehicle(b: BringupSettings, mission: Scenario, index: int, clock: Clock
     from onboard.autopilot.adapter import LinkSettings
     from onboard.autopilot.fixedwing import FixedWingSettings
     from onboard.autopilot.profiles import PROFILES
+    from onboard.autopilot.reference import ReferenceLimits
 
     name = f"uav{b.system_id}"
     fw = FixedWingSettings()
@@ -77,7 +78,8 @@ def open_vehicle(b: BringupSettings, mission: Scenario, index: int, clock: Clock
     link = connect(
         b.autopilot, b.profile, target_system=b.target_system,
         origin=GeoOrigin(b.origin_lat_deg, b.origin_lon_deg, b.origin_alt_m), name=name,
-        settings=LinkSettings(tlog_path=Path(b.vehicle_tlog) if b.vehicle_tlog else None, fixedwing=fw),
+        settings=LinkSettings(tlog_path=Path(b.vehicle_tlog) if b.vehicle_tlog else None, fixedwing=fw,
+                              limits=ReferenceLimits.for_mission(mission.limits.speed_max_m_s, mission.limits.accel_max_m_s2)),
         connect_timeout_s=b.ready_timeout_s, clock=clock,
     )
     try:
