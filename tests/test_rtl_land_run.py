@@ -96,11 +96,14 @@ def test_console_rtl_takes_one_copter_home_and_lands_it(tmp_path: Path) -> None:
     assert math.dist(p2, home) < 2.0 and math.hypot(float(last[2]["vel_east_m_s"]), float(last[2]["vel_north_m_s"])) < 0.3
     for u in (1, 3, 4):
         assert float(last[u]["east_m"]) > 350.0, last[u]
-        # 60-85 s (the last cycles are the shutdown's): east at the formation's 5 m/s
+        # 60-85 s (the last cycles are the shutdown's): east at the formation's 5 m/s, the distance flown over
+        # the time (a velocity sample of a loaded real-time run jitters by +-0.6 m/s; the flight does not)
         late = [r for r in rows if int(r["uav"]) == u and 60.0 <= float(r["t_s"]) <= 85.0]
         assert len(late) > 200
-        for r in late:
-            assert abs(float(r["vel_east_m_s"]) - 5.0) < 0.5 and abs(float(r["vel_north_m_s"])) < 0.5, r
+        a, b = late[0], late[-1]
+        span_s = float(b["t_s"]) - float(a["t_s"])
+        assert abs((float(b["east_m"]) - float(a["east_m"])) / span_s - 5.0) < 0.1, (a, b)
+        assert abs(float(b["north_m"]) - float(a["north_m"])) < 1.0, (a, b)
     # from 40 s on (20 s after the RTL): three corners of the 5 m square, whatever UAV 2 did
     by_t: dict[str, dict[int, tuple[float, float]]] = {}
     for r in rows:
