@@ -395,3 +395,22 @@ def test_flying_the_backup_command_keeps_its_escape(heading_deg: float) -> None:
         v = v + u * DT
         assert min(_dist_out(k, p) for k in keep) >= 0.0
         assert float(np.max(f._obstacle_options(p, v, fps))) >= -0.05
+
+
+def test_rows_that_cannot_both_hold_share_the_violation() -> None:
+    """The least-violation QP: east by 3 and west by 1.5 (as g u >= b rows) cannot both hold; the quadratic
+    penalty on equal weights splits the shortfall evenly (u = 0.75 east, each row 2.25 short), where a linear
+    one is indifferent between every split."""
+    f = SafetyFilter(0, 2, DT, COPTER, SafetySettings())
+    g = np.array([[1.0, 0.0], [-1.0, 0.0]])
+    b = np.array([3.0, 1.5])
+    w = np.full(2, 1.0e4)
+    u, slack = f._solve(np.zeros(2), np.zeros(2), g, b, w)
+    assert slack
+    short = b - g @ u
+    assert short[0] == pytest.approx(short[1], abs=1e-3) and short[0] == pytest.approx(2.25, abs=1e-3)
+    assert u[1] == pytest.approx(0.0, abs=1e-6)
+    # unequal weights: the heavier row gets the smaller shortfall, in inverse proportion
+    u, _ = f._solve(np.zeros(2), np.zeros(2), g, b, np.array([3.0e4, 1.0e4]))
+    short = b - g @ u
+    assert short[1] / short[0] == pytest.approx(3.0, rel=1e-3)

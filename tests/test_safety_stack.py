@@ -60,3 +60,16 @@ def test_filtered_assembly_keeps_the_separation(seed: int) -> None:
     sep, m = _separation(scattered_wedge(seed))
     assert sep >= SEPARATION_M, f"closest approach {sep:.2f} m"
     assert m["limits"]["samples_speed_low"] == 0  # the fixed wings turned away, none slowed below the floor
+
+
+def test_a_uav_with_two_conflicts_at_the_start_shares_the_violation() -> None:
+    """Campaign scene assembly-805302112: 12 UAVs; UAV 3 starts in conflict with UAVs 6 and 8 (UAV 8 20.3 m away,
+    closing at 39 m/s, 0.48 s from the closest approach).  No command keeps every barrier (slack steps); the
+    least-violation command spreads the violation over both rows (quadratic slack penalty), and 8 m holds.
+    With the linear penalty the solver's vertex put it on the pair (3, 8): 7.98 m."""
+    from sitl_scenarios.campaign.families import make_scene
+    from sitl_scenarios.campaign.score import run_scene
+
+    rec = run_scene(make_scene("assembly", 805302112), ideal_link=True)
+    assert rec["verdict"] == "pass", rec
+    assert rec["separation_min_m"] >= 8.0

@@ -18,7 +18,8 @@ in a QP (Ames et al., "Control barrier function based quadratic programs", 2017)
 with ``x_{k+1}(u)`` the double integrator over one control period, each barrier linearised
 about the current candidate and the QP re-solved (at most :attr:`SafetySettings.iterations`
 times) until the true barriers hold.  If they cannot all hold (the limits leave no
-command), slacks with a weight of 1e6 give the least violation, and the step is counted
+command), quadratic slack penalties (weights 1e4 separation, 1e8 walls) give the least violation, spread
+over the violated pairs rather than put on one of them, and the step is counted
 (:attr:`SafetyFilter.slack_steps`): the last resort is recorded, never silent.
 
 Barriers: *backup* barriers (Gurriet et al., "Scalable safety-critical control of robotic
@@ -932,12 +933,15 @@ class SafetyFilter:
         self.min_barrier = min(self.min_barrier, value)
 
     def _solve(self, u0: FloatArray, v: FloatArray, g: FloatArray, b: FloatArray, w: FloatArray) -> tuple[FloatArray, bool]:
-        """``min |u - u0|^2 + w.s`` s.t. ``g u + s >= b``, ``s >= 0``, the accel polygon and the speed band;
-        ``(u, whether a slack was used)``.
+        """``min |u - u0|^2 + sum_i w_i s_i^2`` s.t. ``g u + s >= b``, ``s >= 0``, the accel polygon and the speed
+        band; ``(u, whether a slack was used)``.
 
-        First without slacks (``s = 0``: a QP in ``u`` alone); only if that is infeasible with the slacks, whose
-        weights (up to 1e8 against a 1e-6 curvature) leave DAQP's solution off its bounds by up to 1.5 m/s^2
-        (measured): so the slack solution is pulled back into the acceleration polygon."""
+        First without slacks (``s = 0``: a QP in ``u`` alone); only if that is infeasible with the slacks.  The
+        penalty is quadratic: two pairs that cannot both hold share the violation (a linear penalty is
+        indifferent between putting it all on one pair or the other, and the solver's vertex then did: a
+        12-UAV assembly whose UAV 3 had two conflicts at the start passed its neighbour at 7.98 m, 8.01 m with
+        the quadratic penalty; docs/safety.md).  DAQP's solution can leave the bounds by up to 1.5 m/s^2
+        under such weights (measured): so the slack solution is pulled back into the acceleration polygon."""
         import daqp
 
         d, dt = self.dim, self.dt_s
@@ -971,8 +975,8 @@ class SafetyFilter:
         n_var = d + m
         h_mat = np.zeros((n_var, n_var))
         h_mat[:d, :d] = 2.0 * np.eye(d)
-        h_mat[d:, d:] = 1e-6 * np.eye(m)
-        f = np.concatenate([-2.0 * u0, w])
+        h_mat[d:, d:] = np.diag(2.0 * w)
+        f = np.concatenate([-2.0 * u0, np.zeros(m)])
         a2 = np.zeros((2 * m + len(hard), n_var))
         a2[:m, :d] = g
         a2[np.arange(m), d + np.arange(m)] = 1.0  # g u + s >= b
