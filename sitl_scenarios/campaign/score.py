@@ -19,7 +19,10 @@ verdict
     stack raised (the scene is kept as a failing file too).
 
 Speed/acceleration (and 3-D altitude) limit excursions, MPC fallbacks, danger phases, formation and regroup
-times are recorded as figures and flags; they are not part of the verdict.
+times are recorded as figures and flags; they are not part of the verdict.  An enclosure scene in which a
+buffer was entered is flagged ``escape_certified`` when every UAV, flying alone, has a searched escape from
+the buffers (:mod:`sitl_scenarios.campaign.escape`: the walls were avoidable, the stack did not avoid them),
+else ``escape_not_found`` (the search found none: perhaps physics, perhaps a manoeuvre it does not try).
 """
 
 from __future__ import annotations
@@ -27,6 +30,8 @@ from __future__ import annotations
 import time
 import traceback
 from typing import Any
+
+import numpy as np
 
 from onboard.mission.schema import Scenario
 from sitl_scenarios.campaign.families import SceneSpec, make_scene, scene_seed
@@ -84,6 +89,8 @@ def score(spec: SceneSpec, scenario: Scenario, result: SimResult) -> dict[str, A
         flags.append("not_formed")
     if form.get("danger_phases") and not form.get("regrouped"):
         flags.append("not_regrouped")
+    if entered and spec.family == "enclosure":
+        flags.append("escape_certified" if _lone_escapes(spec, scenario) else "escape_not_found")
     rec = _base(spec)
     rec.update({
         "verdict": "fail" if failures else "pass",
@@ -112,6 +119,21 @@ def score(spec: SceneSpec, scenario: Scenario, result: SimResult) -> dict[str, A
         "sim_criteria": {k: v.passed for k, v in sorted(verdicts.items())},
     })
     return rec
+
+
+def _lone_escapes(spec: SceneSpec, scenario: Scenario) -> bool:
+    """Whether every UAV of an enclosure scene, alone, has a searched escape from the buffers
+    (:func:`sitl_scenarios.campaign.escape.lone_escape_clearance_m` >= 0): the walls were avoidable."""
+    from onboard.geometry.planar import ConvexPolygon, buffer_polygon
+    from sitl_scenarios.campaign.escape import lone_escape_clearance_m
+
+    doc = spec.document
+    keep_out = [buffer_polygon(ConvexPolygon(np.asarray(o["polygon_m"], dtype=float)), scenario.danger.buffer_m).vertices_m
+                for o in doc["obstacles"]]
+    lim = scenario.limits
+    return all(lone_escape_clearance_m(v["position_m"], v["velocity_m_s"], keep_out, lim.accel_max_m_s2, lim.speed_min_m_s,
+                                       reverse_only=spec.params.get("kind") == "dead_end") >= 0.0
+               for v in doc["vehicles"])
 
 
 def _base(spec: SceneSpec) -> dict[str, Any]:
