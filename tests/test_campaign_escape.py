@@ -30,12 +30,14 @@ def _corridor(half_w: float, depth: float = 600.0, thick: float = 20.0) -> list[
             _rect(depth, -half_w, depth + thick, half_w)]
 
 
-@pytest.mark.parametrize("half_w, escapable", [(0.9 * R_MIN, False), (1.05 * R_MIN, False), (1.6 * R_MIN, True)])
+@pytest.mark.parametrize("half_w, escapable", [(0.9 * R_MIN, False), (0.98 * R_MIN, False), (1.6 * R_MIN, True)])
 def test_dead_end_escape_exists_exactly_when_a_u_turn_fits(half_w: float, escapable: bool) -> None:
+    """A heading reversal at speed >= v_min and lateral acceleration <= a spans >= 2 R_MIN across the course
+    (curvature-bounded paths): a corridor narrower than that has no escape whatever the manoeuvre."""
     c = lone_escape_clearance_m((0.0, 0.0), (V0, 0.0), _corridor(half_w), A, V_MIN, reverse_only=True)
     if escapable:
         assert c >= 0.0
-    else:  # the U-turn at the floor alone is 2 R_MIN wide (and at 25 m/s wider): nothing can fit
+    else:
         assert c < 0.0
 
 
@@ -67,13 +69,22 @@ def test_halfplane_clearance_bounds_the_exact_one() -> None:
     assert inside.any() and np.allclose(lo[inside], exact[inside])  # exact inside
 
 
-def test_campaign_enclosures_the_stack_entered_split_by_the_search() -> None:
-    """Two enclosure scenes whose walls the stack entered (campaigns seed 12 and 31): a 166 m wide dead end where each
-    UAV alone could have turned back (certified), and a 150 m one where the search finds no escape."""
-    from sitl_scenarios.campaign.families import make_scene
+def test_the_scene_flag_certifies_a_campaign_dead_end_and_not_an_impossible_one() -> None:
+    """enclosure-1390414499 (campaign seed 12, a 166 m wide dead end whose walls the stack entered): every UAV
+    alone could have turned back.  The same scene with the corridor narrowed below 2 R_MIN: no escape exists."""
+    import copy
+
+    from sitl_scenarios.campaign.families import SceneSpec, make_scene
     from sitl_scenarios.campaign.score import _lone_escapes
 
-    certified = make_scene("enclosure", 1390414499)
-    not_found = make_scene("enclosure", 779505295)
-    assert _lone_escapes(certified, certified.scenario())
-    assert not _lone_escapes(not_found, not_found.scenario())
+    spec = make_scene("enclosure", 1390414499)
+    assert _lone_escapes(spec, spec.scenario())
+    doc = copy.deepcopy(spec.document)
+    half_w = 0.9 * R_MIN + 4.0  # the walls' inner faces, before the 4 m buffer
+    doc["vehicles"] = [{**v, "position_m": [v["position_m"][0], 0.5 * v["position_m"][1]]} for v in doc["vehicles"]]
+    for w, sign in zip(doc["obstacles"][:2], (1.0, -1.0), strict=True):  # the two side walls, 20 m thick
+        xs = [q[0] for q in w["polygon_m"]]
+        w["polygon_m"] = [[min(xs), sign * half_w], [max(xs), sign * half_w], [max(xs), sign * (half_w + 20.0)],
+                          [min(xs), sign * (half_w + 20.0)]]
+    narrow = SceneSpec(spec.family, spec.seed, doc, spec.solvable, spec.oracle, spec.params)
+    assert not _lone_escapes(narrow, narrow.scenario())

@@ -104,6 +104,8 @@ def test_console_rtl_takes_one_copter_home_and_lands_it(tmp_path: Path) -> None:
         span_s = float(b["t_s"]) - float(a["t_s"])
         assert abs((float(b["east_m"]) - float(a["east_m"])) / span_s - 5.0) < 0.1, (a, b)
         assert abs(float(b["north_m"]) - float(a["north_m"])) < 1.0, (a, b)
+        north = [float(r["north_m"]) for r in late]  # no weave (the paper_square flight swung +-15 m): a straight track
+        assert max(north) - min(north) < 1.0, (min(north), max(north))
     # from 40 s on (20 s after the RTL): three corners of the 5 m square, whatever UAV 2 did
     by_t: dict[str, dict[int, tuple[float, float]]] = {}
     for r in rows:

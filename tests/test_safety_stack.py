@@ -64,9 +64,10 @@ def test_filtered_assembly_keeps_the_separation(seed: int) -> None:
 
 def test_a_uav_with_two_conflicts_at_the_start_shares_the_violation() -> None:
     """Campaign scene assembly-805302112: 12 UAVs; UAV 3 starts in conflict with UAVs 6 and 8 (UAV 8 20.3 m away,
-    closing at 39 m/s, 0.48 s from the closest approach).  No command keeps every barrier (slack steps); the
-    least-violation command spreads the violation over both rows (quadratic slack penalty), and 8 m holds.
-    With the linear penalty the solver's vertex put it on the pair (3, 8): 7.98 m."""
+    closing at 39 m/s, 0.48 s from the closest approach).  Measured: no command kept every barrier (5 slack
+    steps each for UAVs 3 and 8); the least-violation command spreads the violation over both rows (quadratic
+    slack penalty), and 8 m holds.  With the linear penalty the solver's vertex put it on the pair (3, 8):
+    7.98 m.  Asserted here: the verdict and the 8 m."""
     from sitl_scenarios.campaign.families import make_scene
     from sitl_scenarios.campaign.score import run_scene
 

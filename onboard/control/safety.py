@@ -940,8 +940,12 @@ class SafetyFilter:
         penalty is quadratic: two pairs that cannot both hold share the violation (a linear penalty is
         indifferent between putting it all on one pair or the other, and the solver's vertex then did: a
         12-UAV assembly whose UAV 3 had two conflicts at the start passed its neighbour at 7.98 m, 8.01 m with
-        the quadratic penalty; docs/safety.md).  DAQP's solution can leave the bounds by up to 1.5 m/s^2
-        under such weights (measured): so the slack solution is pulled back into the acceleration polygon."""
+        the quadratic penalty; docs/safety.md).  The order of walls over separation is no longer exact: where
+        a wall row and a separation row conflict, the wall takes about 1e-4 of the separation's shortfall.
+        With the linear penalty DAQP's answer left the acceleration polygon by up to 1.5 m/s^2 (measured); with
+        the quadratic one it stayed inside to 7e-12 over 2264 random slack QPs, and the pull-back into the
+        polygon is kept as a guard.  This QP also runs when the first one stops at its iteration cap: there a
+        feasible command may exist and the answer keeps small slacks."""
         import daqp
 
         d, dt = self.dim, self.dt_s

@@ -11,9 +11,13 @@ a **lower bound** of the best possible:
 * a *swing* of ``tau1`` seconds turning away from the side chosen, then the turn to that side;
 * while above ``speed_min_m_s``, the acceleration ``accel_max_m_s2`` split between braking and turning
   (the braking share at angle ``theta``); at the floor, all of it turning (a circle of ``v_min^2 / a_max``);
-* a box (``reverse_only`` False): the turn is flown through 360 degrees plus a margin, after which the
-  circle at the floor repeats; a dead-end (``reverse_only`` True): until the heading is reversed, then
-  straight on back along the corridor.
+* a box (``reverse_only`` False): the turn at constant speed (the floor, or with no braking share at the
+  start speed) is flown through 360 degrees plus a margin, after which the circle repeats; a strategy
+  that has not done so within ``horizon_s`` counts as no escape; a dead-end (``reverse_only`` True): until
+  the heading is reversed, then straight on back along the corridor (checked over ``horizon_s``).
+
+The UAV is a unicycle (speed and heading as states, the speed never below ``speed_min_m_s``), so a turn
+at constant speed is a circle of ``v^2 / a_lat`` exactly.
 
 Clearances are the largest outward half-plane distance of each convex polygon (exact inside, at most the
 true distance outside): the bound stays a bound. A clearance >= 0 certifies that an escape exists. A
@@ -67,40 +71,46 @@ def lone_escape_clearance_m(
     sides, thetas, taus = np.meshgrid([1.0, -1.0], np.linspace(0.0, 0.5 * math.pi, brake_angles),
                                       np.asarray(swings_s, dtype=float), indexing="ij")
     side, theta, tau = sides.ravel(), thetas.ravel(), taus.ravel()
-    s = side.size
-    p = np.tile(np.asarray(position_m, dtype=float)[:2], (s, 1))
-    v = np.tile(np.asarray(velocity_m_s, dtype=float)[:2], (s, 1))
-    d0 = v[0] / max(float(np.linalg.norm(v[0])), 1e-9)
-    turned = np.zeros(s)
+    n = side.size
+    p = np.tile(np.asarray(position_m, dtype=float)[:2], (n, 1))
+    v0 = np.asarray(velocity_m_s, dtype=float)[:2]
+    # a unicycle: speed and heading as states (exact: a turn at constant speed keeps its speed, no Euler creep)
+    speed = np.full(n, max(float(np.hypot(*v0)), speed_min_m_s))
+    psi = np.full(n, math.atan2(v0[1], v0[0]))
+    psi0 = float(psi[0])
+    turned = np.zeros(n)  # heading turned at constant speed (the floor, or no braking), after the swing, rad
     clear = halfplane_clearance_m(p, polys)
-    done = np.zeros(s, dtype=bool)  # the turn is flown: straight on (dead end) or the repeating circle (box)
-    need = math.pi if reverse_only else 2.0 * math.pi + 0.3
+    done = np.zeros(n, dtype=bool)  # dead end: heading reversed, flying straight on; box: the circle repeats
+    need = 2.0 * math.pi + 0.3
     a = accel_max_m_s2
     for k in range(int(round(horizon_s / dt_s))):
         t = k * dt_s
-        sp = np.linalg.norm(v, axis=1)
-        d = v / sp[:, None]
         swinging = t < tau
         turn_side = np.where(swinging, -side, side)
-        nrm = turn_side[:, None] * np.stack([-d[:, 1], d[:, 0]], axis=1)
-        fast = sp > speed_min_m_s + 1e-9
+        fast = speed > speed_min_m_s
         a_lon = np.where(fast, -a * np.sin(theta), 0.0)
         a_lat = np.where(fast, a * np.cos(theta), a)
         if reverse_only:
-            done |= ~swinging & (d @ d0 < -0.999)
-        else:
-            done |= ~swinging & (turned >= need)
-        a_lat = np.where(done & reverse_only, 0.0, a_lat)
-        a_lon = np.where(done & reverse_only, 0.0, a_lon)
-        acc = a_lon[:, None] * d + a_lat[:, None] * nrm
-        v1 = v + acc * dt_s
-        sp1 = np.linalg.norm(v1, axis=1)
-        v1 = np.where((sp1 < speed_min_m_s)[:, None], v1 / sp1[:, None] * speed_min_m_s, v1)
-        p = p + 0.5 * (v + v1) * dt_s
-        cross = d[:, 0] * v1[:, 1] - d[:, 1] * v1[:, 0]
-        turned += np.where(swinging, 0.0, np.abs(np.arctan2(cross, np.einsum("ij,ij->i", d, v1))))
-        v = v1
+            rel = np.angle(np.exp(1j * (psi - psi0)))  # heading relative to the start, (-pi, pi]
+            done |= ~swinging & (np.abs(rel) >= math.pi - 1e-3)
+            a_lat = np.where(done, 0.0, a_lat)
+            a_lon = np.where(done, 0.0, a_lon)
+        dpsi = turn_side * a_lat / speed * dt_s
+        new_speed = np.maximum(speed + a_lon * dt_s, speed_min_m_s)
+        if reverse_only:  # stop the turn exactly at the reversal
+            rel = np.angle(np.exp(1j * (psi - psi0)))
+            to_go = np.where(rel * turn_side >= 0.0, math.pi - np.abs(rel), math.pi + np.abs(rel))
+            dpsi = np.where(done, 0.0, np.sign(dpsi) * np.minimum(np.abs(dpsi), np.maximum(to_go, 0.0)))
+        mid_psi, mid_speed = psi + 0.5 * dpsi, 0.5 * (speed + new_speed)
+        p = p + (mid_speed * dt_s)[:, None] * np.stack([np.cos(mid_psi), np.sin(mid_psi)], axis=1)
+        steady = ~swinging & (a_lon == 0.0)
+        turned += np.where(steady, np.abs(dpsi), 0.0)
+        psi, speed = psi + dpsi, new_speed
+        if not reverse_only:
+            done |= turned >= need
         clear = np.minimum(clear, halfplane_clearance_m(p, polys))
         if not reverse_only and bool(np.all(done)):
             break
+    if not reverse_only:
+        clear = np.where(done, clear, -np.inf)  # a turn not flown to the repeating circle certifies nothing
     return float(np.max(clear))

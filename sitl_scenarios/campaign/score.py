@@ -43,7 +43,8 @@ __all__ = ["score", "run_scene", "run_job", "FAILURE_KINDS", "FLAG_KINDS"]
 #: Kinds of verdict failures.
 FAILURE_KINDS: tuple[str, ...] = ("obstacle_entered", "separation", "error")
 #: Recorded excursions that do not fail a scene.
-FLAG_KINDS: tuple[str, ...] = ("limits", "altitude", "mpc_fallback", "not_formed", "not_regrouped")
+FLAG_KINDS: tuple[str, ...] = ("limits", "altitude", "mpc_fallback", "not_formed", "not_regrouped", "escape_certified",
+                                "escape_not_found")
 
 
 def _num(x: Any, nd: int = 4) -> float | None:
@@ -90,7 +91,9 @@ def score(spec: SceneSpec, scenario: Scenario, result: SimResult) -> dict[str, A
     if form.get("danger_phases") and not form.get("regrouped"):
         flags.append("not_regrouped")
     if entered and spec.family == "enclosure":
-        flags.append("escape_certified" if _lone_escapes(spec, scenario) else "escape_not_found")
+        polys = [q for o, q in zip(scenario.obstacles, scenario.obstacle_polygons(), strict=True) if o.id in entered]
+        who = _uavs_inside(result, polys, buffer_m)
+        flags.append("escape_certified" if _lone_escapes(spec, scenario, who) else "escape_not_found")
     rec = _base(spec)
     rec.update({
         "verdict": "fail" if failures else "pass",
@@ -121,9 +124,20 @@ def score(spec: SceneSpec, scenario: Scenario, result: SimResult) -> dict[str, A
     return rec
 
 
-def _lone_escapes(spec: SceneSpec, scenario: Scenario) -> bool:
-    """Whether every UAV of an enclosure scene, alone, has a searched escape from the buffers
-    (:func:`sitl_scenarios.campaign.escape.lone_escape_clearance_m` >= 0): the walls were avoidable."""
+def _uavs_inside(result: SimResult, obstacles: list[Any], buffer_m: float) -> list[int]:
+    """Indices of the UAVs with a position sample inside the buffer of one of ``obstacles`` (raw ConvexPolygons)."""
+    from onboard.control.safety import polygon_gap
+
+    polys = [np.asarray(o.vertices_m, dtype=float) for o in obstacles]
+    xy = np.asarray(result.position_m)[:, :, :2]
+    return [u for u in range(xy.shape[1])
+            if any(polygon_gap(x, q) < buffer_m for q in polys for x in xy[:, u])]
+
+
+def _lone_escapes(spec: SceneSpec, scenario: Scenario, uavs: list[int] | None = None) -> bool:
+    """Whether each UAV of ``uavs`` (default: all) of an enclosure scene, flying alone from its start state, has a
+    searched escape from the buffers (:func:`sitl_scenarios.campaign.escape.lone_escape_clearance_m` >= 0): those
+    walls were avoidable by each of them.  Alone: the separation between them is not part of the search."""
     from onboard.geometry.planar import ConvexPolygon, buffer_polygon
     from sitl_scenarios.campaign.escape import lone_escape_clearance_m
 
@@ -131,9 +145,10 @@ def _lone_escapes(spec: SceneSpec, scenario: Scenario) -> bool:
     keep_out = [buffer_polygon(ConvexPolygon(np.asarray(o["polygon_m"], dtype=float)), scenario.danger.buffer_m).vertices_m
                 for o in doc["obstacles"]]
     lim = scenario.limits
+    vehicles = doc["vehicles"] if uavs is None else [doc["vehicles"][u] for u in uavs]
     return all(lone_escape_clearance_m(v["position_m"], v["velocity_m_s"], keep_out, lim.accel_max_m_s2, lim.speed_min_m_s,
                                        reverse_only=spec.params.get("kind") == "dead_end") >= 0.0
-               for v in doc["vehicles"])
+               for v in vehicles)
 
 
 def _base(spec: SceneSpec) -> dict[str, Any]:

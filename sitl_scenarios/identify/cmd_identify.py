@@ -77,6 +77,7 @@ def run(args: argparse.Namespace) -> int:
 def _fly(args: argparse.Namespace, out: Path) -> dict:  # type: ignore[type-arg]
     from onboard.autopilot import connect
     from onboard.autopilot.adapter import LinkSettings
+    from onboard.autopilot.reference import ReferenceLimits
     from onboard.errors import ConfigError
     from sitl_scenarios.builtin_vehicle import DEFAULT_ORIGIN
     from sitl_scenarios.identify.program import step_program
@@ -98,7 +99,8 @@ def _fly(args: argparse.Namespace, out: Path) -> dict:  # type: ignore[type-arg]
         raise ConfigError("--profile", "", f"required with --autopilot: one of {MULTICOPTER_PROFILES}")
     try:
         link = connect(address, profile, origin=DEFAULT_ORIGIN, name="uav1", target_system=1, connect_timeout_s=60.0,
-                       settings=LinkSettings(tlog_path=out / "vehicle.tlog"))
+                       settings=LinkSettings(tlog_path=out / "vehicle.tlog",
+                                             limits=ReferenceLimits.for_mission(args.speed_max_m_s, args.accel_m_s2)))
         try:
             print(f"identify: {profile} at {address}: waiting for the autopilot, then take-off and steps", file=sys.stderr)
             rec = record_steps(link, step_program(args.accel_m_s2),
