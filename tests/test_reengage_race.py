@@ -3,7 +3,9 @@
 Real ArduCopter SITL: the first onboard cycle applied the map and gains and ran late, the stall watchdog's
 hold (BRAKE, sent from its own thread) landed after the node's immediate re-engagement had found the mode
 still GUIDED and skipped the switch, and all four copters hovered in BRAKE for the whole flight while the
-adapter believed it was streaming.  ``start_offboard`` now waits for the watchdog's hold first.
+adapter believed it was streaming.  ``start_offboard`` now waits for the watchdog's hold first.  The hold is
+published before the stream flag falls and waited on as an event: a re-engagement that came between the
+publication and the hold thread's start joined an unstarted thread and raised (a fresh-clone CI run).
 
 The MAVSDK backend's watchdog stops Offboard from its own thread as well; its ``start_offboard`` waits for a
 stop in flight the same way (the ordering is tested deterministically with a slow stand-in for the plugin; on the
@@ -53,6 +55,41 @@ def test_reengage_right_after_a_trip_flies_the_guided_mode(personality: str) -> 
         try:
             link.wait_ready(20.0)
             _trip_and_reengage(link, 20)
+            assert link.streaming and link.state().mode == link.profile.guided_mode
+        finally:
+            link.close()
+
+
+def test_a_reengagement_between_the_trip_and_the_hold_threads_start_waits_for_the_hold() -> None:
+    """The window the CI run of 6698b2a hit: the watchdog had published its hold but not yet started its thread,
+    and ``start_offboard`` joined the unstarted thread (RuntimeError).  Now it waits on the hold's completion:
+    it is still waiting 0.3 s later, and once the hold is done it enters the guided mode and streams."""
+    import threading
+
+    with running_vehicle("ardupilot", start_enu_m=(0.0, 0.0, 10.0), prearm_delay_s=0.0, speedup=SPEEDUP) as (_, address):
+        link = connect(address, "ardupilot-copter", origin=DEFAULT_ORIGIN, name="uav1", target_system=1,
+                       clock=ScaledClock(SPEEDUP))
+        assert isinstance(link, AutopilotLink)
+        try:
+            link.wait_ready(20.0)
+            ob = link.offboard
+            done = threading.Event()
+            ob._hold_done, ob._hold_thread = done, threading.Thread(target=done.set)  # published, not started
+            errors: list[BaseException] = []
+
+            def reengage() -> None:
+                try:
+                    link.start_offboard()
+                except BaseException as exc:  # noqa: BLE001 - reported to the test thread
+                    errors.append(exc)
+
+            t = threading.Thread(target=reengage)
+            t.start()
+            time.sleep(0.3)
+            assert not errors and t.is_alive() and not link.streaming  # waiting for the hold
+            ob._hold_thread.start()  # the watchdog's hold runs and returns
+            t.join(20.0)
+            assert not t.is_alive() and not errors, errors
             assert link.streaming and link.state().mode == link.profile.guided_mode
         finally:
             link.close()

@@ -57,6 +57,8 @@ class MavlinkOffboard:
         #: the watchdog's hold command in flight (its own thread): start_offboard waits for it, or the hold could
         #: land after the re-entered guided mode (real ArduCopter SITL: GUIDED -> BRAKE for the whole flight)
         self._hold_thread: threading.Thread | None = None
+        #: set when the watchdog's hold (its mode change) has returned; None when no hold is pending
+        self._hold_done: threading.Event | None = None
         #: the last GUIDED_CHANGE_SPEED sent: (airspeed m/s, clock time s)
         self._airspeed_sent: tuple[float, float] | None = None
         conn.spawn(self._stream_loop, "timer")
@@ -81,8 +83,13 @@ class MavlinkOffboard:
             if self.watchdog.check():
                 log.error("UAV %s: onboard loop stalled > %.2f s: stop streaming, %s", self.ctx.name, settings.stall_timeout_s,
                           self.ctx.profile.hold_mode)
+                # the hold is published before the stream flag falls: whoever sees the stream stopped (the node's
+                # re-engagement) also sees the hold it must wait for, even before its thread has started (a thread
+                # joined before start() raises: the CI failure of test_reengage_race)
+                done = threading.Event()
+                self._hold_done = done
+                self._hold_thread = threading.Thread(target=self._watchdog_hold, args=(done,), daemon=True)
                 self._streaming = False
-                self._hold_thread = threading.Thread(target=self._watchdog_hold, daemon=True)
                 self._hold_thread.start()
             with self.conn.lock:
                 due = self._streaming and self._last_msg_out is not None and now - self._t_last_out >= sp_period
@@ -96,11 +103,13 @@ class MavlinkOffboard:
                     self._t_last_out = now
             clock_sleep(self.clock, tick)
 
-    def _watchdog_hold(self) -> None:
+    def _watchdog_hold(self, done: threading.Event) -> None:
         try:
             self.action.set_mode(self.ctx.profile.hold_mode, timeout_s=5.0)
         except (CommandRefusedError, LinkError) as exc:
             log.error("UAV %s: watchdog could not command %s: %s", self.ctx.name, self.ctx.profile.hold_mode, exc)
+        finally:
+            done.set()
 
     # ------------------------------------------------------------ messages
     def _handover_msg(self, ref: Reference, t_ref_s: float, now_s: float) -> MavMessage:
@@ -175,9 +184,10 @@ class MavlinkOffboard:
         is the altitude 2-D commands hold; default: the current altitude.
         """
         profile = self.ctx.profile
-        hold = self._hold_thread
-        if hold is not None and hold is not threading.current_thread():
-            hold.join(7.0)  # the watchdog's hold first (set_mode: 5 s at most), then the guided mode
+        done = self._hold_done
+        if done is not None and self._hold_thread is not threading.current_thread():
+            done.wait(7.0)  # the watchdog's hold first (set_mode: 5 s at most), then the guided mode
+            self._hold_done = None
             self._hold_thread = None
         st = self.telemetry.state()
         with self.conn.lock:
