@@ -14,17 +14,18 @@ import numpy as np
 import pytest
 
 from onboard.control.safety import polygon_gap
+from onboard.geometry.planar import ConvexPolygon
 from sitl_scenarios.campaign.escape import halfplane_clearance_m, lone_escape_clearance_m
 
 A, V_MIN, V0 = 4.9, 17.9, 25.0
 R_MIN = V_MIN**2 / A  # 65.4 m
 
 
-def _rect(x0: float, y0: float, x1: float, y1: float) -> np.ndarray:
-    return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=float)
+def _rect(x0: float, y0: float, x1: float, y1: float) -> ConvexPolygon:
+    return ConvexPolygon(np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=float))
 
 
-def _corridor(half_w: float, depth: float = 600.0, thick: float = 20.0) -> list[np.ndarray]:
+def _corridor(half_w: float, depth: float = 600.0, thick: float = 20.0) -> list[ConvexPolygon]:
     """Keep-out walls (already buffered) of a corridor along +x around y = 0, closed at x = depth, open behind."""
     return [_rect(-3000.0, half_w, depth + thick, half_w + thick), _rect(-3000.0, -half_w - thick, depth + thick, -half_w),
             _rect(depth, -half_w, depth + thick, half_w)]
@@ -63,7 +64,7 @@ def test_halfplane_clearance_bounds_the_exact_one() -> None:
     poly = _rect(0.0, 0.0, 40.0, 10.0)
     pts = rng.uniform(-60.0, 100.0, size=(400, 2))
     lo = halfplane_clearance_m(pts, [poly])
-    exact = np.array([polygon_gap(p, poly) for p in pts])
+    exact = np.array([polygon_gap(p, poly.vertices_m) for p in pts])
     assert np.all(lo <= exact + 1e-9)
     inside = exact < 0
     assert inside.any() and np.allclose(lo[inside], exact[inside])  # exact inside

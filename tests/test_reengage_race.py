@@ -74,7 +74,8 @@ def test_a_reengagement_between_the_trip_and_the_hold_threads_start_waits_for_th
             link.wait_ready(20.0)
             ob = link.offboard
             done = threading.Event()
-            ob._hold_done, ob._hold_thread = done, threading.Thread(target=done.set)  # published, not started
+            ob._hold_done = done  # published, its thread not started
+            hold = threading.Thread(target=done.set)
             errors: list[BaseException] = []
 
             def reengage() -> None:
@@ -87,7 +88,7 @@ def test_a_reengagement_between_the_trip_and_the_hold_threads_start_waits_for_th
             t.start()
             time.sleep(0.3)
             assert not errors and t.is_alive() and not link.streaming  # waiting for the hold
-            ob._hold_thread.start()  # the watchdog's hold runs and returns
+            hold.start()  # the watchdog's hold runs and returns
             t.join(20.0)
             assert not t.is_alive() and not errors, errors
             assert link.streaming and link.state().mode == link.profile.guided_mode

@@ -54,10 +54,9 @@ class MavlinkOffboard:
         self._t_last_out = 0.0
         self.watchdog = Watchdog(ctx.settings.stall_timeout_s, clock=ctx.clock)
         self.last_setpoint: Setpoint | None = None
-        #: the watchdog's hold command in flight (its own thread): start_offboard waits for it, or the hold could
-        #: land after the re-entered guided mode (real ArduCopter SITL: GUIDED -> BRAKE for the whole flight)
-        self._hold_thread: threading.Thread | None = None
-        #: set when the watchdog's hold (its mode change) has returned; None when no hold is pending
+        #: the watchdog's hold command in flight (its own thread), set when its mode change has returned (None: no
+        #: hold pending): start_offboard waits for it, or the hold could land after the re-entered guided mode
+        #: (real ArduCopter SITL: GUIDED -> BRAKE for the whole flight)
         self._hold_done: threading.Event | None = None
         #: the last GUIDED_CHANGE_SPEED sent: (airspeed m/s, clock time s)
         self._airspeed_sent: tuple[float, float] | None = None
@@ -88,9 +87,8 @@ class MavlinkOffboard:
                 # joined before start() raises: the CI failure of test_reengage_race)
                 done = threading.Event()
                 self._hold_done = done
-                self._hold_thread = threading.Thread(target=self._watchdog_hold, args=(done,), daemon=True)
                 self._streaming = False
-                self._hold_thread.start()
+                threading.Thread(target=self._watchdog_hold, args=(done,), daemon=True).start()
             with self.conn.lock:
                 due = self._streaming and self._last_msg_out is not None and now - self._t_last_out >= sp_period
                 msg = self._last_msg_out
@@ -185,10 +183,9 @@ class MavlinkOffboard:
         """
         profile = self.ctx.profile
         done = self._hold_done
-        if done is not None and self._hold_thread is not threading.current_thread():
+        if done is not None:
             done.wait(7.0)  # the watchdog's hold first (set_mode: 5 s at most), then the guided mode
             self._hold_done = None
-            self._hold_thread = None
         st = self.telemetry.state()
         with self.conn.lock:
             self.integrator.hold_altitude_m = hold_altitude_m if hold_altitude_m is not None else float(st.position_enu_m[2])

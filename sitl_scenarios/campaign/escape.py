@@ -19,11 +19,12 @@ a **lower bound** of the best possible:
 The UAV is a unicycle (speed and heading as states, the speed never below ``speed_min_m_s``), so a turn
 at constant speed is a circle of ``v^2 / a_lat`` exactly.
 
-Clearances are the largest outward half-plane distance of each convex polygon (exact inside, at most the
-true distance outside): the bound stays a bound. A clearance >= 0 certifies that an escape exists. A
-negative one certifies nothing (a better manoeuvre may exist). Used by :mod:`sitl_scenarios.campaign.score`
-to flag failing enclosure scenes: ``escape_certified`` (every UAV that entered a buffer had an escape
-alone) or ``escape_not_found``.
+Clearances are the largest outward half-plane distance of each convex polygon, from
+:class:`~onboard.geometry.planar.ConvexPolygon`'s half-plane form: exact inside, at most the true distance
+outside, so the bound stays a bound. A clearance >= 0 certifies that an escape exists. A negative one
+certifies nothing (a better manoeuvre may exist). Used by :mod:`sitl_scenarios.campaign.score` to flag
+failing enclosure scenes: ``escape_certified`` (every UAV that entered a buffer had an escape alone) or
+``escape_not_found``.
 """
 
 from __future__ import annotations
@@ -34,38 +35,33 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from onboard.geometry.planar import ConvexPolygon
+
 __all__ = ["lone_escape_clearance_m", "halfplane_clearance_m"]
 
 FloatArray = NDArray[np.float64]
 
 
-def halfplane_clearance_m(points_m: FloatArray, polygons_m: Sequence[FloatArray]) -> FloatArray:
-    """Per point (S, 2): the smallest over the convex polygons (each (K, 2), counter-clockwise) of the largest
-    outward half-plane distance, m; < 0 inside one.  A lower bound of the Euclidean clearance."""
+def halfplane_clearance_m(points_m: FloatArray, polygons: Sequence[ConvexPolygon]) -> FloatArray:
+    """Per point (S, 2): the smallest over the convex polygons of the largest outward half-plane distance
+    (:attr:`ConvexPolygon.normals`, :attr:`~ConvexPolygon.offsets_m`), m; < 0 inside one.  A lower bound of the
+    Euclidean clearance."""
     best = np.full(points_m.shape[0], np.inf)
-    for v in polygons_m:
-        e = np.roll(v, -1, axis=0) - v
-        n = np.stack([e[:, 1], -e[:, 0]], axis=1) / np.linalg.norm(e, axis=1)[:, None]  # outward for CCW
-        d = np.einsum("skj,kj->sk", points_m[:, None, :] - v[None, :, :], n)
-        best = np.minimum(best, d.max(axis=1))
+    for q in polygons:
+        best = np.minimum(best, (points_m @ q.normals.T - q.offsets_m).max(axis=1))
     return best
 
 
-def _ccw(v: FloatArray) -> FloatArray:
-    area2 = float(np.dot(v[:, 0], np.roll(v[:, 1], -1)) - np.dot(v[:, 1], np.roll(v[:, 0], -1)))
-    return v if area2 > 0 else v[::-1].copy()
-
-
 def lone_escape_clearance_m(
-    position_m: Sequence[float], velocity_m_s: Sequence[float], keep_out_m: Sequence[FloatArray], accel_max_m_s2: float,
+    position_m: Sequence[float], velocity_m_s: Sequence[float], keep_out: Sequence[ConvexPolygon], accel_max_m_s2: float,
     speed_min_m_s: float, *, reverse_only: bool, dt_s: float = 0.1, horizon_s: float = 40.0,
     swings_s: Sequence[float] = tuple(np.arange(0.0, 6.01, 0.5)), brake_angles: int = 7,
 ) -> float:
-    """Best clearance (m) from ``keep_out_m`` (buffered convex polygons) over the searched manoeuvres of one UAV.
+    """Best clearance (m) from ``keep_out`` (the buffered polygons) over the searched manoeuvres of one UAV.
 
     >= 0: an escape exists (this manoeuvre family found one); < 0: none was found.
     """
-    polys = [_ccw(np.asarray(q, dtype=float)) for q in keep_out_m]
+    polys = list(keep_out)
     if not polys:
         return math.inf
     sides, thetas, taus = np.meshgrid([1.0, -1.0], np.linspace(0.0, 0.5 * math.pi, brake_angles),
@@ -98,7 +94,6 @@ def lone_escape_clearance_m(
         dpsi = turn_side * a_lat / speed * dt_s
         new_speed = np.maximum(speed + a_lon * dt_s, speed_min_m_s)
         if reverse_only:  # stop the turn exactly at the reversal
-            rel = np.angle(np.exp(1j * (psi - psi0)))
             to_go = np.where(rel * turn_side >= 0.0, math.pi - np.abs(rel), math.pi + np.abs(rel))
             dpsi = np.where(done, 0.0, np.sign(dpsi) * np.minimum(np.abs(dpsi), np.maximum(to_go, 0.0)))
         mid_psi, mid_speed = psi + 0.5 * dpsi, 0.5 * (speed + new_speed)

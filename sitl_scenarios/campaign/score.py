@@ -31,12 +31,10 @@ import time
 import traceback
 from typing import Any
 
-import numpy as np
-
 from onboard.mission.schema import Scenario
 from sitl_scenarios.campaign.families import SceneSpec, make_scene, scene_seed
 from sitl_scenarios.fasttime.simulator import SimResult, simulate
-from sitl_scenarios.metrics import compute_metrics, evaluate_criteria
+from sitl_scenarios.metrics import compute_metrics, evaluate_criteria, min_distance_to_polygon_m
 
 __all__ = ["score", "run_scene", "run_job", "FAILURE_KINDS", "FLAG_KINDS"]
 
@@ -92,7 +90,8 @@ def score(spec: SceneSpec, scenario: Scenario, result: SimResult) -> dict[str, A
         flags.append("not_regrouped")
     if entered and spec.family == "enclosure":
         polys = [q for o, q in zip(scenario.obstacles, scenario.obstacle_polygons(), strict=True) if o.id in entered]
-        who = _uavs_inside(result, polys, buffer_m)
+        xy = result.position_m[:, :, :2]
+        who = [u for u in range(xy.shape[1]) if any(min_distance_to_polygon_m(xy[:, u], q) < buffer_m for q in polys)]
         flags.append("escape_certified" if _lone_escapes(spec, scenario, who) else "escape_not_found")
     rec = _base(spec)
     rec.update({
@@ -124,29 +123,17 @@ def score(spec: SceneSpec, scenario: Scenario, result: SimResult) -> dict[str, A
     return rec
 
 
-def _uavs_inside(result: SimResult, obstacles: list[Any], buffer_m: float) -> list[int]:
-    """Indices of the UAVs with a position sample inside the buffer of one of ``obstacles`` (raw ConvexPolygons)."""
-    from onboard.control.safety import polygon_gap
-
-    polys = [np.asarray(o.vertices_m, dtype=float) for o in obstacles]
-    xy = np.asarray(result.position_m)[:, :, :2]
-    return [u for u in range(xy.shape[1])
-            if any(polygon_gap(x, q) < buffer_m for q in polys for x in xy[:, u])]
-
-
 def _lone_escapes(spec: SceneSpec, scenario: Scenario, uavs: list[int] | None = None) -> bool:
     """Whether each UAV of ``uavs`` (default: all) of an enclosure scene, flying alone from its start state, has a
     searched escape from the buffers (:func:`sitl_scenarios.campaign.escape.lone_escape_clearance_m` >= 0): those
     walls were avoidable by each of them.  Alone: the separation between them is not part of the search."""
-    from onboard.geometry.planar import ConvexPolygon, buffer_polygon
+    from onboard.geometry.planar import buffer_polygon
     from sitl_scenarios.campaign.escape import lone_escape_clearance_m
 
-    doc = spec.document
-    keep_out = [buffer_polygon(ConvexPolygon(np.asarray(o["polygon_m"], dtype=float)), scenario.danger.buffer_m).vertices_m
-                for o in doc["obstacles"]]
+    keep_out = [buffer_polygon(q, scenario.danger.buffer_m) for q in scenario.obstacle_polygons()]
     lim = scenario.limits
-    vehicles = doc["vehicles"] if uavs is None else [doc["vehicles"][u] for u in uavs]
-    return all(lone_escape_clearance_m(v["position_m"], v["velocity_m_s"], keep_out, lim.accel_max_m_s2, lim.speed_min_m_s,
+    vehicles = scenario.vehicles if uavs is None else [scenario.vehicles[u] for u in uavs]
+    return all(lone_escape_clearance_m(v.position_m, v.velocity_m_s, keep_out, lim.accel_max_m_s2, lim.speed_min_m_s,
                                        reverse_only=spec.params.get("kind") == "dead_end") >= 0.0
                for v in vehicles)
 
