@@ -239,13 +239,14 @@ def _box_keep_out(half_m: float, thick_m: float = 20.0) -> tuple[ConvexPolygon, 
     return tuple(buffer_polygon(ConvexPolygon(np.array(w)), 4.0) for w in walls)
 
 
-def _fly_in_box(half_m: float, spiral: bool, speed_m_s: float = 30.0, steps: int = 900) -> tuple[float, float]:
+def _fly_in_box(half_m: float, spiral: bool, speed_m_s: float = 30.0, steps: int = 900,
+                searched: bool = True) -> tuple[float, float]:
     """A fixed wing at ``speed_m_s`` in the centre of a square room, nominal command zero (straight at the east wall).
 
     Returns (the least distance to the buffered inner faces, m; the least speed, m/s).
     """
     keep = _box_keep_out(half_m)
-    f = SafetyFilter(0, 2, DT, FIXED_WING, SafetySettings(spiral_escapes=spiral))
+    f = SafetyFilter(0, 2, DT, FIXED_WING, SafetySettings(spiral_escapes=spiral, searched_escape=searched))
     p, v = np.zeros(2), np.array([speed_m_s, 0.0])
     worst, slowest = math.inf, math.inf
     for _ in range(steps):
@@ -266,8 +267,15 @@ def test_a_room_narrower_than_the_cruise_turn_circle_is_escaped_by_slowing_while
 
 
 def test_without_the_spiral_escape_the_same_room_is_flown_through() -> None:
-    worst, _ = _fly_in_box(180.0, spiral=False)
+    worst, _ = _fly_in_box(180.0, spiral=False, searched=False)
     assert worst < -100.0
+
+
+def test_the_searched_escape_alone_keeps_the_same_room() -> None:
+    """Without the spirals the searched escape (swing, brake-turn at the hard limit, floor circle) is found."""
+    worst, slowest = _fly_in_box(180.0, spiral=False, searched=True)
+    assert worst >= 0.0, f"{-worst:.2f} m inside the buffer"
+    assert slowest >= FIXED_WING.speed_min_m_s - 0.05
 
 
 @pytest.mark.parametrize("lim", [FIXED_WING, COPTER], ids=["fixed_wing", "copter"])

@@ -57,6 +57,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from onboard.control.constraints import ball_normals
+from onboard.control.escape import (
+    SWING_TOL_RAD,
+    EscapePlan,
+    plan_command,
+    plan_track,
+    remaining_swing_rad,
+    search_plan,
+    swing_ends_within,
+)
 from onboard.control.mpc import VehicleLimits
 from onboard.geometry.planar import ConvexPolygon
 from onboard.settings import SettingError, require_int_range, require_nonnegative, require_positive
@@ -74,6 +83,11 @@ _OBSTACLE_WEIGHT = 1.0e8
 #: handicap of every joint backup but the first (right turn), m: a tie goes the same way for both UAVs
 _OPTION_BIAS_M = 2.0
 _BIG = 1.0e9
+#: a searched escape is committed at the first that clears the buffers by this much more than the margin, m (else the
+#: one that clears most): one at the barrier's zero would be lost at the next step's linearisation
+_PLAN_RESERVE_M = 2.0
+#: with every escape violated, a searched escape replaces the best one only if it is better by this much, m
+_RECOVER_HYSTERESIS_M = 1.0
 
 
 @dataclass(frozen=True)
@@ -135,6 +149,15 @@ class SafetySettings:
         then circle (right or left) forever.  The turn point is committed once chosen (a point in the map),
         so the backup of the next state, holding course, is the rest of the same one (an invariant family, as
         the plain circles are): a gap narrower than a turn circle is entered only with room to circle beyond.
+    searched_escape:
+        Fixed wings: when no other obstacle backup is clear, search a *swing, brake-turn, floor circle* escape
+        (:mod:`onboard.control.escape`) at ``hard_turn_fraction`` of ``accel_max_m_s2`` and commit it as one more
+        backup (a policy of the state: an invariant family): the escape of a UAV at cruise speed in a box or a
+        dead end narrower than the ``a_turn`` circles.  Off in the ``486`` profile (its search does not fit the
+        cycle's operation budget).
+    hard_turn_fraction:
+        The searched escape's acceleration as a fraction of ``accel_max_m_s2`` (at most the acceleration polygon's
+        inscribed radius); its floor circle has the radius ``v_min^2 / (fraction a_max)``.
     """
 
     enabled: bool = True
@@ -157,6 +180,8 @@ class SafetySettings:
     qp_iter_limit: int = 100
     barrier_cap_m: float = 8.0
     spiral_escapes: bool = True
+    searched_escape: bool = True
+    hard_turn_fraction: float = 0.95
 
     def __post_init__(self) -> None:
         require_nonnegative(self, "separation_min_m", "margin_m")
@@ -169,6 +194,8 @@ class SafetySettings:
             raise SettingError("obstacle_decay", f"expected 0 < obstacle_decay <= 1, got {self.obstacle_decay}")
         if not 1.0 <= self.share_sum <= 2.0:
             raise SettingError("share_sum", f"expected 1 <= share_sum <= 2, got {self.share_sum}")
+        if not 0.0 < self.hard_turn_fraction <= 1.0:
+            raise SettingError("hard_turn_fraction", f"expected (0, 1], got {self.hard_turn_fraction}")
         if not 0.0 < self.turn_accel_fraction <= 1.0:
             raise SettingError("turn_accel_fraction", f"expected (0, 1], got {self.turn_accel_fraction}")
         if not 0.0 <= self.brake_speed_fraction < 1.0:
@@ -392,6 +419,21 @@ class SafetyFilter:
         self._obs_opts: tuple[str, ...] = ("right", "left") + ray + ahead + (("brake",) if self._brake is not None else ())
         if settings.spiral_escapes and self._brake is None and limits.speed_min_m_s > 0.0:
             self._obs_opts += ("spiral_right", "spiral_left")
+        if settings.searched_escape and self._brake is None and limits.speed_min_m_s > 0.0:
+            self._obs_opts += ("searched",)
+        #: the searched escape's acceleration (inside the polygon the QP keeps), its committed plan, its swing latch
+        self._a_hard = min(settings.hard_turn_fraction * limits.accel_max_m_s2, self._a_in)
+        self._plan: EscapePlan | None = None
+        #: the swing latch now, and for the states after this step (the swing ends at the step where what is left of
+        #: it is flown within the step: plan_command then finishes it, and the next state starts the turn)
+        self._swing_done = False
+        self._row_latch = False
+        #: this step: the committed searched escape holds now, so the heuristic ray does not count (a UAV with a whole
+        #: escape is not let onto a ray that may end in a trap)
+        self._ray_off = False
+        #: plans committed (searches that found one) and searches that found none
+        self.plans_committed = 0
+        self.plan_searches_failed = 0
         # slowing while turning: the rest of the acceleration polygon, with the filter's 10 % reserve
         self._spiral_decel = 0.9 * math.sqrt(max(limits.accel_max_m_s2**2 - self._turn**2, 0.0))
         # obstacles within reach of any backup: the longest leg ahead, then a full circle (2 R), at the speed
@@ -457,14 +499,15 @@ class SafetyFilter:
         return out
 
     def _obstacle_options(self, p: FloatArray, v: FloatArray, footprints: Sequence[FloatArray],
-                          only: int | None = None, boxes: FloatArray | None = None) -> FloatArray:
+                          only: int | None = None, boxes: FloatArray | None = None, now: bool = False) -> FloatArray:
         """Clearance of each backup from the nearest obstacle, m: (O,) (turn right, turn left, ahead[, brake][, spirals]).
 
         Every backup is a whole escape, flown forever without meeting an obstacle: the turns are full circles at
         the current speed; "ahead" holds course to the committed turn point (:meth:`_commit_ahead`), then
         circles; braking (multicopters) to the stop point; the spirals slow to ``v_min`` while turning.  Saturated at
         :attr:`SafetySettings.barrier_cap_m` (the same safe set): obstacles are visited nearest bounding box
-        first and the search stops where no farther one can matter.
+        first and the search stops where no farther one can matter.  ``now``: the state is this step's (the searched
+        escape's swing latch of now, else the one of the states after the step).
         """
         cap = self.settings.barrier_cap_m + self.settings.margin_m
         vh = v[:2]
@@ -485,12 +528,20 @@ class SafetyFilter:
             if opt.startswith("spiral"):
                 out.append(self._spiral_gap(ph, vh, 1.0 if opt == "spiral_left" else -1.0, footprints, boxes, cap))
                 continue
+            if opt == "searched":
+                out.append(-math.inf if self._plan is None else
+                           self._plan_gap(ph, vh, self._plan, self._swing_done if now else self._row_latch, footprints,
+                                          boxes, cap))
+                continue
             if opt == "ahead":
                 cm = self._commit
                 if cm is None:
                     out.append(-math.inf)
                     continue
                 out.append(self._ahead_gap(ph, vh, cm, footprints, boxes, cap))
+                continue
+            if opt == "straight" and self._ray_off:
+                out.append(-math.inf)
                 continue
             if opt in ("brake", "straight"):
                 if opt == "brake":
@@ -529,6 +580,9 @@ class SafetyFilter:
             u[:2] = -min(self._brake, sp / self.dt_s) * unit
         elif opt == "straight":
             pass  # hold course (level)
+        elif opt == "searched" and self._plan is not None:
+            lat, lon = plan_command(self._plan, vh, self.dt_s, self._swing_done)
+            u[:2] = lat * left + lon * unit
         elif opt == "ahead" and self._commit is not None:
             cx, cy = self._commit[0] - float(p[0]), self._commit[1] - float(p[1])
             dist = math.hypot(cx, cy)
@@ -686,13 +740,85 @@ class SafetyFilter:
         track = _min_gap(partial(_chain_gap, pts), footprints, _box_gap(ph, boxes) - length, cap)
         return min(track, _min_gap(partial(circle_gap, c, r), footprints, _box_gap(c, boxes) - r, cap))
 
+    def _plan_gap(self, ph: FloatArray, vh: FloatArray, plan: EscapePlan, swing_done: bool,
+                  footprints: Sequence[FloatArray], boxes: FloatArray, cap: float) -> float:
+        """Clearance (capped, before the margin) of the searched escape ``plan`` flown from ``ph``, ``vh``: its
+        track as chords less their sagitta (branch and bound: the track's bounding box, then each chord's
+        half-plane bound), then its floor circle, flown forever, m."""
+        tr = plan_track(plan, ph, vh, swing_done)
+        if tr is None:
+            return -math.inf
+        pts, kappa, (cx, cy, r) = tr
+        centre = np.array([cx, cy])
+        best = _min_gap(partial(circle_gap, centre, r), footprints, _box_gap(centre, boxes) - r, cap)
+        if len(pts) < 2:
+            return best
+        chords = np.hypot(*np.diff(pts, axis=0).T)
+        sag = float(np.max(chords)) ** 2 * kappa / 8.0  # an arc of curvature <= kappa leaves its chord by <= L^2 k / 8
+        lower = _box_box_gap(pts.min(axis=0) - sag, pts.max(axis=0) + sag, boxes)
+        for k in np.argsort(lower).tolist():
+            if lower[k] >= best + sag:
+                break
+            f = footprints[k]
+            e = np.roll(f, -1, axis=0) - f
+            n = np.stack([e[:, 1], -e[:, 0]], axis=1) / np.maximum(np.hypot(e[:, 0], e[:, 1]), 1e-12)[:, None]
+            hp = (pts @ n.T - np.einsum("ij,ij->i", n, f)).max(axis=1)  # <= the distance of each point (outward normals)
+            lb = np.minimum(hp[:-1], hp[1:]) - 0.5 * chords  # the distance is 1-Lipschitz along a chord
+            for j in np.argsort(lb).tolist():
+                if lb[j] - sag >= best:
+                    break
+                best = min(best, segment_gap(pts[j], pts[j + 1], f) - sag)
+        return best
+
+    def _search_plan(self, p: FloatArray, v: FloatArray, footprints: Sequence[FloatArray], boxes: FloatArray,
+                     is_now: bool = False) -> bool:
+        """Search a searched escape from ``p``, ``v`` that clears every footprint by the margin and commit it
+        (:mod:`onboard.control.escape`); False (the plan kept) when none does."""
+        cap = self.settings.barrier_cap_m + self.settings.margin_m
+        m = self.settings.margin_m
+        found = search_plan(v[:2], self._a_hard, self.limits.speed_min_m_s, m,
+                            lambda plan: self._plan_gap(p[:2], v[:2], plan, False, footprints, boxes, cap),
+                            good_m=m + _PLAN_RESERVE_M)
+        if found is None:
+            self.plan_searches_failed += 1
+            return False
+        self._commit_plan(found[0], v, is_now)
+        return True
+
+    def _recover_plan(self, p: FloatArray, v: FloatArray, h_now: float, footprints: Sequence[FloatArray],
+                      boxes: FloatArray) -> bool:
+        """Every escape is violated now (best value ``h_now`` < 0): commit the searched escape that clears most from
+        ``p``, ``v`` if it is better (the filter then holds that one, "no worse", and its own command is the
+        fallback: the least violation, not the MPC's command held at the old one); True if one was committed."""
+        cap = self.settings.barrier_cap_m + self.settings.margin_m
+        m = self.settings.margin_m
+        # a better one only (by _RECOVER_HYSTERESIS_M): an escape switched every step is no escape
+        found = search_plan(v[:2], self._a_hard, self.limits.speed_min_m_s, h_now + m + _RECOVER_HYSTERESIS_M,
+                            lambda plan: self._plan_gap(p[:2], v[:2], plan, False, footprints, boxes, cap), good_m=m)
+        if found is None:
+            return False
+        self._commit_plan(found[0], v, True)
+        return True
+
+    def _commit_plan(self, plan: EscapePlan, v: FloatArray, is_now: bool) -> None:
+        """Commit ``plan``, found from a state with velocity ``v`` (``is_now``: this step's state, else a state after it):
+        a plan without a swing starts with its turn, latched (else turning would look like a swing to undo)."""
+        self._plan = plan
+        done = remaining_swing_rad(plan, math.atan2(float(v[1]), float(v[0]))) <= SWING_TOL_RAD
+        self._swing_done = done
+        self._row_latch = swing_ends_within(plan, v[:2], self.dt_s, done) if is_now else done
+        self.plans_committed += 1
+
     def _escape_exists(self, p: FloatArray, v: FloatArray, footprints: Sequence[FloatArray],
-                       boxes: FloatArray | None = None, lane_m: FloatArray | None = None) -> bool:
+                       boxes: FloatArray | None = None, lane_m: FloatArray | None = None,
+                       now: tuple[FloatArray, FloatArray] | None = None) -> bool:
         """Whether some obstacle backup from ``p``, ``v`` clears every footprint by the margin (one backup at a
         time, the one that worked last time first).
 
         A backup shown clear earlier is shown clear again without a search while its geometry has moved less
-        than its clearance then (:meth:`_escape_still_clear`)."""
+        than its clearance then (:meth:`_escape_still_clear`).  With none, a new "ahead" turn point; then, unless
+        the committed searched escape still holds from ``now`` (the state now: the QP keeps it), a searched
+        escape from ``p``, ``v``, else one from ``now``, for the QP to keep."""
         if self._escape_still_clear(p, v, footprints):
             return True
         if boxes is None:
@@ -710,6 +836,16 @@ class SafetyFilter:
         if self.settings.ahead_escape and self._commit_ahead(p, v, footprints, boxes, lane_m):
             self._last_escape = self._obs_opts.index("ahead")  # a new turn point ahead, its escape clear
             return True
+        if "searched" in self._obs_opts:
+            k = self._obs_opts.index("searched")
+            if now is not None and self._plan is not None and \
+                    float(self._obstacle_options(now[0], now[1], footprints, k, boxes, now=True)[k]) >= 0.0:
+                return False  # the committed escape holds now: the QP keeps it (no new search)
+            if self._search_plan(p, v, footprints, boxes):
+                self._last_escape = k
+                return True
+            if now is not None:
+                self._search_plan(now[0], now[1], footprints, boxes, is_now=True)
         return False
 
     def _escape_geometry(self, p: FloatArray, v: FloatArray, k: int) -> tuple[float, ...] | None:
@@ -718,7 +854,7 @@ class SafetyFilter:
         opt = self._obs_opts[k]
         vx, vy = float(v[0]), float(v[1])
         sp = math.hypot(vx, vy)
-        if sp < 1e-3 or opt.startswith("spiral"):
+        if sp < 1e-3 or opt.startswith("spiral") or opt == "searched":
             return None
         x, y = float(p[0]), float(p[1])
         r = sp * sp / self._turn
@@ -850,7 +986,8 @@ class SafetyFilter:
             per = self._sep_batch(own, nb, nb1, with_now, None if option is None else set(option[:k].tolist()))
             if footprints:  # one joint barrier: the best backup against every obstacle at once
                 only = None if option is None else int(option[k])
-                opts = np.array([self._obstacle_options(x[:d], x[d:], footprints, only, fboxes) for x in own])  # (B, O)
+                opts = np.array([self._obstacle_options(x[:d], x[d:], footprints, only, fboxes, now=with_now and j == 0)
+                                 for j, x in enumerate(own)])  # (B, O)
                 obs_per = opts.T[:, :, None]  # (O_obs, B, 1)
             else:
                 obs_per = np.zeros((1, len(own), 0))
@@ -876,15 +1013,25 @@ class SafetyFilter:
                 rows = self._sep_batch(np.array(three_l), nb[close], nb1[close], True).max(axis=0)
                 room = need_now * rows[0] - rows[1]
                 sep_ok = bool(np.all(rows[2] >= rows[1] + np.where(room > 0.0, 0.5 * st.share_sum, 0.5) * room - 1e-12))
+        if self._plan is not None:  # the committed escape's swing latch: now (the last step's rows), and after this step
+            self._swing_done = self._row_latch or remaining_swing_rad(self._plan, math.atan2(v[1], v[0])) <= SWING_TOL_RAD
+            self._row_latch = swing_ends_within(self._plan, v[:2], self.dt_s, self._swing_done)
+        self._ray_off = False
+        if self._plan is not None and footprints:
+            k = self._obs_opts.index("searched")
+            self._ray_off = float(self._obstacle_options(p, v, footprints, k, fboxes, now=True)[k]) >= 0.0
         quick_obs = not footprints or (st.obstacle_decay == 1.0 and  # then the barrier need only stay >= 0
                                        self._escape_exists(np.array(three_l[2][:d]), np.array(three_l[2][d:]),
-                                                           footprints, fboxes, lane_m))
+                                                           footprints, fboxes, lane_m, now=(p, v)))
         if sep_ok and quick_obs:
             if rows is not None:
                 self._note(float(np.min(rows[2])))
             return SafetyStep(u0, False, False, self.min_barrier)
 
         per_now = values(np.stack([np.zeros(d), u0]), with_now=True)
+        if footprints and "searched" in self._obs_opts and float(np.min(per_now[1][0])) < 0.0 and \
+                self._recover_plan(p, v, float(np.min(per_now[1][0])), footprints, fboxes):
+            per_now = values(np.stack([np.zeros(d), u0]), with_now=True)  # with the better escape
         sep, obs = per_now[0], per_now[1]
         h_sep0, h_bar, s0 = sep
         h_obs0, o0 = obs[0], obs[2]
@@ -919,7 +1066,8 @@ class SafetyFilter:
             if np.all(s1[0] >= target_sep - 1e-6) and np.all(o1[0] >= target_obs - 1e-6):
                 slack = False
                 break
-        if slack and footprints and np.all(h_obs0 >= 0.0) and not np.all(o1[0] >= target_obs - 1e-6):
+        searched_best = footprints and self._obs_opts[best_now[0]] == "searched"
+        if slack and footprints and (np.all(h_obs0 >= -1e-6) or searched_best) and not np.all(o1[0] >= target_obs - 1e-6):
             # the linearised QP lost the last obstacle escape: fly that escape itself (its own command keeps it,
             # the backup-CBF's fallback); walls outrank the separation margin
             u = self._backup_command(p, v, best_now[0])

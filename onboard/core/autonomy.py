@@ -109,7 +109,8 @@ MPC_PROFILES: dict[str, dict[str, Any]] = {
 #: pair escapes checked at 1 s instants (exact closest approach between them), a capped QP.
 SAFETY_PROFILES: dict[str, dict[str, Any]] = {
     "mission": {},
-    "486": {"iterations": 1, "backup_samples": 5, "qp_iter_limit": 12, "spiral_escapes": False, "ahead_escape": False},
+    "486": {"iterations": 1, "backup_samples": 5, "qp_iter_limit": 12, "spiral_escapes": False, "ahead_escape": False,
+            "searched_escape": False},
 }
 
 
@@ -228,7 +229,7 @@ def make_mode_manager(mission: Scenario, mpc: MpcSettings, planned: list[int] | 
         mission.n_vehicles, courses[:, :2], speeds, mission.controller.dt_s, mpc.horizon_steps,
         dz.turn_accel_fraction * lim.accel_max_m_s2, dz, dz.planner, groups=groups,
         priorities=priorities(mission), slow_speed_m_s=slow_speed(mission, speeds), planned=planned,
-        speed_min_m_s=lim.speed_min_m_s,
+        speed_min_m_s=lim.speed_min_m_s, hard_turn_accel_m_s2=mission.safety.hard_turn_fraction * lim.accel_max_m_s2,
     )
 
 

@@ -57,6 +57,8 @@ __all__ = [
     "PositionHistory",
     "free_distance_m",
     "fit_holding_site",
+    "fit_holding_sites",
+    "assign_sites",
     "fit_holding_site_3d",
     "footprint_polygons",
     "holding_radius_m",
@@ -302,9 +304,75 @@ def fit_holding_site(
         allowance fits in the reachable free region (retrace instead).
     """
     st = settings
-    starts = np.atleast_2d(np.asarray(entry_positions_m, dtype=float))[:, :2]
     r_min = holding_radius_m(speed_m_s, turn_accel_m_s2)
     r_shared = holding_radius_m((1.0 + st.phase_speed_fraction) * speed_m_s, turn_accel_m_s2) if n_members > 1 else r_min
+    pts, free, comp, lo, hi, step = _reachable_free(keep_out, entry_positions_m, settings, reach_from_m)
+    need = min(r_min, r_shared) + st.tracking_allowance_m
+    score = np.where(comp & (free >= need), free, -np.inf)
+    if not np.isfinite(score).any():
+        return None
+    k = int(np.argmax(score))  # first of equals in grid order: the same in every process
+    best = pts.reshape(-1, 2)[k].copy()
+    best_free = float(score.ravel()[k])
+    best, best_free = _refine(best, best_free, keep_out, lo, hi, step)
+    radii = _radii(best_free, r_min, r_shared, n_members, st)
+    if radii is None:
+        return None
+    return HoldingSite(best, best_free, radii[0], radii[1])
+
+
+def fit_holding_sites(
+    keep_out: Sequence[ConvexPolygon], entry_positions_m: FloatArray, speed_m_s: float, turn_accel_m_s2: float,
+    n_members: int, settings: HoldingSettings, reach_from_m: FloatArray | None = None,
+) -> list[HoldingSite] | None:
+    """Distinct holding sites, one circle each, for a group whose circles do not fit in one disc.
+
+    The space a fixed wing has in a box or a corridor narrower than the group's shared circle may still
+    hold one tight circle (``v_min^2 / turn_accel_m_s2``, the hard turn) per member in different places
+    (along a corridor).  Greedy: the reachable cell with the largest free disc (refined as in
+    :func:`fit_holding_site`), then the largest among the cells far enough from every site taken, and so
+    on, the centres at least ``2 r + separation_min_m + 2 tracking_allowance_m`` apart, so members on
+    their circles keep ``separation_min_m``.  Every circle's swept annulus clears every buffer.  Same
+    parameters as :func:`fit_holding_site`; None if fewer than ``n_members`` circles fit.
+    """
+    st = settings
+    r = holding_radius_m(speed_m_s, turn_accel_m_s2)
+    apart = 2.0 * r + st.separation_min_m + 2.0 * st.tracking_allowance_m
+    pts, free, comp, lo, hi, step = _reachable_free(keep_out, entry_positions_m, settings, reach_from_m)
+    score = np.where(comp & (free >= r + st.tracking_allowance_m), free, -np.inf).ravel()
+    flat = pts.reshape(-1, 2)
+    sites: list[HoldingSite] = []
+    for _ in range(n_members):
+        if not np.isfinite(score).any():
+            return None
+        k = int(np.argmax(score))
+        c, f = _refine(flat[k].copy(), float(score[k]), keep_out, lo, hi, step)
+        if any(float(np.linalg.norm(c - q.centre_m)) < apart for q in sites):
+            c, f = flat[k].copy(), float(score[k])  # the refinement drifted towards a site taken: the cell itself
+        sites.append(HoldingSite(c, f, (r,), False))
+        score[np.einsum("ij,ij->i", flat - c, flat - c) < apart * apart] = -np.inf
+    return sites
+
+
+def assign_sites(positions_m: FloatArray, sites: Sequence[HoldingSite], priorities: Sequence[int]) -> list[int]:
+    """Each member's site (index into ``sites``): in priority order (lowest index first), the nearest site not yet
+    taken to the member's position ``positions_m`` (M, 2)."""
+    free = list(range(len(sites)))
+    out = [0] * len(priorities)
+    for m in sorted(range(len(priorities)), key=lambda m: (priorities[m], m)):
+        d = [float(np.linalg.norm(np.asarray(positions_m[m], dtype=float)[:2] - sites[j].centre_m)) for j in free]
+        out[m] = free.pop(int(np.argmin(d)))
+    return out
+
+
+def _reachable_free(
+    keep_out: Sequence[ConvexPolygon], entry_positions_m: FloatArray, settings: HoldingSettings,
+    reach_from_m: FloatArray | None,
+) -> tuple[FloatArray, FloatArray, NDArray[np.bool_], FloatArray, FloatArray, float]:
+    """The candidate-centre grid: points (X, Y, 2), their free distance (X, Y), the reachable cells (X, Y), the
+    window's corners and the grid step."""
+    st = settings
+    starts = np.atleast_2d(np.asarray(entry_positions_m, dtype=float))[:, :2]
     extra = starts if reach_from_m is None else np.vstack([starts, np.asarray(reach_from_m, dtype=float)[None, :2]])
     b = st.window_block_m
     lo = np.floor((extra.min(axis=0) - st.search_radius_m) / b) * b
@@ -323,18 +391,7 @@ def fit_holding_site(
     comp = _component(passable, seeds)
     if reach_from_m is not None:
         comp &= _component(passable, [cell(np.asarray(reach_from_m, dtype=float))])
-    need = min(r_min, r_shared) + st.tracking_allowance_m
-    score = np.where(comp & (free >= need), free, -np.inf)
-    if not np.isfinite(score).any():
-        return None
-    k = int(np.argmax(score))  # first of equals in grid order: the same in every process
-    best = pts[k].copy()
-    best_free = float(score.ravel()[k])
-    best, best_free = _refine(best, best_free, keep_out, lo, hi, step)
-    radii = _radii(best_free, r_min, r_shared, n_members, st)
-    if radii is None:
-        return None
-    return HoldingSite(best, best_free, radii[0], radii[1])
+    return pts.reshape(gx.shape + (2,)), free, comp, lo, hi, step
 
 
 def _window_distance(points_m: FloatArray, lo: FloatArray, hi: FloatArray) -> FloatArray:

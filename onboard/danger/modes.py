@@ -40,7 +40,9 @@ from onboard.danger.holding import (
     HoldingSettings,
     HoldingSite,
     PositionHistory,
+    assign_sites,
     fit_holding_site,
+    fit_holding_sites,
     free_distance_m,
     ring_ranks,
     spacing_speeds,
@@ -277,6 +279,10 @@ class ModeManager:
         slowest commanded speed); the circle's radius is ``speed^2 / turn_accel_m_s2``.
     holding:
         No-path behaviour (:mod:`onboard.danger.holding`): fitted holding circle or retrace.
+    hard_turn_accel_m_s2:
+        Where the fleet's holding circle (at ``turn_accel_m_s2``) fits nowhere: distinct tight circles at
+        this lateral acceleration, one per UAV (:func:`~onboard.danger.holding.fit_holding_sites`), before
+        a retrace (None: not tried).  The safety filter's searched escape turns as hard.
     """
 
     def __init__(
@@ -284,7 +290,7 @@ class ModeManager:
         turn_accel_m_s2: float, settings: DangerSettings, planner: str, *,
         groups: Sequence[int] | None = None, priorities: Sequence[int] | None = None, slow_speed_m_s: float | None = None,
         planned: Sequence[int] | None = None, speed_min_m_s: float | None = None,
-        holding: HoldingSettings | None = None,
+        holding: HoldingSettings | None = None, hard_turn_accel_m_s2: float | None = None,
     ) -> None:
         self.n = n_vehicles
         self.course_dirs = np.asarray(course_dirs, dtype=float).reshape(n_vehicles, -1)[:, :2]
@@ -322,6 +328,8 @@ class ModeManager:
         #: each group's positions when it entered danger mode (the holding site's reachable region)
         self._entry: dict[int, tuple[int, FloatArray]] = {}
         self._sites: dict[int, tuple[int, HoldingSite | None]] = {}
+        self.hard_turn_accel_m_s2 = hard_turn_accel_m_s2
+        self._tight: dict[int, tuple[int, tuple[HoldingSite, ...] | None, list[int]]] = {}
         #: (t_s, UAV index, "hold" | "retrace" | "release") for every change of the no-path behaviour
         self.holding_log: list[tuple[float, int, str]] = []
 
@@ -458,6 +466,23 @@ class ModeManager:
         self._sites[i] = (world.version, site)
         return site
 
+    def _tight_site(self, i: int, world: ObstacleMap, p: FloatArray) -> HoldingSite | None:
+        """UAV ``i``'s own tight circle where the fleet's circle fits nowhere: a circle at ``v_min`` and the hard turn
+        for every UAV of the fleet, in distinct places, UAV ``i`` taking its site in priority order (nearest
+        first).  Computed once per map version; None if they do not all fit."""
+        if self.hard_turn_accel_m_s2 is None:
+            return None
+        cached = self._tight.get(i)
+        if cached is None or cached[0] != world.version:
+            order = [i] + [j for j in range(self.n) if j != i]
+            sites = fit_holding_sites(world.keep_out, p[order], self.holding_speed_m_s, self.hard_turn_accel_m_s2,
+                                      self.n, self.holding_settings, reach_from_m=p[i])
+            taken = [] if sites is None else assign_sites(p, sites, self.priorities)
+            cached = (world.version, None if sites is None else tuple(sites), taken)
+            self._tight[i] = cached
+        _, sites_t, taken = cached
+        return None if sites_t is None else sites_t[taken[i]]
+
     def _ring_rank(self, i: int, centre_m: FloatArray) -> int:
         """UAV ``i``'s circle (0: innermost): groups in order of their best priority; inside a group,
         the member that entered danger mode nearest the centre first (their approaches do not cross)."""
@@ -481,6 +506,10 @@ class ModeManager:
         speed = self.holding_speed_m_s
         kind = "hold"
         rank = 0 if site is None else self._ring_rank(i, site.centre_m)
+        turn_accel = self.turn_accel_m_s2
+        if site is None:
+            site = self._tight_site(i, world, p)  # a tight circle of its own (rank 0 of a site of one)
+            turn_accel = self.hard_turn_accel_m_s2 if self.hard_turn_accel_m_s2 is not None else turn_accel
         if site is not None:
             approach = None
             if float(np.linalg.norm(pi - site.centre_m)) > site.free_radius_m:
@@ -489,7 +518,7 @@ class ModeManager:
             if site.shared:
                 speed *= 1.0 + 0.5 * hs.phase_speed_fraction
             u.path = HoldingReference(site.centre_m, site.radii_m[rank], speed, self.dt_s, self.horizon_steps,
-                                      self.turn_accel_m_s2, hs.turn, hs, approach_m=approach)
+                                      turn_accel, hs.turn, hs, approach_m=approach)
         else:
             w = self._history[i].retrace_waypoints(pi)
             kind = "retrace"
