@@ -231,3 +231,25 @@ def test_campaign_box_scene_is_held_without_entering_a_wall(searched: bool) -> N
         assert clear >= 4.0 and m["separation"]["min_m"] >= 8.0
     else:
         assert clear < 4.0
+
+
+def test_the_plan_value_is_a_lower_bound_of_its_track_clearance() -> None:
+    """Seeded states, some inside a buffer: the plan's value never exceeds the signed distance (polygon_gap) of any of
+    its track points (a chord starting inside a buffer used to report the depth at its middle, not the start's)."""
+    from onboard.control.safety import polygon_gap
+
+    f = _filter()
+    keep = [q.vertices_m for q in _closed(300.0, 90.0)]
+    boxes = _boxes_of(keep)
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        p = np.array([rng.uniform(-300.0, 300.0), rng.uniform(-95.0, 95.0)])
+        h = rng.uniform(-math.pi, math.pi)
+        v = rng.uniform(18.0, 30.0) * np.array([math.cos(h), math.sin(h)])
+        plan = EscapePlan(float(rng.choice([-1.0, 1.0])), float(rng.uniform(0.0, 0.5 * math.pi)),
+                          h + rng.uniform(-1.0, 1.0), A_HARD, V_MIN)
+        g = f._plan_gap(p, v, plan, False, keep, boxes, 50.0)
+        tr = plan_track(plan, p, v)
+        assert tr is not None
+        worst_point = min(polygon_gap(q, poly) for q in tr[0] for poly in keep)
+        assert g <= worst_point + 1e-9

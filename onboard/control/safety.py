@@ -757,12 +757,14 @@ class SafetyFilter:
         sag = float(np.max(chords)) ** 2 * kappa / 8.0  # an arc of curvature <= kappa leaves its chord by <= L^2 k / 8
         lower = _box_box_gap(pts.min(axis=0) - sag, pts.max(axis=0) + sag, boxes)
         for k in np.argsort(lower).tolist():
-            if lower[k] >= best + sag:
+            if lower[k] > 0.0 and lower[k] >= best + sag:  # (a box distance bounds a clearance only where it is > 0)
                 break
             f = footprints[k]
             e = np.roll(f, -1, axis=0) - f
             n = np.stack([e[:, 1], -e[:, 0]], axis=1) / np.maximum(np.hypot(e[:, 0], e[:, 1]), 1e-12)[:, None]
-            hp = (pts @ n.T - np.einsum("ij,ij->i", n, f)).max(axis=1)  # <= the distance of each point (outward normals)
+            # <= each point's signed distance (outward normals): a lower bound outside, exactly minus the depth inside
+            hp = (pts @ n.T - np.einsum("ij,ij->i", n, f)).max(axis=1)
+            best = min(best, float(hp.min()))  # (segment_gap reports a chord's depth at its middle, not its deepest)
             lb = np.minimum(hp[:-1], hp[1:]) - 0.5 * chords  # the distance is 1-Lipschitz along a chord
             for j in np.argsort(lb).tolist():
                 if lb[j] - sag >= best:
