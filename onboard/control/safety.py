@@ -428,9 +428,6 @@ class SafetyFilter:
         #: it is flown within the step: plan_command then finishes it, and the next state starts the turn)
         self._swing_done = False
         self._row_latch = False
-        #: this step: the committed searched escape holds now, so the heuristic ray does not count (a UAV with a whole
-        #: escape is not let onto a ray that may end in a trap)
-        self._ray_off = False
         #: plans committed (searches that found one) and searches that found none
         self.plans_committed = 0
         self.plan_searches_failed = 0
@@ -539,9 +536,6 @@ class SafetyFilter:
                     out.append(-math.inf)
                     continue
                 out.append(self._ahead_gap(ph, vh, cm, footprints, boxes, cap))
-                continue
-            if opt == "straight" and self._ray_off:
-                out.append(-math.inf)
                 continue
             if opt in ("brake", "straight"):
                 if opt == "brake":
@@ -1018,10 +1012,6 @@ class SafetyFilter:
         if self._plan is not None:  # the committed escape's swing latch: now (the last step's rows), and after this step
             self._swing_done = self._row_latch or remaining_swing_rad(self._plan, math.atan2(v[1], v[0])) <= SWING_TOL_RAD
             self._row_latch = swing_ends_within(self._plan, v[:2], self.dt_s, self._swing_done)
-        self._ray_off = False
-        if self._plan is not None and footprints:
-            k = self._obs_opts.index("searched")
-            self._ray_off = float(self._obstacle_options(p, v, footprints, k, fboxes, now=True)[k]) >= 0.0
         quick_obs = not footprints or (st.obstacle_decay == 1.0 and  # then the barrier need only stay >= 0
                                        self._escape_exists(np.array(three_l[2][:d]), np.array(three_l[2][d:]),
                                                            footprints, fboxes, lane_m, now=(p, v)))
