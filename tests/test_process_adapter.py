@@ -108,7 +108,11 @@ def test_formation_error_fell(flown: dict[str, Any]) -> None:
                   if msg.get_type() == "UAVF_STATE_ENU" and msg.get_srcSystem() == sid
                   and 2000 <= msg.time_boot_ms < 1000 * end_s)
         assert sent_after > 0.5 * (FLIGHT_S - 2.5) / 0.1, f"UAV {sid} flew {sent_after} cycles after 2 s"
-        assert got >= sent_after - 2, f"UAV {sid}: {got} states at the ground for {sent_after} cycles flown"
+        # telemetry is latest-wins: a state the port has not drained when the next cycle offers one is replaced, and
+        # counted (a loaded machine: a fresh-clone CI run had 75 at the ground for 97 cycles); none may vanish uncounted
+        superseded = m["scheduler_superseded_by_type"].get("UAVF_STATE_ENU", 0)
+        assert got + superseded >= sent_after - 2, \
+            f"UAV {sid}: {got} states at the ground and {superseded} superseded for {sent_after} cycles flown"
     f = flown["mission"].formation_model()
     err = np.array([f.error_m(s[:, :2]) for s in st])
     assert err[0] > 4.0 and err[-1] < 0.5 * err[0], f"formation error {err[0]:.1f} m -> {err[-1]:.1f} m"

@@ -987,6 +987,8 @@ class AutonomyCore:
             "map_receiver": self.maps.counters.as_dict(),
             "gains_rejected": self.gains.rejected,
             "scheduler_bytes_by_type": dict(self.link.sched.counters.bytes_by_type),
+            # telemetry replaced unsent by a newer value of its kind (latest wins: states a slow port did not drain)
+            "scheduler_superseded_by_type": dict(self.link.sched.counters.superseded_by_type),
             "reports": [{"id": r.id, "seq": r.seq, "t_s": r.t_s} for r in self._reports],
             "events": self.events,
             "trajectory_columns": trajectory_columns(self.dim),

@@ -121,6 +121,8 @@ class SchedulerCounters:
     frames_by_class: dict[str, int] = field(default_factory=lambda: {c.name: 0 for c in MessageClass})
     bytes_by_type: dict[str, int] = field(default_factory=dict)
     superseded: int = 0
+    #: the superseded ones by message type (e.g. ``UAVF_STATE_ENU``: own states a busy port did not drain in time)
+    superseded_by_type: dict[str, int] = field(default_factory=dict)
     commands_refused: int = 0
 
     @property
@@ -237,6 +239,8 @@ class LinkScheduler:
         key = (source, msg.get_msgId())
         if key in self._telemetry:
             self.counters.superseded += 1
+            name = msg.get_type()
+            self.counters.superseded_by_type[name] = self.counters.superseded_by_type.get(name, 0) + 1
         elif self._states_since_s is None and self.settings.state_hold_s > 0 and batchable(msg):
             now = t_s if t_s is not None else self._last_s
             self._states_since_s = now if now is not None else -math.inf
