@@ -421,6 +421,7 @@ class SafetyFilter:
             self._obs_opts += ("spiral_right", "spiral_left")
         if settings.searched_escape and self._brake is None and limits.speed_min_m_s > 0.0:
             self._obs_opts += ("searched",)
+        self._k_searched = self._obs_opts.index("searched") if "searched" in self._obs_opts else None
         #: the searched escape's acceleration (inside the polygon the QP keeps), its committed plan, its swing latch
         self._a_hard = min(settings.hard_turn_fraction * limits.accel_max_m_s2, self._a_in)
         self._plan: EscapePlan | None = None
@@ -767,33 +768,23 @@ class SafetyFilter:
         return best
 
     def _search_plan(self, p: FloatArray, v: FloatArray, footprints: Sequence[FloatArray], boxes: FloatArray,
-                     is_now: bool = False) -> bool:
-        """Search a searched escape from ``p``, ``v`` that clears every footprint by the margin and commit it
-        (:mod:`onboard.control.escape`); False (the plan kept) when none does."""
+                     is_now: bool = False, need_m: float | None = None) -> bool:
+        """Search a searched escape from ``p``, ``v`` and commit it (:mod:`onboard.control.escape`): the first that
+        clears every footprint by the margin plus :data:`_PLAN_RESERVE_M`, else the one that clears most, if it clears
+        by ``need_m`` (default: the margin); False (the plan kept) when none does.
+
+        With every escape violated now (best value ``h``), ``need_m`` = ``h`` + margin + :data:`_RECOVER_HYSTERESIS_M`
+        commits only a better one (an escape switched every step is no escape); the filter then holds that one, "no
+        worse", and its own command is the fallback: the least violation, not the MPC's command held at the old one."""
         cap = self.settings.barrier_cap_m + self.settings.margin_m
         m = self.settings.margin_m
-        found = search_plan(v[:2], self._a_hard, self.limits.speed_min_m_s, m,
+        found = search_plan(v[:2], self._a_hard, self.limits.speed_min_m_s, m if need_m is None else need_m,
                             lambda plan: self._plan_gap(p[:2], v[:2], plan, False, footprints, boxes, cap),
-                            good_m=m + _PLAN_RESERVE_M)
+                            good_m=m + _PLAN_RESERVE_M if need_m is None else m)
         if found is None:
-            self.plan_searches_failed += 1
+            self.plan_searches_failed += int(need_m is None)
             return False
         self._commit_plan(found[0], v, is_now)
-        return True
-
-    def _recover_plan(self, p: FloatArray, v: FloatArray, h_now: float, footprints: Sequence[FloatArray],
-                      boxes: FloatArray) -> bool:
-        """Every escape is violated now (best value ``h_now`` < 0): commit the searched escape that clears most from
-        ``p``, ``v`` if it is better (the filter then holds that one, "no worse", and its own command is the
-        fallback: the least violation, not the MPC's command held at the old one); True if one was committed."""
-        cap = self.settings.barrier_cap_m + self.settings.margin_m
-        m = self.settings.margin_m
-        # a better one only (by _RECOVER_HYSTERESIS_M): an escape switched every step is no escape
-        found = search_plan(v[:2], self._a_hard, self.limits.speed_min_m_s, h_now + m + _RECOVER_HYSTERESIS_M,
-                            lambda plan: self._plan_gap(p[:2], v[:2], plan, False, footprints, boxes, cap), good_m=m)
-        if found is None:
-            return False
-        self._commit_plan(found[0], v, True)
         return True
 
     def _commit_plan(self, plan: EscapePlan, v: FloatArray, is_now: bool) -> None:
@@ -832,13 +823,13 @@ class SafetyFilter:
         if self.settings.ahead_escape and self._commit_ahead(p, v, footprints, boxes, lane_m):
             self._last_escape = self._obs_opts.index("ahead")  # a new turn point ahead, its escape clear
             return True
-        if "searched" in self._obs_opts:
-            k = self._obs_opts.index("searched")
+        ks = self._k_searched
+        if ks is not None:
             if now is not None and self._plan is not None and \
-                    float(self._obstacle_options(now[0], now[1], footprints, k, boxes, now=True)[k]) >= 0.0:
+                    float(self._obstacle_options(now[0], now[1], footprints, ks, boxes, now=True)[ks]) >= 0.0:
                 return False  # the committed escape holds now: the QP keeps it (no new search)
             if self._search_plan(p, v, footprints, boxes):
-                self._last_escape = k
+                self._last_escape = ks
                 return True
             if now is not None:
                 self._search_plan(now[0], now[1], footprints, boxes, is_now=True)
@@ -1021,8 +1012,9 @@ class SafetyFilter:
             return SafetyStep(u0, False, False, self.min_barrier)
 
         per_now = values(np.stack([np.zeros(d), u0]), with_now=True)
-        if footprints and "searched" in self._obs_opts and float(np.min(per_now[1][0])) < 0.0 and \
-                self._recover_plan(p, v, float(np.min(per_now[1][0])), footprints, fboxes):
+        h_best = float(np.min(per_now[1][0])) if footprints else math.inf
+        if self._k_searched is not None and h_best < 0.0 and self._search_plan(
+                p, v, footprints, fboxes, is_now=True, need_m=h_best + st.margin_m + _RECOVER_HYSTERESIS_M):
             per_now = values(np.stack([np.zeros(d), u0]), with_now=True)  # with the better escape
         sep, obs = per_now[0], per_now[1]
         h_sep0, h_bar, s0 = sep
