@@ -168,16 +168,51 @@ def _print_times(name: str, times: dict[str, float | None]) -> None:
     print(f"\n{name} (wall s): " + ", ".join(f"{k} {'-' if v is None else f'{v:.2f}'}" for k, v in times.items()))
 
 
+def _operator(port: int, token: str, line: str) -> dict[str, Any]:
+    """Send one operator command, return the answer (bounded: 10 tries of 1 s)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.settimeout(1.0)
+        for _ in range(10):
+            s.sendto(f"{token} {line}".encode(), ("127.0.0.1", port))
+            try:
+                return dict(json.loads(s.recv(65536)))
+            except TimeoutError:
+                continue
+    raise AssertionError(f"no answer to {line!r}")
+
+
+def _operator_port(wd: Path) -> tuple[int, str, list[str]]:
+    """An operator command port and token for the ground: ``(port, token, gcs arguments)``."""
+    token = "c0ffee0123456789abcdef42"
+    (wd / "operator.token").write_text(token + "\n")
+    (wd / "operator.token").chmod(0o600)
+    port = free_port()
+    return port, token, ["--command-port", str(port), "--command-token-file", str(wd / "operator.token")]
+
+
+def _new_process_flown_s(wd: Path) -> float:
+    """Mission seconds UAV 2's metrics file spans (after its restart: those of the new process)."""
+    try:
+        tr = json.loads((wd / "uav2_metrics.json").read_text()).get("trajectory") or []
+    except (OSError, ValueError):
+        return -1.0
+    return float(tr[-1][0]) - float(tr[0][0]) if tr and float(tr[0][0]) > T_FAULT_S else -1.0
+
+
 # ====================================================================== a: onboard process killed, restarted
-FLIGHT_A_S = 30.0
+#: long enough for any restart; the operator's ``stop`` ends the flight once UAV 2 flew ``FLOWN_AFTER_REJOIN_S``
+FLIGHT_A_S = 120.0
+#: mission seconds UAV 2's new process flies before the operator's stop
+FLOWN_AFTER_REJOIN_S = 12.0
 
 
 @pytest.fixture(scope="module")
 def onboard_restart(tmp_path_factory: pytest.TempPathFactory, sped_up_process_run: type) -> dict[str, Any]:
     wd = tmp_path_factory.mktemp("fault_onboard_restart")
     mission, sc = _mission(wd, FLIGHT_A_S)
+    port, token, gcs_args = _operator_port(wd)
     run: ProcessRun = sped_up_process_run(wd, mission, IDS, duration_s=FLIGHT_A_S, speedup=SPEEDUP,
-                                          onboard_args=["--config", str(wd / "onboard.yaml")])
+                                          onboard_args=["--config", str(wd / "onboard.yaml")], gcs_args=gcs_args)
     out: dict[str, Any] = {"wd": wd, "sc": sc}
     with _vehicles(wd, sc, run) as vehicles:
         try:
@@ -188,6 +223,10 @@ def onboard_restart(tmp_path_factory: pytest.TempPathFactory, sped_up_process_ru
             time.sleep(1.0)  # wall: down for 2 s of mission time, plus the new process's start-up
             out["t_restart"] = time.time()
             run.restart_onboard(2)
+            # the new process rejoins at the fleet's mission time; its first row is the rejoin
+            _wait(lambda: _new_process_flown_s(wd) >= FLOWN_AFTER_REJOIN_S, "UAV 2's new process flying", run)
+            out["mission_s_at_stop"] = min(_mission_time_s(wd, sid) for sid in IDS)
+            out["stop_answer"] = _operator(port, token, "stop")
         finally:
             out.update(_finish(run, list(vehicles.values()), FLIGHT_A_S))
     out.update(gcs=run.gcs_metrics(), uav=run.onboard_metrics(),
@@ -199,6 +238,7 @@ def test_a_ground_detects_the_onboard_restart_and_the_uav_rejoins(onboard_restar
     f = onboard_restart
     wd = f["wd"]
     assert f["status"] == 0, (wd / "gcs.log").read_text()[-2000:]
+    assert f["stop_answer"] == {"ok": True} and f["mission_s_at_stop"] < FLIGHT_A_S, f["stop_answer"]
     kinds = [(e["kind"], e["uav"]) for e in f["gcs"]["events"]]
     assert ("uav_restarted", 2) in kinds and ("rejoin_start", 2) in kinds, kinds
     assert f["gcs"]["links"]["2"]["restarts"] == 1 and f["gcs"]["links"]["2"]["started"]
@@ -215,9 +255,11 @@ def test_a_ground_detects_the_onboard_restart_and_the_uav_rejoins(onboard_restar
     assert acks and all(a.version == 1 for a in acks)
     states = [msg.time_boot_ms / 1000.0 for ts, msg in rows if ts >= t_rejoin and msg.get_type() == "UAVF_STATE_ENU"
               and msg.get_srcSystem() == 2 and msg.source_system == 2]
-    assert states and max(states) >= FLIGHT_A_S - 2.0, "UAV 2 flew (and reported states) to the end"
+    end_s = f["mission_s_at_stop"] - 2.0
+    assert states and max(states) >= end_s, "UAV 2 flew (and reported states) until the operator's stop"
     tr = np.array(m["trajectory"])
-    assert tr[0, 0] > T_FAULT_S and tr[-1, 0] >= FLIGHT_A_S - 2.0, "the new process flew the rest of the mission"
+    assert tr[0, 0] > T_FAULT_S and tr[-1, 0] >= end_s, "the new process flew the rest of the mission"
+    assert tr[-1, 0] - tr[0, 0] >= FLOWN_AFTER_REJOIN_S
     t_seen = _first(_texts(wd / "gcs_link1.tlog", 255), "UAV 2 restarted", after=f["t_restart"])
     assert t_seen is not None, "the ground told the fleet"
     _print_times("a: onboard restart", {
@@ -332,34 +374,24 @@ def test_b_no_process_left_running(vehicle_killed: dict[str, Any]) -> None:
 
 
 # ====================================================================== c: ground station killed, restarted
-FLIGHT_C_S = 24.0
-
-
-def _operator(port: int, token: str, line: str) -> dict[str, Any]:
-    """Send one operator command, return the answer (bounded: 10 tries of 1 s)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.settimeout(1.0)
-        for _ in range(10):
-            s.sendto(f"{token} {line}".encode(), ("127.0.0.1", port))
-            try:
-                return dict(json.loads(s.recv(65536)))
-            except TimeoutError:
-                continue
-    raise AssertionError(f"no answer to {line!r}")
+#: long enough for any restart; the operator's ``stop`` ends the flight (see ``ground_restart``)
+FLIGHT_C_S = 120.0
 
 
 @pytest.fixture(scope="module")
 def ground_restart(tmp_path_factory: pytest.TempPathFactory, sped_up_process_run: type) -> dict[str, Any]:
+    """Ground killed and restarted, then an operator obstacle; the operator's ``stop`` ends the flight.
+
+    The mission is long (``FLIGHT_C_S``) and the flight ends once every UAV applied the new map, so how
+    long the restarted ground takes to come up on a loaded machine cannot end the mission before the
+    operator's command (fresh-clone CI of 49db897: the 24 s mission was over before the command).
+    """
     wd = tmp_path_factory.mktemp("fault_ground_restart")
     mission, sc = _mission(wd, FLIGHT_C_S)
-    token = "c0ffee0123456789abcdef42"
-    (wd / "operator.token").write_text(token + "\n")
-    (wd / "operator.token").chmod(0o600)
-    port = free_port()
+    port, token, gcs_args = _operator_port(wd)
     run: ProcessRun = sped_up_process_run(
         wd, mission, IDS, duration_s=FLIGHT_C_S, speedup=SPEEDUP, onboard_args=["--config", str(wd / "onboard.yaml")],
-        gcs_args=["--journal", str(wd / "gcs_journal.jsonl"), "--command-port", str(port),
-                  "--command-token-file", str(wd / "operator.token")])
+        gcs_args=["--journal", str(wd / "gcs_journal.jsonl"), *gcs_args])
     out: dict[str, Any] = {"wd": wd, "sc": sc}
     try:
         run.start()
@@ -370,16 +402,44 @@ def ground_restart(tmp_path_factory: pytest.TempPathFactory, sped_up_process_run
         time.sleep(1.0)
         out["t_restart"] = time.time()
         run.restart_gcs()
-        _wait(lambda: any(ts > out["t_restart"] and "mission adopted" in t
-                          for ts, t in _texts(wd / "gcs_link1.tlog", 255)) or _adopted(wd), "gcs: mission adopted", run)
+        _wait(lambda: _adopted_in_log(wd) or _adopted(wd), "gcs: mission adopted", run)
         out["t_adopted_seen"] = time.time()
         out["answer"] = _operator(port, token, "obstacle " + " ".join(f"{v:g}" for v in OBSTACLE_XY))
+        if out["answer"].get("ok"):
+            v_new = int(out["answer"]["map_version"])
+            _wait(lambda: all(_map_version(wd, sid) == v_new for sid in IDS), "every UAV on the new map", run)
+            _wait(lambda: all(_reported_version(wd, sid) == v_new for sid in IDS), "every UAV reporting the new map", run)
+        out["mission_s_at_stop"] = min(_mission_time_s(wd, sid) for sid in IDS)
+        out["stop_answer"] = _operator(port, token, "stop")
     finally:
         out.update(_finish(run, [], FLIGHT_C_S))
     out.update(gcs=run.gcs_metrics(), uav=run.onboard_metrics(),
                track=fleet_track({sid: wd / f"gcs_link{sid}.tlog" for sid in IDS}, IDS),
                maps=_journal(wd, "map"), acks=_journal(wd, "ack"))
     return out
+
+
+def _adopted_in_log(wd: Path) -> bool:
+    """The restarted ground logged the adoption (only a restarted ground adopts; the log is cheap to read)."""
+    try:
+        return "mission adopted" in (wd / "gcs.log").read_text()
+    except OSError:
+        return False
+
+
+def _reported_version(wd: Path, sid: int) -> int:
+    """The map version of UAV ``sid``'s latest UAVF_LINK_STATUS in its tlog (-1: none yet)."""
+    cur = [msg.map_version for _, msg in read_tlog(wd / f"uav{sid}.tlog")
+           if msg.get_type() == "UAVF_LINK_STATUS" and msg.get_srcSystem() == sid]
+    return int(cur[-1]) if cur else -1
+
+
+def _map_version(wd: Path, sid: int) -> int:
+    """The map version in UAV ``sid``'s metrics file (-1: none yet)."""
+    try:
+        return int(json.loads((wd / f"uav{sid}_metrics.json").read_text()).get("map_version", -1))
+    except (OSError, ValueError, TypeError):
+        return -1
 
 
 def _journal(wd: Path, kind: str) -> list[dict[str, Any]]:
@@ -401,12 +461,14 @@ def test_c_restarted_ground_adopts_the_running_mission(ground_restart: dict[str,
     f = ground_restart
     wd = f["wd"]
     assert f["status"] == 0, (wd / "gcs.log").read_text()[-2000:]
+    assert f["stop_answer"] == {"ok": True}, f["stop_answer"]
+    assert f["mission_s_at_stop"] < FLIGHT_C_S, "ended by the operator's stop, not by the mission duration"
     kinds = [e["kind"] for e in f["gcs"]["events"]]
     assert "mission_adopted" in kinds, f["gcs"]["events"]
     assert "rejoin_start" not in kinds, "the UAVs were flying: no start sent again"
     for sid in IDS:
         tr = np.array(f["uav"][sid]["trajectory"])
-        assert tr[-1, 0] >= FLIGHT_C_S - 2.0
+        assert tr[-1, 0] >= f["mission_s_at_stop"] - 2.0, "flew until the operator's stop"
         assert np.all(np.diff(tr[:, 0]) > 0), "mission time never went back (no second start)"
     times: dict[str, float | None] = {}
     for sid in IDS:
