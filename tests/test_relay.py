@@ -395,3 +395,24 @@ def test_relayed_times_are_put_on_the_receivers_clock() -> None:
         g = 32.0 + 0.1 * k
         pol.observe(_msg(2, g - 9.0, (0.0, 0.0, 0.0), (25.0, 0.0, 0.0)), g + 0.006)
     assert pol.time_for(2, 1, t1) == t1
+
+
+def test_each_state_is_held_as_its_own_grid_values_and_a_non_finite_one_is_judged_by_name() -> None:
+    # the policy quantises a state once for all receivers (a one-entry memo by message): the next state of the
+    # same source, equal in every field but one, must not be taken for it
+    pol = _policy(_mission(8))
+    a = _msg(3, 1.0, (25.0, 30.0, 0.0), (25.0, 0.0, 0.0))
+    b = _msg(3, 1.0, (25.0, 30.04, 0.0), (25.0, 0.0, 0.0))  # 4 cm on: another grid point
+    for m in (a, b):
+        pol.observe(m, 1.0)
+        assert pol.due(2, 3, m, 1.0) and pol.due(4, 3, m, 1.0)  # 2 and 4: formation neighbours of 3
+    for dst in (2, 4):  # each holds b's grid values (a's are 4 cm off)
+        err = pol.prediction_error(dst, 3)
+        assert err is not None and err[0] < 1e-9 and err[1] < 1e-9, err
+    pol.observe(_msg(6, 1.0, (25.0, -30.0, 0.0), (25.0, 0.0, 0.0)), 1.0)  # the receiver's own state is known
+    bad = _msg(3, 1.1, (27.5, math.nan, 0.0), (25.0, 0.0, 0.0))
+    pol.observe(bad, 1.1)
+    assert pol.due(6, 3, bad, 1.1)  # not a neighbour of 6: relayed as it is, counted by its reason
+    assert pol.counters.by_reason["unquantisable"] == 1
+    with pytest.raises(ValueError, match="UAV 3"):  # a neighbour's relay needs the grid values it cannot have
+        pol.due(2, 3, bad, 1.1)

@@ -324,6 +324,12 @@ class AutonomyCore:
                                    polygon_sides=self.mpc_settings.polygon_sides)
         #: per fleet row: a real (relayed) state, not a lost neighbour's virtual slot member
         self._real_rows = [True] * self.n
+        # the neighbours' latest states as arrays too (row j: fleet member j; time -inf: none yet), for the
+        # common case of fleet_state (every neighbour heard within NEIGHBOUR_LOST_S): one extrapolation
+        self._nb_t_s = np.full(self.n, -math.inf)
+        self._nb_state = np.zeros((self.n, 2 * self.dim))
+        self._nb_accel = np.zeros((self.n, self.dim))
+        self._others = np.arange(self.n) != self.index
         #: ENU slot offsets of the formation (None: no formation), for lost neighbours' virtual members
         self._slots_m: FloatArray | None = (
             mission.formation_model().positions_enu_m(np.zeros(self.dim)) if mission.in_formation else None)
@@ -543,11 +549,24 @@ class AutonomyCore:
 
     def fleet_state(self, own: FloatArray, t_s: float) -> FloatArray | None:
         """``(N, 2dim)`` fleet state at mission time ``t_s``: own state + neighbours extrapolated (None if one is unknown)."""
-        fleet = np.empty((self.n, 2 * self.dim))
         d = self.dim
-        stale = lost = False
         real = self._real_rows
         real[:] = [True] * self.n
+        ages = t_s - self._nb_t_s[self._others]
+        if not self._lost and ages.max(initial=-math.inf) <= NEIGHBOUR_LOST_S:
+            # every neighbour heard within NEIGHBOUR_LOST_S (and none was lost): the loop below in one step,
+            # the same operations on every row
+            tau_c = np.maximum(0.0, np.minimum(t_s - self._nb_t_s, NEIGHBOUR_STALE_S))[:, None]
+            st, acc = self._nb_state, self._nb_accel
+            fleet = np.empty((self.n, 2 * d))
+            fleet[:, :d] = st[:, :d] + st[:, d:] * tau_c + 0.5 * acc * tau_c * tau_c
+            fleet[:, d:] = st[:, d:] + acc * tau_c
+            fleet[self.index] = own
+            if ages.max(initial=-math.inf) > NEIGHBOUR_STALE_S:
+                self.counters.stale_neighbour_cycles += 1
+            return fleet
+        fleet = np.empty((self.n, 2 * self.dim))
+        stale = lost = False
         for j, sid in enumerate(self.ids):
             if j == self.index:
                 fleet[j] = own
@@ -819,8 +838,10 @@ class AutonomyCore:
         if not math.isfinite(sum(v)) and not all(math.isfinite(c) for c in v):  # (a finite sum: all finite)
             return
         d = self.dim
-        self.neighbours[src] = _Neighbour(t_nb, np.array(v[:d] + v[3 : 3 + d], dtype=float),
-                                          np.array(v[6 : 6 + d], dtype=float))
+        nb = self.neighbours[src] = _Neighbour(t_nb, np.array(v[:d] + v[3 : 3 + d], dtype=float),
+                                               np.array(v[6 : 6 + d], dtype=float))
+        j = self.ids.index(src)
+        self._nb_t_s[j], self._nb_state[j], self._nb_accel[j] = t_nb, nb.state, nb.accel
 
     def on_ground_message(self, msg: Any, t_s: float) -> None:
         """Dispatch one accepted ground-link message."""

@@ -213,6 +213,10 @@ class RelayPolicy:
         self._clocks: dict[int, _ClockOffset] = {}
         #: per (dst, src): the quantised state last relayed and the ground time it was relayed
         self._sent: dict[tuple[int, int], tuple[_State, float]] = {}
+        #: the last message quantised and its grid state as held (None: not quantisable); one state is
+        #: judged for every other UAV in turn, so this saves N - 2 quantisations of each
+        self._q_msg: Any = None
+        self._q_held: _State | None = None
         self.counters = RelayCounters()
         #: the safe-mode gains the neighbour sets were computed from (:meth:`for_mission`; None: none)
         self.gains: Any | None = None
@@ -316,10 +320,24 @@ class RelayPolicy:
             return False
         c.by_reason[reason] += 1
         if reason != "unquantisable":
-            q = quantise_state(msg)
-            v = q.values_m()
-            self._sent[(dst, src)] = ((q.time_boot_ms / 1000.0, v[0:3], v[3:6], v[6:9]), t_s)
+            held = self._held(msg)
+            if held is None:  # relayed for a reason that does not look at the values (a formation neighbour)
+                raise ValueError(f"cannot quantise the state of UAV {src}: {_exact(msg)}")
+            self._sent[(dst, src)] = (held, t_s)
         return True
+
+    def _held(self, msg: Any) -> _State | None:
+        """``msg`` as a receiver holds it (its grid values in SI units), None if it cannot be quantised."""
+        if msg is not self._q_msg:
+            try:
+                q = quantise_state(msg)
+            except ValueError:
+                held = None
+            else:
+                v = q.values_m()
+                held = (q.time_boot_ms / 1000.0, v[0:3], v[3:6], v[6:9])
+            self._q_msg, self._q_held = msg, held
+        return self._q_held
 
     # ------------------------------------------------------------------ the decision
     def _reason(self, dst: int, src: int, msg: Any, t_s: float) -> str | None:
@@ -338,16 +356,10 @@ class RelayPolicy:
         if self.groups.get(dst) != self.groups.get(src) and _closest_m(a, b, h_c) < d_c:
             return "conflict"
         sent = self._sent.get((dst, src))
-        if sent is None or t_s - sent[1] >= st.low_period_s - st.period_slack_s:
-            try:
-                quantise_state(msg)
-            except ValueError:
-                return "unquantisable"
-            return "period"
-        try:
-            quantise_state(msg)
-        except ValueError:
+        if self._held(msg) is None:
             return "unquantisable"
+        if sent is None or t_s - sent[1] >= st.low_period_s - st.period_slack_s:
+            return "period"
         dp, dv = _prediction_error(sent[0], b, st.prediction_cap_s)
         if dp > st.dr_position_m or dv > st.dr_velocity_m_s:
             return "deviation"
@@ -387,16 +399,23 @@ def _prediction_error(held: _State, truth: _State, cap_s: float) -> tuple[float,
     """How far the receiver's prediction of ``held`` to ``truth``'s time is from ``truth`` (m, m/s)."""
     t0, p, v, a = held
     tau = max(0.0, min(truth[0] - t0, cap_s))
-    ep = math.sqrt(sum((p[k] + v[k] * tau + 0.5 * a[k] * tau * tau - truth[1][k]) ** 2 for k in range(3)))
-    ev = math.sqrt(sum((v[k] + a[k] * tau - truth[2][k]) ** 2 for k in range(3)))
+    # written out per axis (the relay judges every pair at 10 Hz): the same operations in the same order
+    tp, tv = truth[1], truth[2]
+    ep = math.sqrt((p[0] + v[0] * tau + 0.5 * a[0] * tau * tau - tp[0]) ** 2
+                   + (p[1] + v[1] * tau + 0.5 * a[1] * tau * tau - tp[1]) ** 2
+                   + (p[2] + v[2] * tau + 0.5 * a[2] * tau * tau - tp[2]) ** 2)
+    ev = math.sqrt((v[0] + a[0] * tau - tv[0]) ** 2 + (v[1] + a[1] * tau - tv[1]) ** 2 + (v[2] + a[2] * tau - tv[2]) ** 2)
     return ep, ev
 
 
 def _closest_m(a: _State, b: _State, horizon_s: float) -> float:
     """Constant-velocity closest approach of two states within ``horizon_s`` (b brought to a's time first), m."""
     dt = a[0] - b[0]
-    dp = [b[1][k] + b[2][k] * dt - a[1][k] for k in range(3)]
-    dv = [b[2][k] - a[2][k] for k in range(3)]
-    vv = sum(x * x for x in dv)
-    t = 0.0 if vv < 1e-12 else max(0.0, min(horizon_s, -sum(dp[k] * dv[k] for k in range(3)) / vv))
-    return math.sqrt(sum((dp[k] + dv[k] * t) ** 2 for k in range(3)))
+    (ax, ay, az), (avx, avy, avz) = a[1], a[2]
+    (bx, by, bz), (bvx, bvy, bvz) = b[1], b[2]
+    # written out per axis (the relay judges every pair at 10 Hz): the same operations in the same order
+    d0, d1, d2 = bx + bvx * dt - ax, by + bvy * dt - ay, bz + bvz * dt - az
+    w0, w1, w2 = bvx - avx, bvy - avy, bvz - avz
+    vv = w0 * w0 + w1 * w1 + w2 * w2
+    t = 0.0 if vv < 1e-12 else max(0.0, min(horizon_s, -(d0 * w0 + d1 * w1 + d2 * w2) / vv))
+    return math.sqrt((d0 + w0 * t) ** 2 + (d1 + w1 * t) ** 2 + (d2 + w2 * t) ** 2)

@@ -103,7 +103,10 @@ def quantise_state(msg: Any) -> QuantisedState:
     try:
         # quantise_cm on each field, in one expression (the relay and every pack quantise each state they touch):
         # round() of an infinite float raises OverflowError and of a NaN ValueError; int() does for numpy scalars
-        x, y, z, vx, vy, vz, ax, ay, az = (int(round(v * 100.0)) for v in vals)
+        # (written out: a generator here was a tenth of a 16-UAV fast-time run)
+        x, y, z = int(round(vals[0] * 100.0)), int(round(vals[1] * 100.0)), int(round(vals[2] * 100.0))
+        vx, vy, vz = int(round(vals[3] * 100.0)), int(round(vals[4] * 100.0)), int(round(vals[5] * 100.0))
+        ax, ay, az = int(round(vals[6] * 100.0)), int(round(vals[7] * 100.0)), int(round(vals[8] * 100.0))
     except (OverflowError, ValueError):
         bad = next((v for v in vals if not math.isfinite(v * 100.0)), vals)
         raise ValueError(f"cannot quantise {bad!r}") from None
