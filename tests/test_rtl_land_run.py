@@ -30,6 +30,12 @@ UAVF = [sys.executable, "-m", "onboard.program.cli"]
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]
 
+#: mission time from which the console sends ``rtl 2``, s (it lands later by the console's start-up)
+RTL_AFTER_S = 20.0
+#: mission seconds from UAV 2's first westward cycle (its RTL under way) after which the other three must
+#: fly the square's three corners again (measured: back within 8-10.4 s, idle and beside four CPU hogs)
+SETTLE_S = 15.0
+
 
 def _operator(out: Path, proc: subprocess.Popen[str], timeout_s: float = 60.0) -> tuple[str, str]:
     deadline = time.monotonic() + timeout_s
@@ -43,7 +49,8 @@ def _operator(out: Path, proc: subprocess.Popen[str], timeout_s: float = 60.0) -
     raise AssertionError("uavf run did not log its operator port")
 
 
-def _started(gcs: str, token: str, timeout_s: float = 60.0) -> None:
+def _started(gcs: str, token: str, mission_s: float, timeout_s: float = 60.0) -> None:
+    """Wait (bounded, wall) until every UAV started and the mission time is ``mission_s`` or more."""
     from groundstation.console.client import UdpGroundClient
 
     client = UdpGroundClient.open(gcs, token, timeout_s=1.0)
@@ -52,12 +59,13 @@ def _started(gcs: str, token: str, timeout_s: float = 60.0) -> None:
         try:
             snap = client.request("snapshot").get("snapshot") or {}
             uavs = snap.get("uavs") or []
-            if uavs and all(u.get("started") for u in uavs):
+            t = snap.get("mission_time_s")
+            if uavs and all(u.get("started") for u in uavs) and t is not None and t >= mission_s:
                 return
         except Exception:  # noqa: BLE001 - the ground station is starting
             pass
-        time.sleep(0.5)
-    raise AssertionError("the mission did not start")
+        time.sleep(0.2)
+    raise AssertionError(f"the mission did not start and reach {mission_s:g} s")
 
 
 def test_console_rtl_takes_one_copter_home_and_lands_it(tmp_path: Path) -> None:
@@ -68,8 +76,7 @@ def test_console_rtl_takes_one_copter_home_and_lands_it(tmp_path: Path) -> None:
                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         gcs, token = _operator(out, run)
-        _started(gcs, token)
-        time.sleep(5.0)  # 20 s of mission: UAV 2 about 100 m east of its home
+        _started(gcs, token, RTL_AFTER_S)  # UAV 2 about 100 m east of its home
         reply = subprocess.run(UAVF + ["console", "--gcs", gcs, "--token-file", token, "--cmd", "rtl 2"], cwd=ROOT,
                                capture_output=True, text=True, timeout=60)
         assert reply.returncode == 0, reply.stdout + reply.stderr
@@ -94,26 +101,34 @@ def test_console_rtl_takes_one_copter_home_and_lands_it(tmp_path: Path) -> None:
     home = (-10.0, -5.0)
     p2 = (float(last[2]["east_m"]), float(last[2]["north_m"]))
     assert math.dist(p2, home) < 2.0 and math.hypot(float(last[2]["vel_east_m_s"]), float(last[2]["vel_north_m_s"])) < 0.3
+    # when UAV 2's RTL took effect, on the mission clock: its first cycle flying west after the RTL was sent
+    # (the console's start-up sets when that is: 24.6 s idle, 35.5 s beside four CPU hogs)
+    t_west = min(float(r["t_s"]) for r in rows
+                 if int(r["uav"]) == 2 and float(r["t_s"]) >= RTL_AFTER_S and float(r["vel_east_m_s"]) < 0.0)
+    t_settled = t_west + SETTLE_S
+    assert t_settled <= 70.0, f"UAV 2 turned home only at {t_west:.1f} s: too late to judge the others"
+    t_late = max(60.0, t_settled)
     for u in (1, 3, 4):
         assert float(last[u]["east_m"]) > 350.0, last[u]
-        # 60-85 s (the last cycles are the shutdown's): east at the formation's 5 m/s, the distance flown over
-        # the time (a velocity sample of a loaded real-time run jitters by +-0.6 m/s; the flight does not)
-        late = [r for r in rows if int(r["uav"]) == u and 60.0 <= float(r["t_s"]) <= 85.0]
-        assert len(late) > 200
+        # 60 s (or once settled) to 85 s (the last cycles are the shutdown's): east at the formation's 5 m/s, the
+        # distance flown over the time (a velocity sample of a loaded real-time run jitters by +-0.6 m/s; the
+        # flight does not); 8 of the 10 cycles per second at least
+        late = [r for r in rows if int(r["uav"]) == u and t_late <= float(r["t_s"]) <= 85.0]
+        assert len(late) > 8.0 * (85.0 - t_late)
         a, b = late[0], late[-1]
         span_s = float(b["t_s"]) - float(a["t_s"])
         assert abs((float(b["east_m"]) - float(a["east_m"])) / span_s - 5.0) < 0.1, (a, b)
         assert abs(float(b["north_m"]) - float(a["north_m"])) < 1.0, (a, b)
         north = [float(r["north_m"]) for r in late]  # no weave (the paper_square flight swung +-15 m): a straight track
         assert max(north) - min(north) < 1.0, (min(north), max(north))
-    # from 40 s on (20 s after the RTL): three corners of the 5 m square, whatever UAV 2 did
+    # from SETTLE_S after UAV 2 turned home: three corners of the 5 m square, whatever UAV 2 did
     by_t: dict[str, dict[int, tuple[float, float]]] = {}
     for r in rows:
         by_t.setdefault(r["t_s"], {})[int(r["uav"])] = (float(r["east_m"]), float(r["north_m"]))
     want = sorted([5.0, 5.0, 5.0 * math.sqrt(2.0)])
     checked = 0
     for t, p in by_t.items():
-        if float(t) >= 40.0 and all(u in p for u in (1, 3, 4)):
+        if float(t) >= t_settled and all(u in p for u in (1, 3, 4)):
             d = sorted(math.dist(p[a], p[b]) for a, b in ((1, 3), (1, 4), (3, 4)))
             assert max(abs(x - y) for x, y in zip(d, want, strict=True)) < 1.0, (t, d)
             checked += 1
