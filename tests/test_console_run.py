@@ -39,6 +39,9 @@ ROOT = Path(__file__).resolve().parents[1]
 UAVF = [sys.executable, "-m", "onboard.program.cli"]
 TMUX = shutil.which("tmux")
 SPEEDUP = 2
+#: the flight (mission s): the 30 m square reformed at 86 s idle and at 118 s beside four CPU hogs (the stream
+#: re-engagements and stale neighbour cycles of a loaded machine), so 120 s left it 2 s; the last 10 s are judged
+DURATION_S = 150.0
 
 
 def _free_udp_port() -> int:
@@ -117,7 +120,8 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     tmp = tmp_path_factory.mktemp("console_run")
     out = tmp / "paper_square"
     scenario = ROOT / "sitl_scenarios" / "paper_square.yaml"
-    run = subprocess.Popen(UAVF + ["run", str(scenario), "--out", str(out), "--no-plots", "--speedup", str(SPEEDUP)],
+    run = subprocess.Popen(UAVF + ["run", str(scenario), "--out", str(out), "--no-plots", "--speedup", str(SPEEDUP),
+                                   "--duration-s", f"{DURATION_S:g}"],
                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     res: dict[str, Any] = {"out": out, "tmp": tmp}
     tmux: Tmux | None = None
@@ -154,7 +158,7 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
         res["screen_confirm"] = tmux.wait_for("changes the flight of all 4 UAVs", 30)
         tmux.keys("y")
         res["screen_formation"] = tmux.wait_for("sent safe-mode gains v2 (shape square, spacing 30 m)", 30)
-        while (_snapshot(client).get("mission_time_s") or 0.0) < 110.0:
+        while (_snapshot(client).get("mission_time_s") or 0.0) < DURATION_S - 10.0:
             time.sleep(1.0)
         png = tmp / "map.png"
         tmux.type(f"map save {png}")
@@ -242,7 +246,7 @@ def test_the_report_and_tlogs_show_both_changes(flight: dict[str, Any]) -> None:
     assert float(np.median(sides)) == pytest.approx(30.0, abs=1.0) and min(sides) > 25.0
     assert float(np.median(diagonals)) == pytest.approx(30.0 * 2 ** 0.5, abs=1.5)
     # uavf run's status lines (no terminal: one every 10 s)
-    lines = [ln for ln in flight["stderr"].splitlines() if re.match(r"t +[0-9.]+/120 s", ln)]
+    lines = [ln for ln in flight["stderr"].splitlines() if re.match(rf"t +[0-9.]+/{DURATION_S:g} s", ln)]
     assert len(lines) >= 2 and any("map v2" in ln for ln in lines)
 
 
