@@ -179,11 +179,29 @@ def test_fixed_wing_swaps_keep_the_separation(n: int, seed: int) -> None:
     assert v_min >= FIXED_WING.speed_min_m_s - 0.05  # it turned, never slowed below the floor
 
 
-@pytest.mark.parametrize("seed", range(3))
-@pytest.mark.parametrize("n", [2, 4])
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("n", [2, 4, 5])
 def test_copter_swaps_keep_the_separation(n: int, seed: int) -> None:
+    # (with the MPC's 0.5 m/s speed floor binding the filter too, 4 of 32 such swaps met 1.93-1.98 m apart)
     d_min, _, _ = _fly_swap(COPTER, 2.0, n, seed, 900)
     assert d_min >= 2.0, f"closest approach {d_min:.2f} m"
+
+
+def test_a_copter_brakes_below_its_mission_speed_floor_to_keep_the_separation() -> None:
+    """A multicopter's ``speed_min_m_s`` is its MPC's band, not its airframe's: the filter's backup for it is braking
+    to a stop, so the filter may brake below the floor (a fixed wing's floor stays a hard row)."""
+    filters = [SafetyFilter(i, 2, DT, COPTER, SafetySettings(separation_min_m=2.0)) for i in range(2)]
+    p = np.array([[0.0, 0.0], [6.0, 0.0]])
+    v = np.array([[0.5, 0.0], [-0.5, 0.0]])  # head-on at the floor, both commanded to hold their speed
+    d_min, speeds = math.inf, []
+    for _ in range(100):
+        fleet = np.c_[p, v]
+        a = np.array([f.step(fleet, np.zeros(2)).accel_m_s2 for f in filters])
+        p, v = p + v * DT + 0.5 * DT * DT * a, v + a * DT
+        d_min = min(d_min, float(np.linalg.norm(p[0] - p[1])))
+        speeds.append(float(np.linalg.norm(v[0])))
+    assert d_min >= 2.0, f"closest approach {d_min:.2f} m"
+    assert min(speeds) < 0.1  # it stopped
 
 
 def test_unfiltered_swaps_collide() -> None:

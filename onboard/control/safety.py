@@ -1094,7 +1094,9 @@ class SafetyFilter:
             h_hi.append(max(self._v_in - float(nk @ v), -self._a_in * dt))
         vh = v[:2]
         sp = float(np.linalg.norm(vh))
-        if self.limits.speed_min_m_s > 0.0 and sp > 0.5 * self.limits.speed_min_m_s:
+        # (a multicopter's speed floor is its MPC's band, not its airframe's: its backup brakes to a stop, so a floor
+        # here made that backup unflyable; four copters at the 0.5 m/s floor met 1.98 m apart, criterion 2 m)
+        if self._brake is None and self.limits.speed_min_m_s > 0.0 and sp > 0.5 * self.limits.speed_min_m_s:
             c = np.zeros(d)
             c[:2] = vh / sp
             hard.append(c * dt)
