@@ -135,7 +135,8 @@ class GcsConfig:
 
     def core_settings(self) -> GroundCoreSettings:
         """The ground core's part of the settings."""
-        return GroundCoreSettings(self.system_id, self.start_delay_s, self.auto_start, self.startup_timeout_s, self.duration_s)
+        return GroundCoreSettings(self.system_id, self.start_delay_s, self.auto_start, self.startup_timeout_s, self.duration_s,
+                                  clock_rate=float(self.speedup))
 
 
 def load_gcs_config(path: str | None, overrides: dict[str, Any]) -> GcsConfig:

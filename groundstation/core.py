@@ -53,7 +53,8 @@ scheduler: commands > map/gains > telemetry within 11,520 B/s), a
 
 Events (:attr:`GroundCore.events`): ``{"t_s", "uav", "kind", "text"}``, kinds
 ``command_failed``, ``command_rejected``, ``uav_lost``, ``uav_back``, ``uav_restarted``,
-``rejoin_start``, ``mission_adopted``, ``gains_unconfirmed``, and ``uav_text`` (a UAV's STATUSTEXT, with ``severity``).
+``rejoin_start``, ``mission_adopted``, ``mission_stopped`` (the operator's ``stop``), ``gains_unconfirmed``,
+and ``uav_text`` (a UAV's STATUSTEXT, with ``severity``).
 """
 
 from __future__ import annotations
@@ -119,6 +120,10 @@ class GroundCoreSettings:
         A UAV from which nothing was accepted for this long is lost, s (> 0).
     gains_timeout_s:
         Report the gains unconfirmed (an event; they are still repeated) after this long, s (> 0).
+    clock_rate:
+        Ground-clock seconds per wall-clock second (> 0): the speedup of a sped-up run.  The journal
+        stamps the mission start in wall-clock time; a restarted ground converts the time since then
+        with it (at 2x, 6 wall s after the start is mission time 12 s).
     """
 
     system_id: int = 255
@@ -130,6 +135,7 @@ class GroundCoreSettings:
     command_timeout_s: float = 5.0
     uav_lost_s: float = 3.0
     gains_timeout_s: float = 10.0
+    clock_rate: float = 1.0
 
     def __post_init__(self) -> None:
         if isinstance(self.system_id, bool) or not isinstance(self.system_id, int) or not 1 <= self.system_id <= 255:
@@ -138,7 +144,7 @@ class GroundCoreSettings:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise SettingError(name, f"must be a finite number >= 0, got {v!r}")
-        for name in ("command_retry_s", "command_timeout_s", "uav_lost_s", "gains_timeout_s"):
+        for name in ("command_retry_s", "command_timeout_s", "uav_lost_s", "gains_timeout_s", "clock_rate"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise SettingError(name, f"must be a finite number > 0, got {v!r}")
@@ -367,7 +373,8 @@ class GroundCore:
         j = self._journal
         if j is None or j.start is None:
             return
-        elapsed_s = self._wall_clock() - j.start[1]  # negative: restarted within the start delay
+        # ground-clock seconds since the journalled start (negative: restarted within the start delay)
+        elapsed_s = (self._wall_clock() - j.start[1]) * self.settings.clock_rate
         duration = self.settings.duration_s
         if duration and elapsed_s >= duration:
             _log.info("journalled mission start %.1f s ago: that flight is over, starting afresh", elapsed_s)
@@ -382,7 +389,8 @@ class GroundCore:
     def _journal_start(self, t_s: float) -> None:
         """Journal the mission start time (ground clock) and its wall-clock time."""
         if self._journal is not None and self.t_start_s is not None:
-            self._journal.record_start(self.t_start_s, self._wall_clock() + (self.t_start_s - t_s))
+            self._journal.record_start(self.t_start_s,
+                                       self._wall_clock() + (self.t_start_s - t_s) / self.settings.clock_rate)
 
     def _journal_end(self, t_s: float) -> None:
         if self._journal is not None:
@@ -680,6 +688,9 @@ class GroundCore:
         if cmd == "stop":
             self.finished = True
             self._journal_end(t_s)
+            t_m = None if self.t_start_s is None else t_s - self.t_start_s
+            self._event(t_s, None, "mission_stopped", "mission stopped by the operator"
+                        + ("" if t_m is None else f" at t={t_m:.1f}s"), severity=mavlink.MAV_SEVERITY_NOTICE)
             return {"ok": True}
         if cmd == "obstacle":
             try:

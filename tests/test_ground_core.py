@@ -556,3 +556,35 @@ def test_a_removed_obstacle_stays_removed_across_a_ground_restart(tmp_path: Path
     b = MapAuthority(mission, MapJournal.open(jpath, mission))
     assert b.version == 4 and map_crc32(b.content) == crc
     assert [o.vertices_m.tolist() for o in b.world.obstacles] == listed
+
+
+def test_a_restarted_ground_of_a_sped_up_run_adopts_the_mission_time_of_its_own_clock(tmp_path: Path) -> None:
+    """At ``clock_rate`` 2 (``--speedup 2``) the journal's wall-clock stamps are converted: 10 wall s after the
+    start is 20 s of mission (before: 10 s, so a restarted ground's mission clock ran 10 s behind the UAVs')."""
+    from groundstation.journal import MapJournal
+
+    mission = load_scenario(MISSION)
+    jpath = tmp_path / "gcs_journal.jsonl"
+    ground_s = [100.0]
+
+    def wall() -> float:  # the wall clock runs at half the ground clock's rate
+        return UNIX0 + ground_s[0] / 2.0
+
+    settings = GroundCoreSettings(start_delay_s=1.0, clock_rate=2.0)
+    journal = MapJournal.open(jpath, mission)
+    core = GroundCore(mission, KEY, IDS, settings, signing_clock=wall, journal=journal)
+    core.begin(ground_s[0])
+    core.start_mission(ground_s[0])
+    t_start = core.t_start_s
+    assert t_start == pytest.approx(101.0)
+    journal.close()
+    # the mission starts 1 ground s = 0.5 wall s after the command
+    assert MapJournal.open(jpath, mission).start == (pytest.approx(101.0), pytest.approx(wall() + 0.5))
+    ground_s[0] = 121.0  # the ground restarts 20 ground s (10 wall s) after the start, same clock origin
+    core = GroundCore(mission, KEY, IDS, settings, signing_clock=wall, journal=MapJournal.open(jpath, mission))
+    core.begin(ground_s[0])
+    assert [e["kind"] for e in core.events] == ["mission_adopted"]
+    assert core.t_start_s == pytest.approx(t_start)
+    assert "t=20.0s" in core.events[0]["text"]
+    with pytest.raises(SettingError, match="clock_rate"):
+        GroundCoreSettings(clock_rate=0.0)
