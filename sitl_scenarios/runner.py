@@ -492,7 +492,12 @@ class ScenarioRun:
                 if time.monotonic() > deadline:
                     failure = f"run did not end within {deadline - t_wall0:.0f} s"
                     break
-            if failure is None:  # let the onboard processes write their metrics (they stop 2 s after the gcs)
+            if failure is None and _operator_stopped(start_file):
+                # the operator ended the mission before its duration: the onboard processes would fly on (without
+                # a ground) until it, and the report would judge that flight; stop them now (they write their
+                # metrics on SIGTERM)
+                _log.info("the operator stopped the mission: stopping the onboard processes")
+            elif failure is None:  # let the onboard processes write their metrics (they stop 2 s after the gcs)
                 for p in procs.onboard:
                     try:
                         p.wait(timeout=5.0)
@@ -899,3 +904,12 @@ def run_scenario(options: RunOptions) -> int:
     """Build and fly one run; returns 0 (criteria pass) or 1 (fail); raises UavfError on bad input or a failed part."""
     run = ScenarioRun(options)
     return run.run()
+
+
+def _operator_stopped(gcs_metrics: Path) -> bool:
+    """Whether the ground's metrics record the operator's ``stop`` (event ``mission_stopped``)."""
+    try:
+        events = json.loads(gcs_metrics.read_text()).get("events") or []
+    except (OSError, ValueError):
+        return False
+    return any(isinstance(e, dict) and e.get("kind") == "mission_stopped" for e in events)
