@@ -298,7 +298,8 @@ def test_uavf_run_console_shows_the_console_on_the_terminal(tmp_path: Path) -> N
     out = tmp_path / "short"
     scenario = ROOT / "sitl_scenarios" / "paper_square.yaml"
     done = tmp_path / "status"
-    cmd = [*UAVF, "run", str(scenario), "--out", str(out), "--duration-s", "8", "--speedup", "4", "--no-plots", "--console"]
+    # 30 s of mission (7.5 wall s): beside four CPU hogs the console connected only 2.5 s before an 8 s run ended
+    cmd = [*UAVF, "run", str(scenario), "--out", str(out), "--duration-s", "30", "--speedup", "4", "--no-plots", "--console"]
     tmux = Tmux(f"uavf-run-console-{int(time.time())}", ["sh", "-c", f"'{' '.join(cmd)}; echo $? > {done}; sleep 30'"])
     try:
         screen = tmux.wait_for("connected to udp:127.0.0.1", 90)
@@ -309,7 +310,7 @@ def test_uavf_run_console_shows_the_console_on_the_terminal(tmp_path: Path) -> N
         assert done.exists(), tmux.screen()
     finally:
         tmux.kill()
-    assert done.read_text().strip() in ("0", "1")  # judged (8 s: not formed yet), not a failure of a part
+    assert done.read_text().strip() in ("0", "1")  # judged (30 s: perhaps not formed yet), not a failure of a part
     m = json.loads((out / "metrics.json").read_text())
     assert "error" not in m and any(p["role"] == "console" for p in m["run"]["processes"])
     kinds = [json.loads(ln)["kind"] for ln in (out / "logs" / "console_events.jsonl").read_text().splitlines()]
