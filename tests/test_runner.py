@@ -154,8 +154,8 @@ def test_vehicle_tlog_holds_the_fixed_wing_attitude_stream(paper_square: dict[st
 @pytest.mark.parametrize("personality", ["px4", "ardupilot"])
 def test_copter_square_passes(copters: dict[str, dict[str, object]], personality: str) -> None:
     r = copters[personality]
-    assert r["status"] == 0, (r["stdout"], r["stderr"])
     out = Path(str(r["out"]))
+    assert r["status"] == 0, (r["stdout"], r["stderr"], _loop_record(out))
     m = json.loads((out / "metrics.json").read_text())
     assert m["passed"]
     assert m["run"]["profile"] == f"{personality}-copter" and m["run"]["start"] == "ground"
@@ -165,6 +165,26 @@ def test_copter_square_passes(copters: dict[str, dict[str, object]], personality
     assert hb and hb[0].autopilot == (12 if personality == "px4" else 3)  # MAV_AUTOPILOT_PX4 / ARDUPILOTMEGA
     if personality == "ardupilot":  # ArduCopter echoes the chosen sub-mode, never ACKs setpoints
         assert any(m.get_type() == "POSITION_TARGET_LOCAL_NED" for _, m in msgs)
+
+
+def _loop_record(out: Path) -> dict[str, object]:
+    """What the onboard loops recorded (cycles late and skipped, stale neighbours, stalls, re-engagements, events):
+    for the failure message of a flight whose criteria failed (one fresh-clone CI run failed copter_square on PX4
+    at RMS 0.401 m against 0.4, which runs beside four CPU hogs did not reproduce: 0.283-0.294 m)."""
+    rec: dict[str, object] = {}
+    try:
+        rec["cycles"] = json.loads((out / "timing.json").read_text()).get("onboard_cycles")
+    except (OSError, ValueError):
+        pass
+    for f in sorted((out / "processes").glob("uav*_metrics.json")):
+        try:
+            m = json.loads(f.read_text())
+        except (OSError, ValueError):
+            continue
+        keys = ("stale_neighbour_cycles", "lost_neighbour_cycles", "loop_stalls", "stream_reengagements",
+                "mpc_fallbacks", "safety_interventions")
+        rec[f.stem] = {**{k: m.get(k) for k in keys}, "events": [e["text"] for e in m.get("events", [])][:20]}
+    return rec
 
 
 def test_ctrl_c_stops_everything(tmp_path: Path) -> None:
