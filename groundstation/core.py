@@ -213,6 +213,8 @@ class UavState:
     gains_warned: bool = False
     #: its last own UAVF_STATE_ENU: (x, y, z, vx, vy, vz), ENU m and m/s (None before the first)
     state_enu: tuple[float, ...] | None = None
+    #: the mission time of ``state_enu`` (its UAVF_STATE_ENU's time_boot_ms), s
+    state_time_s: float = 0.0
     #: its last UAVF_PLAN: ``{"t_s", "map_version", "waypoints_m"}`` (mission time at the UAV; None: no plan)
     plan: dict[str, Any] | None = None
     #: the mode name its autopilot reports (UAVF_LINK_STATUS; "" unknown)
@@ -560,6 +562,7 @@ class GroundCore:
             u.last_state_s = t_s
             u.state_enu = (float(msg.x_m), float(msg.y_m), float(msg.z_m), float(msg.vx_m_s), float(msg.vy_m_s),
                            float(msg.vz_m_s))
+            u.state_time_s = msg.time_boot_ms / 1000.0
         if u.lost and (u.lost_why == "silent" or own_state):
             u.lost, u.lost_why = False, ""
             self._event(t_s, u, "uav_back", f"UAV {u.system_id} back", fleet=True, severity=mavlink.MAV_SEVERITY_NOTICE)

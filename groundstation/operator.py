@@ -295,7 +295,17 @@ def _slot_errors_m(core: GroundCore) -> dict[int, float]:
     ids = [v.id for v in core.mission.vehicles if v.id in pos]
     if len(ids) != core.mission.n_vehicles:
         return {}
-    p = np.array([[pos[u][0], pos[u][1]] for u in ids])  # type: ignore[index]
+    # each state brought to the latest one's mission time at its velocity: the UAVs' states are sampled at
+    # different instants (25 m/s and 40 ms apart is 1 m along track; uavf run's progress line showed a steady
+    # "form err 1.00 m" on paper_square, whose RMS error after forming was 0.17 m)
+    t_ref = max(core.uav(u).state_time_s for u in ids)
+    rows = []
+    for u in ids:
+        st = pos[u]
+        assert st is not None
+        dt = t_ref - core.uav(u).state_time_s
+        rows.append([st[0] + st[3] * dt, st[1] + st[4] * dt])
+    p = np.array(rows)
     d = core.commanded.formation_model().positions_enu_m()[:, :2]
     e = np.linalg.norm((p - p.mean(axis=0)) - (d - d.mean(axis=0)), axis=1)
     return {u: float(x) for u, x in zip(ids, e, strict=True)}

@@ -588,3 +588,32 @@ def test_a_restarted_ground_of_a_sped_up_run_adopts_the_mission_time_of_its_own_
     assert "t=20.0s" in core.events[0]["text"]
     with pytest.raises(SettingError, match="clock_rate"):
         GroundCoreSettings(clock_rate=0.0)
+
+
+def test_the_operators_formation_error_compares_states_of_one_instant() -> None:
+    """The snapshot's per-UAV ``formation_error_m`` brings each UAV's last state to the latest one's mission time.
+
+    Four UAVs exactly in their slots, flying the formation's course at its speed, whose states were sampled up to
+    120 ms apart: the error is 0 (before, 25 m/s x 0.04 s = 1 m along track: uavf run's progress line read a
+    steady "form err 1.00 m" on paper_square while its RMS error after forming was 0.17 m).
+    """
+    import math
+
+    import numpy as np
+
+    from groundstation.operator import snapshot
+
+    sc = load_scenario(MISSION)
+    ids = [v.id for v in sc.vehicles]
+    core = GroundCore(sc, KEY, ids, GroundCoreSettings(), signing_clock=lambda: UNIX0)
+    slots = core.commanded.formation_model().positions_enu_m()[:, :2]
+    course = math.radians(sc.formation.course_deg)
+    v = sc.formation.speed_m_s * np.array([math.sin(course), math.cos(course)])  # compass course to ENU
+    for k, (sid, t_ms) in enumerate(zip(ids, (12_000, 12_040, 12_120, 12_080), strict=True)):
+        p = slots[k] + v * (t_ms / 1000.0)
+        msg = mavlink.MAVLink_uavf_state_enu_message(t_ms, sid, p[0], p[1], 0.0, v[0], v[1], 0.0, 0.0, 0.0, 0.0)
+        msg._header = mavlink.MAVLink_header(msg.id, srcSystem=sid, srcComponent=191)  # as if from its link
+        core.on_uav_message(sid, msg, 12.2)
+    assert core.uav(2).state_time_s == 12.04
+    errs = [u["formation_error_m"] for u in snapshot(core, 12.2)["uavs"]]
+    assert len(errs) == 4 and max(errs) < 1e-6, errs
