@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from onboard.core.autonomy import AUTOPILOT_STALE_S
 from onboard.link.mapsync import APPLIED
 from onboard.mission.schema import Scenario, load_scenario
 from sitl_scenarios.builtin_vehicle.launch import spawn, stop
@@ -323,10 +324,14 @@ def test_b_onboard_detects_the_stale_autopilot_and_holds(vehicle_killed: dict[st
     assert m["autopilot_stale_cycles"] > 0
     stale = [e for e in m["events"] if "autopilot telemetry stale" in e["text"] and "HOLD" in e["text"]]
     assert len(stale) == 1, m["events"]
-    # a stale position is never offered: the last state of UAV 3 the ground received is from before the kill
-    last = max(ts for ts, msg in read_tlog(f["wd"] / "gcs_link3.tlog")
-               if msg.get_type() == "UAVF_STATE_ENU" and msg.get_srcSystem() == 3)
-    assert last < f["t_kill"] + 0.5  # (tlog records reach the file within 0.25 s)
+    # a stale position is never offered: the last state of UAV 3 the ground received is from before the kill, on
+    # UAV 3's mission clock: at least AUTOPILOT_STALE_S before the failsafe, which fires that long after the last
+    # telemetry (a stale state offered on would carry a time up to the failsafe's)
+    last_s = max(msg.time_boot_ms / 1000.0 for _, msg in read_tlog(f["wd"] / "gcs_link3.tlog")
+                 if msg.get_type() == "UAVF_STATE_ENU" and msg.get_srcSystem() == 3 and msg.source_system == 3)
+    t_failsafe_s = stale[0]["t_s"] - m["t_start_s"]
+    print(f"\nb: last state of UAV 3 at mission {last_s:.2f} s, failsafe at {t_failsafe_s:.2f} s")
+    assert last_s <= t_failsafe_s - 0.9 * AUTOPILOT_STALE_S, (last_s, t_failsafe_s)
 
 
 def test_b_onboard_process_survives_its_autopilot_loss(vehicle_killed: dict[str, Any]) -> None:
