@@ -97,3 +97,21 @@ def test_a_lost_neighbour_keeps_its_slot_then_comes_back() -> None:
     assert got is not None and not core._lost and core._real_rows == [True] * len(ids)
     tau = 4.2 - 4.1
     assert np.array_equal(got[j, :2], s[0:2] + s[2:4] * tau + 0.5 * s[4:6] * tau * tau)
+
+
+def test_events_are_stamped_on_the_drivers_clock() -> None:
+    """Every onboard event's ``t_s`` is the driver's clock, mission-time events included (before, the mode, the
+    neighbour lost/back and the safety-slack events carried mission time beside clock-stamped others)."""
+    core = _core()
+    core.t_start_s = 100.0
+    core.notice("plain", 101.0)
+    core._set_mode_name("safe", 2.5)  # at mission time 2.5 s
+    s = np.array([10.0, 5.0, 25.0, 0.0, 0.0, 0.0])
+    for sid in core.ids:
+        if sid != core.system_id:
+            core._on_neighbour_state(_state(sid, 1.0, s))
+    core.fleet_state(np.array([0.0, 0.0, 25.0, 0.0]), 4.0)  # every neighbour 3 s old: lost at mission 4 s
+    ev = {e["text"].split(" (")[0]: e["t_s"] for e in core.events}
+    assert ev["plain"] == 101.0 and ev["t=2.5s mode safe"] == 102.5
+    lost = [e for e in core.events if "lost" in e["text"]]
+    assert lost and all(e["t_s"] == 104.0 for e in lost)

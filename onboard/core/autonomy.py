@@ -536,7 +536,7 @@ class AutonomyCore:
             self.counters.safety_slack_steps += 1
             if self.counters.safety_slack_steps == 1 or self.counters.safety_slack_steps % 100 == 0:
                 self.notice(f"safety filter: no command keeps every barrier ({self.counters.safety_slack_steps})"[:50],
-                            t, mavlink.MAV_SEVERITY_WARNING)
+                            self._clock_s(t), mavlink.MAV_SEVERITY_WARNING)
         self.counters.safety_interventions += int(safe.changed)
         if safe.changed:
             self.controller.flown(safe.accel_m_s2)
@@ -544,7 +544,7 @@ class AutonomyCore:
 
     def _set_mode_name(self, mode: str, t: float) -> None:
         if mode != self.mode_name:
-            self._statustext(mavlink.MAV_SEVERITY_NOTICE, f"t={t:.1f}s mode {mode}", t)
+            self._statustext(mavlink.MAV_SEVERITY_NOTICE, f"t={t:.1f}s mode {mode}", self._clock_s(t))
             self.mode_name = mode
 
     def fleet_state(self, own: FloatArray, t_s: float) -> FloatArray | None:
@@ -589,14 +589,14 @@ class AutonomyCore:
                     lost = True
                     if sid not in self._lost:
                         self._lost.add(sid)
-                        self.notice(f"neighbour {sid} lost ({age:.1f}s): slot kept, not a reference"[:50], t_s,
+                        self.notice(f"neighbour {sid} lost ({age:.1f}s): slot kept, not a reference"[:50], self._clock_s(t_s),
                                     mavlink.MAV_SEVERITY_WARNING)
                     continue
                 if nb is None:
                     return None
             elif sid in self._lost:
                 self._lost.discard(sid)
-                self.notice(f"neighbour {sid} back", t_s, mavlink.MAV_SEVERITY_NOTICE)
+                self.notice(f"neighbour {sid} back", self._clock_s(t_s), mavlink.MAV_SEVERITY_NOTICE)
             assert nb is not None
             stale |= age > NEIGHBOUR_STALE_S
             # predicted to now under the acceleration it commanded (double integrator), at most 1 s ahead
@@ -768,8 +768,13 @@ class AutonomyCore:
         self.link.submit(self.link.mav.uavf_obstacle_report_encode(int(r.t_s * 1000), r.seq, len(v), xs, ys))
 
     # ------------------------------------------------------------ messages
+    def _clock_s(self, mission_s: float) -> float:
+        """The driver's clock time of mission time ``mission_s`` (every event is stamped on that clock)."""
+        return mission_s + (self.t_start_s or 0.0)
+
     def notice(self, text: str, t_s: float, severity: int = mavlink.MAV_SEVERITY_INFO) -> None:
-        """Log ``text`` as an event and send it to the ground as STATUSTEXT (first 50 bytes)."""
+        """Log ``text`` as an event (stamped ``t_s``, the driver's clock) and send it to the ground as STATUSTEXT
+        (first 50 bytes)."""
         self._statustext(severity, text, t_s)
 
     def _statustext(self, severity: int, text: str, t_s: float) -> None:

@@ -414,12 +414,8 @@ def fly_with_faults(
 
 
 def _sim_time(core: AutonomyCore, e: dict[str, Any]) -> float:
-    """An onboard event's time on the simulated clock (the core logs mode events in mission time)."""
-    t = float(e["t_s"])
-    text = str(e["text"])
-    if core.t_start_s is not None and (text.startswith("t=") or text.startswith("neighbour")):
-        return t + core.t_start_s
-    return t
+    """An onboard event's time on the simulated clock (the core stamps every event on its driver's clock)."""
+    return float(e["t_s"])
 
 
 def _counters(core: AutonomyCore) -> dict[str, Any]:
