@@ -552,20 +552,20 @@ class AutonomyCore:
         d = self.dim
         real = self._real_rows
         real[:] = [True] * self.n
-        ages = t_s - self._nb_t_s[self._others]
-        if not self._lost and ages.max(initial=-math.inf) <= NEIGHBOUR_LOST_S:
+        ages = t_s - self._nb_t_s
+        oldest_s = float(ages[self._others].max(initial=-math.inf))
+        fleet = np.empty((self.n, 2 * d))
+        if not self._lost and oldest_s <= NEIGHBOUR_LOST_S:
             # every neighbour heard within NEIGHBOUR_LOST_S (and none was lost): the loop below in one step,
             # the same operations on every row
-            tau_c = np.maximum(0.0, np.minimum(t_s - self._nb_t_s, NEIGHBOUR_STALE_S))[:, None]
+            tau_c = np.maximum(0.0, np.minimum(ages, NEIGHBOUR_STALE_S))[:, None]
             st, acc = self._nb_state, self._nb_accel
-            fleet = np.empty((self.n, 2 * d))
             fleet[:, :d] = st[:, :d] + st[:, d:] * tau_c + 0.5 * acc * tau_c * tau_c
             fleet[:, d:] = st[:, d:] + acc * tau_c
             fleet[self.index] = own
-            if ages.max(initial=-math.inf) > NEIGHBOUR_STALE_S:
+            if oldest_s > NEIGHBOUR_STALE_S:
                 self.counters.stale_neighbour_cycles += 1
             return fleet
-        fleet = np.empty((self.n, 2 * self.dim))
         stale = lost = False
         for j, sid in enumerate(self.ids):
             if j == self.index:

@@ -399,7 +399,7 @@ def fly_with_faults(
     events: list[tuple[int, float, str]] = []
     for uid, core in retired + [(ids[i], nd.core) for i, nd in enumerate(nodes) if nd is not None]:
         for ev in core.events:
-            events.append((uid, _sim_time(core, ev), ev["text"]))
+            events.append((uid, float(ev["t_s"]), ev["text"]))  # (the core stamps every event on its clock)
     events.sort(key=lambda x: (x[1], x[0]))
     g = ground
     return FaultRun(
@@ -411,11 +411,6 @@ def fly_with_faults(
         core_metrics={ids[i]: _counters(nd.core) for i, nd in enumerate(nodes) if nd is not None},
         formation_error_m=err, neighbour_errors_m=nb_err,
     )
-
-
-def _sim_time(core: AutonomyCore, e: dict[str, Any]) -> float:
-    """An onboard event's time on the simulated clock (the core stamps every event on its driver's clock)."""
-    return float(e["t_s"])
 
 
 def _counters(core: AutonomyCore) -> dict[str, Any]:
