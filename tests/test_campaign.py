@@ -165,7 +165,7 @@ def test_a_failing_scene_file_reproduces_its_verdict_through_uavf_sims_loader(tm
     from sitl_scenarios.metrics import compute_metrics, evaluate_criteria
     from sitl_scenarios.runner import load_run_scenario
 
-    base = make_scene("field", scene_seed("field", SEED, 0), duration_s=10.0, index=0)
+    base = make_scene("field", scene_seed("field", SEED, 0), duration_s=3.0, index=0)  # enough: it fails at once
     doc = copy.deepcopy(base.document)
     doc["criteria"]["separation_min_m"] = 1000.0
     doc["obstacles"] = [{"id": "near", "rectangle_m": [100.0, 150.0, 140.0, 190.0]}]

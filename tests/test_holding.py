@@ -161,13 +161,18 @@ def test_shared_circle_spacing_keeps_the_order_and_spreads_evenly(phases: list[f
         return  # near-coincident UAVs: not a state the holding entry produces
     n, r, dt = len(ph), 100.0, 0.1
     start_order = np.argsort(ph)
-    for _ in range(20000):
-        pos = r * np.column_stack([np.cos(ph), np.sin(ph)])
-        v = spacing_speeds(pos, np.zeros(2), 1, V_MIN, 1.1 * V_MIN, 2.0)
-        assert np.all(v >= V_MIN - 1e-9) and np.all(v <= 1.1 * V_MIN + 1e-9)
+    steps = 20000
+    speeds, phases = np.empty((steps, n)), np.empty((steps, n))  # every step, checked after the flight
+    centre = np.zeros(2)
+    for k in range(steps):
+        pos = r * np.stack([np.cos(ph), np.sin(ph)], axis=1)
+        v = spacing_speeds(pos, centre, 1, V_MIN, 1.1 * V_MIN, 2.0)
+        speeds[k] = v
         ph = ph + v / r * dt
-        rel = (ph - ph[start_order[0]]) % (2 * math.pi)
-        assert np.all(np.diff(rel[start_order]) > 0.0)  # cyclic order unchanged
+        phases[k] = ph
+    assert np.all(speeds >= V_MIN - 1e-9) and np.all(speeds <= 1.1 * V_MIN + 1e-9)
+    rel = (phases - phases[:, start_order[:1]]) % (2 * math.pi)
+    assert np.all(np.diff(rel[:, start_order], axis=1) > 0.0)  # cyclic order unchanged at every step
     gaps = np.diff(np.sort((ph - ph[0]) % (2 * math.pi)))
     np.testing.assert_allclose(gaps, 2 * math.pi / n, atol=0.05)
 

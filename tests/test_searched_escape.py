@@ -47,8 +47,14 @@ def _closed(hx: float, hy: float, t: float = 20.0) -> tuple[ConvexPolygon, ...]:
 
 
 def _gap(f: SafetyFilter, p: np.ndarray, v: np.ndarray, keep: list[np.ndarray], boxes: np.ndarray,
-         plan: EscapePlan) -> float:
-    return f._plan_gap(p, v, plan, False, keep, boxes, 9.0) - 0.5
+         plan: EscapePlan, bound: float = -math.inf) -> float:
+    return f._plan_gap(p, v, plan, False, keep, boxes, 9.0) - 0.5  # exact (search_plan's bound not used)
+
+
+def _bounded_gap(f: SafetyFilter, p: np.ndarray, v: np.ndarray, keep: list[np.ndarray], boxes: np.ndarray,
+                 plan: EscapePlan, bound: float) -> float:
+    """:func:`_gap` with search_plan's bound passed on (the filter's own use)."""
+    return f._plan_gap(p, v, plan, False, keep, boxes, 9.0, stop_below=bound + 0.5) - 0.5
 
 
 def _filter(searched: bool = True) -> SafetyFilter:
@@ -135,6 +141,29 @@ def test_no_escape_along_a_closed_corridor_narrower_than_the_floor_circle() -> N
             assert tr is not None
             assert np.all(np.abs(tr[0][:, 1]) <= half - 4.0)
             assert abs(tr[2][1]) + tr[2][2] <= half - 4.0
+
+
+def test_the_bounded_search_finds_what_the_exact_search_finds() -> None:
+    """search_plan passes each plan a bound below which its value cannot matter, and the filter's clearance stops
+    there; over seeded states in rooms of several sizes the plan and the value found are those of the search that
+    computes every plan's exact clearance."""
+    f = _filter()
+    rng = np.random.default_rng(7)
+    compared = found = 0
+    for hx, hy in ((450.0, 80.0), (180.0, 180.0), (300.0, 120.0)):
+        keep = [q.vertices_m for q in _closed(hx, hy)]
+        boxes = _boxes_of(keep)
+        for _ in range(12):
+            p = np.array([rng.uniform(-hx + 10.0, hx - 10.0), rng.uniform(-hy + 10.0, hy - 10.0)])
+            h = rng.uniform(-math.pi, math.pi)
+            v = rng.uniform(V_MIN, LIM.speed_max_m_s) * np.array([math.cos(h), math.sin(h)])
+            for need, good in ((0.5, 2.5), (-30.0, 0.5)):
+                exact = search_plan(v, A_HARD, V_MIN, need, partial(_gap, f, p, v, keep, boxes), good_m=good)
+                bounded = search_plan(v, A_HARD, V_MIN, need, partial(_bounded_gap, f, p, v, keep, boxes), good_m=good)
+                assert bounded == exact
+                compared += 1
+                found += exact is not None
+    assert compared == 72 and 0 < found < compared  # both outcomes occur
 
 
 @pytest.mark.parametrize(("heading_deg", "y0"), [(20.0, 0.0), (-30.0, 30.0), (160.0, 20.0)])

@@ -205,13 +205,17 @@ def swing_ends_within(plan: EscapePlan, velocity_m_s: Vector, dt_s: float, swing
 
 
 def search_plan(velocity_m_s: Vector, accel_m_s2: float, speed_min_m_s: float, need_m: float,
-                clearance_m: Callable[[EscapePlan], float], *, good_m: float | None = None,
+                clearance_m: Callable[[EscapePlan, float], float], *, good_m: float | None = None,
                 swings_rad: Sequence[float] = SWING_ANGLES_RAD,
                 brake_angles_rad: Sequence[float] = BRAKE_ANGLES_RAD) -> tuple[EscapePlan, float] | None:
-    """A plan from a state with velocity ``velocity_m_s`` whose ``clearance_m(plan)`` is at least ``need_m``, with
-    that clearance; None if none is.  The first (least swing first, then the braking angles of
+    """A plan from a state with velocity ``velocity_m_s`` whose ``clearance_m(plan, bound)`` is at least ``need_m``,
+    with that clearance; None if none is.  The first (least swing first, then the braking angles of
     :data:`BRAKE_ANGLES_RAD`, right before left) that clears by ``good_m`` (default ``need_m``) is taken; if none
-    does, the one that clears most."""
+    does, the one that clears most.
+
+    ``bound``: a plan whose clearance is below it can be neither taken nor the best so far, so ``clearance_m`` may
+    return any value below ``bound`` (e.g. an upper bound of the clearance, once that is below) instead of the
+    exact one; the result is the same."""
     vx, vy = float(velocity_m_s[0]), float(velocity_m_s[1])
     if math.hypot(vx, vy) < 1e-3:
         return None
@@ -222,7 +226,9 @@ def search_plan(velocity_m_s: Vector, accel_m_s2: float, speed_min_m_s: float, n
         for theta in brake_angles_rad:
             for side in (-1.0, 1.0):
                 plan = EscapePlan(side, theta, psi - side * swing, accel_m_s2, speed_min_m_s)
-                g = clearance_m(plan)
+                # irrelevant below: taken needs g >= good; the best needs g >= need_m and g > the best so far
+                bound = need_m if best is None else min(good, math.nextafter(best[1], math.inf))
+                g = clearance_m(plan, bound)
                 if g >= good:
                     return plan, g
                 if g >= need_m and (best is None or g > best[1]):

@@ -76,6 +76,8 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
+#: a point of the plane: a 2-vector (or its first two components)
+Vector2 = FloatArray | tuple[float, float]
 
 #: weights of the barriers' slacks: a wall outranks the separation margin (a lexicographic order in practice)
 _SLACK_WEIGHT = 1.0e4
@@ -88,6 +90,8 @@ _BIG = 1.0e9
 _PLAN_RESERVE_M = 2.0
 #: with every escape violated, a searched escape replaces the best one only if it is better by this much, m
 _RECOVER_HYSTERESIS_M = 1.0
+#: footprints whose edge normals the searched escape's clearance keeps (a map's worth; cleared when full)
+_NORMALS_CACHE_SIZE = 256
 
 
 @dataclass(frozen=True)
@@ -325,37 +329,57 @@ def separation_barrier(
     return out
 
 
-def polygon_gap(point_m: FloatArray, vertices_m: FloatArray) -> float:
-    """Signed distance from a point to a convex polygon (counter-clockwise vertices), m: < 0 inside."""
-    w = np.roll(vertices_m, -1, axis=0)
-    e = w - vertices_m
-    rel = point_m - vertices_m
-    t = np.clip(np.einsum("ij,ij->i", rel, e) / np.maximum(np.einsum("ij,ij->i", e, e), 1e-12), 0.0, 1.0)
-    q = vertices_m + t[:, None] * e
-    d = float(np.sqrt(np.min(np.einsum("ij,ij->i", point_m - q, point_m - q))))
-    inside = bool(np.all(e[:, 0] * rel[:, 1] - e[:, 1] * rel[:, 0] >= 0.0))
+def polygon_gap(point_m: Vector2, vertices_m: FloatArray) -> float:
+    """Signed distance from a point to a convex polygon (counter-clockwise vertices), m: < 0 inside.
+
+    Scalar arithmetic over the few vertices of a footprint (numpy's per-call overhead was most of the filter's
+    time near walls); the same operations in the same order as the vectorised form, so the same bits."""
+    px, py = float(point_m[0]), float(point_m[1])
+    vs = vertices_m.tolist()
+    n = len(vs)
+    best = math.inf
+    inside = True
+    x1, y1 = vs[0]
+    for i in range(n):
+        x0, y0 = x1, y1
+        x1, y1 = vs[i + 1] if i + 1 < n else vs[0]
+        ex, ey = x1 - x0, y1 - y0
+        rx, ry = px - x0, py - y0
+        t = (rx * ex + ry * ey) / max(ex * ex + ey * ey, 1e-12)
+        t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+        dx, dy = px - (x0 + t * ex), py - (y0 + t * ey)
+        d2 = dx * dx + dy * dy
+        if d2 < best:
+            best = d2
+        if ex * ry - ey * rx < 0.0:
+            inside = False
+    d = math.sqrt(best)
     return -d if inside else d
 
 
-def segment_gap(a_m: FloatArray, b_m: FloatArray, vertices_m: FloatArray) -> float:
+def segment_gap(a_m: Vector2, b_m: Vector2, vertices_m: FloatArray) -> float:
     """Signed distance from the segment a-b to a convex polygon, m (< 0: it crosses; minus the deepest point's depth)."""
-    w = np.roll(vertices_m, -1, axis=0)
-    e = w - vertices_m
+    ax, ay = float(a_m[0]), float(a_m[1])
+    bx, by = float(b_m[0]), float(b_m[1])
+    dx, dy = bx - ax, by - ay
+    vs = vertices_m.tolist()
+    n = len(vs)
     # Cyrus-Beck: the part of the segment inside every edge's half-plane (left of each CCW edge)
-    d = b_m - a_m
-    # >= 0: a inside edge k (as lists: the loop below is scalar)
-    num = (e[:, 0] * (a_m[1] - vertices_m[:, 1]) - e[:, 1] * (a_m[0] - vertices_m[:, 0])).tolist()
-    den = (e[:, 0] * d[1] - e[:, 1] * d[0]).tolist()
     t_in, t_out = 0.0, 1.0
     crosses = True
-    for k in range(len(e)):
-        if abs(den[k]) < 1e-12:
-            if num[k] < 0.0:
+    for k in range(n):
+        x0, y0 = vs[k]
+        x1, y1 = vs[k + 1] if k + 1 < n else vs[0]
+        ex, ey = x1 - x0, y1 - y0
+        num = ex * (ay - y0) - ey * (ax - x0)  # >= 0: a inside edge k
+        den = ex * dy - ey * dx
+        if abs(den) < 1e-12:
+            if num < 0.0:
                 crosses = False
                 break
             continue
-        t = -num[k] / den[k]
-        if den[k] > 0.0:
+        t = -num / den
+        if den > 0.0:
             t_in = max(t_in, t)
         else:
             t_out = min(t_out, t)
@@ -363,23 +387,35 @@ def segment_gap(a_m: FloatArray, b_m: FloatArray, vertices_m: FloatArray) -> flo
             crosses = False
             break
     if crosses:
-        mid = a_m + 0.5 * (t_in + t_out) * d
-        return polygon_gap(mid, vertices_m)  # < 0: the chord's middle, about its deepest point
-    best = min(polygon_gap(a_m, vertices_m), polygon_gap(b_m, vertices_m))
-    rel = vertices_m - a_m
+        s = 0.5 * (t_in + t_out)
+        return polygon_gap((ax + s * dx, ay + s * dy), vertices_m)  # < 0: the chord's middle, about its deepest point
+    best = min(polygon_gap((ax, ay), vertices_m), polygon_gap((bx, by), vertices_m))
+    # the vertices' projections onto the segment, as a numpy product (BLAS: kept as it was, bit for bit)
+    d = np.array((dx, dy))
     dd = max(float(d @ d), 1e-12)
-    t = np.clip(rel @ d / dd, 0.0, 1.0)
-    q = a_m + t[:, None] * d
-    return min(best, float(np.sqrt(np.min(np.einsum("ij,ij->i", vertices_m - q, vertices_m - q)))))
+    ts = np.clip((vertices_m - np.array((ax, ay))) @ d / dd, 0.0, 1.0).tolist()
+    m2 = math.inf
+    for (x0, y0), t in zip(vs, ts, strict=True):
+        qx, qy = x0 - (ax + t * dx), y0 - (ay + t * dy)
+        d2 = qx * qx + qy * qy
+        if d2 < m2:
+            m2 = d2
+    return min(best, math.sqrt(m2))
 
 
-def circle_gap(centre_m: FloatArray, radius_m: float, vertices_m: FloatArray) -> float:
+def circle_gap(centre_m: Vector2, radius_m: float, vertices_m: FloatArray) -> float:
     """Clearance of a full circle from a convex polygon, m (< 0: they intersect)."""
     dc = polygon_gap(centre_m, vertices_m)
     if dc >= 0.0:
         return dc - radius_m
-    far = float(np.sqrt(np.max(np.einsum("ij,ij->i", vertices_m - centre_m, vertices_m - centre_m))))
-    return radius_m - far  # the circle around the whole polygon: clear if it encloses it
+    cx, cy = float(centre_m[0]), float(centre_m[1])
+    far = 0.0
+    for x0, y0 in vertices_m.tolist():
+        dx, dy = x0 - cx, y0 - cy
+        d2 = dx * dx + dy * dy
+        if d2 > far:
+            far = d2
+    return radius_m - math.sqrt(far)  # the circle around the whole polygon: clear if it encloses it
 
 
 class SafetyFilter:
@@ -422,6 +458,7 @@ class SafetyFilter:
         if settings.searched_escape and self._brake is None and limits.speed_min_m_s > 0.0:
             self._obs_opts += ("searched",)
         self._k_searched = self._obs_opts.index("searched") if "searched" in self._obs_opts else None
+        self._normals_cache: dict[int, tuple[FloatArray, FloatArray, FloatArray]] = {}
         #: the searched escape's acceleration (inside the polygon the QP keeps), its committed plan, its swing latch
         self._a_hard = min(settings.hard_turn_fraction * limits.accel_max_m_s2, self._a_in)
         self._plan: EscapePlan | None = None
@@ -736,17 +773,21 @@ class SafetyFilter:
         return min(track, _min_gap(partial(circle_gap, c, r), footprints, _box_gap(c, boxes) - r, cap))
 
     def _plan_gap(self, ph: FloatArray, vh: FloatArray, plan: EscapePlan, swing_done: bool,
-                  footprints: Sequence[FloatArray], boxes: FloatArray, cap: float) -> float:
+                  footprints: Sequence[FloatArray], boxes: FloatArray, cap: float,
+                  stop_below: float = -math.inf) -> float:
         """Clearance (capped, before the margin) of the searched escape ``plan`` flown from ``ph``, ``vh``: its
         track as chords less their sagitta (branch and bound: the track's bounding box, then each chord's
-        half-plane bound), then its floor circle, flown forever, m."""
+        half-plane bound), then its floor circle, flown forever, m.
+
+        ``stop_below``: the caller needs the value only if it is at least this; once an upper bound of it (the
+        clearance of a part of the escape) is below, that bound is returned (:func:`search_plan`'s ``bound``)."""
         tr = plan_track(plan, ph, vh, swing_done)
         if tr is None:
             return -math.inf
         pts, kappa, (cx, cy, r) = tr
         centre = np.array([cx, cy])
         best = _min_gap(partial(circle_gap, centre, r), footprints, _box_gap(centre, boxes) - r, cap)
-        if len(pts) < 2:
+        if len(pts) < 2 or best < stop_below:
             return best
         chords = np.hypot(*np.diff(pts, axis=0).T)
         sag = float(np.max(chords)) ** 2 * kappa / 8.0  # an arc of curvature <= kappa leaves its chord by <= L^2 k / 8
@@ -755,17 +796,32 @@ class SafetyFilter:
             if lower[k] > 0.0 and lower[k] >= best + sag:  # (a box distance bounds a clearance only where it is > 0)
                 break
             f = footprints[k]
-            e = np.roll(f, -1, axis=0) - f
-            n = np.stack([e[:, 1], -e[:, 0]], axis=1) / np.maximum(np.hypot(e[:, 0], e[:, 1]), 1e-12)[:, None]
+            n, off = self._edge_normals(f)
             # <= each point's signed distance (outward normals): a lower bound outside, exactly minus the depth inside
-            hp = (pts @ n.T - np.einsum("ij,ij->i", n, f)).max(axis=1)
+            hp = (pts @ n.T - off).max(axis=1)
             best = min(best, float(hp.min()))  # (segment_gap reports a chord's depth at its middle, not its deepest)
             lb = np.minimum(hp[:-1], hp[1:]) - 0.5 * chords  # the distance is 1-Lipschitz along a chord
             for j in np.argsort(lb).tolist():
                 if lb[j] - sag >= best:
                     break
                 best = min(best, segment_gap(pts[j], pts[j + 1], f) - sag)
+            if best < stop_below:
+                return best
         return best
+
+    def _edge_normals(self, footprint: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """A footprint's outward unit edge normals (K, 2) and offsets (K,), computed once per footprint array (the
+        cache holds the array, so its id stays its own while cached)."""
+        hit = self._normals_cache.get(id(footprint))
+        if hit is not None and hit[0] is footprint:
+            return hit[1], hit[2]
+        e = np.roll(footprint, -1, axis=0) - footprint
+        n = np.stack([e[:, 1], -e[:, 0]], axis=1) / np.maximum(np.hypot(e[:, 0], e[:, 1]), 1e-12)[:, None]
+        off = np.einsum("ij,ij->i", n, footprint)
+        if len(self._normals_cache) >= _NORMALS_CACHE_SIZE:
+            self._normals_cache.clear()
+        self._normals_cache[id(footprint)] = (footprint, n, off)
+        return n, off
 
     def _search_plan(self, p: FloatArray, v: FloatArray, footprints: Sequence[FloatArray], boxes: FloatArray,
                      is_now: bool = False, need_m: float | None = None) -> bool:
@@ -779,7 +835,8 @@ class SafetyFilter:
         cap = self.settings.barrier_cap_m + self.settings.margin_m
         m = self.settings.margin_m
         found = search_plan(v[:2], self._a_hard, self.limits.speed_min_m_s, m if need_m is None else need_m,
-                            lambda plan: self._plan_gap(p[:2], v[:2], plan, False, footprints, boxes, cap),
+                            lambda plan, bound: self._plan_gap(p[:2], v[:2], plan, False, footprints, boxes, cap,
+                                                               stop_below=bound),
                             good_m=m + _PLAN_RESERVE_M if need_m is None else m)
         if found is None:
             self.plan_searches_failed += int(need_m is None)

@@ -513,15 +513,17 @@ def spacing_speeds(
     if n < 2:
         return np.full(n, mid)
     rel = p - np.asarray(centre_m, dtype=float)[:2]
-    phase = turn * np.arctan2(rel[:, 1], rel[:, 0])  # increasing in the direction of motion
-    order = np.argsort(phase, kind="stable")
-    ph = phase[order]
-    ahead = (np.roll(ph, -1) - ph) % (2.0 * np.pi)  # to the next UAV in the direction of motion
-    ahead[ahead == 0.0] = 2.0 * np.pi / n
-    behind = np.roll(ahead, 1)
-    v = np.clip(mid + 0.5 * gain_m_s_rad * (ahead - behind), speed_min_m_s, speed_max_m_s)
+    phase = (turn * np.arctan2(rel[:, 1], rel[:, 0])).tolist()  # increasing in the direction of motion
+    # the rest on the few members as Python floats (the same operations as numpy's, in the same order)
+    order = sorted(range(n), key=phase.__getitem__)  # stable, as argsort(kind="stable")
+    ph = [phase[j] for j in order]
+    two_pi = 2.0 * math.pi
+    ahead = [(ph[(k + 1) % n] - ph[k]) % two_pi for k in range(n)]  # to the next UAV in the direction of motion
+    ahead = [a if a != 0.0 else two_pi / n for a in ahead]
+    k_gain = 0.5 * gain_m_s_rad
     out = np.empty(n)
-    out[order] = v
+    for k, j in enumerate(order):
+        out[j] = min(max(mid + k_gain * (ahead[k] - ahead[k - 1]), speed_min_m_s), speed_max_m_s)
     return out
 
 
