@@ -42,7 +42,7 @@ from sitl_scenarios.fasttime.simulator import SimResult, simulate
 
 SEED = 7
 SCENES = 2
-DURATION_S = 20.0  # short flights: the structure and the scoring, not the stack's answers, are under test here
+DURATION_S = 10.0  # short flights: the structure and the scoring, not the stack's answers, are under test here
 COMMAND = {"family": "all", "scenes": SCENES, "seed": SEED, "ideal_link": True, "duration_s": DURATION_S}
 
 
