@@ -102,12 +102,16 @@ def test_formation_error_fell(flown: dict[str, Any]) -> None:
     assert t.min() < 2.0
     for sid, m in flown["uav"].items():
         flew = np.array(m["trajectory"])[:, 0]
-        end_s = FLIGHT_S - 0.5  # the ground's record ends with the flight
-        sent_after = int(np.sum((flew >= 2.0) & (flew < end_s)))
-        got = sum(1 for _, msg in read_tlog(Path(flown["wd"]) / f"gcs_link{sid}.tlog")
-                  if msg.get_type() == "UAVF_STATE_ENU" and msg.get_srcSystem() == sid
-                  and 2000 <= msg.time_boot_ms < 1000 * end_s)
-        assert sent_after > 0.5 * (FLIGHT_S - 2.5) / 0.1, f"UAV {sid} flew {sent_after} cycles after 2 s"
+        stamps_s = np.array([msg.time_boot_ms / 1000.0 for _, msg in read_tlog(Path(flown["wd"]) / f"gcs_link{sid}.tlog")
+                             if msg.get_type() == "UAVF_STATE_ENU" and msg.get_srcSystem() == sid])
+        # up to the last state the ground received (the link delivers in order, so every state offered before it has
+        # arrived or been superseded): states offered after it were still in the relay when the flight ended, and how
+        # many depends on the machine's load (a run beside the unit tier: 7 states, 0.7 s, behind at 4x)
+        end_s = min(FLIGHT_S - 0.5, float(stamps_s.max()))
+        assert end_s > 0.5 * FLIGHT_S, f"UAV {sid}: the last state at the ground is from {end_s:.1f} s"
+        sent_after = int(np.sum((flew >= 2.0) & (flew <= end_s)))
+        got = int(np.sum((stamps_s >= 2.0) & (stamps_s <= end_s)))
+        assert sent_after > 0.5 * (end_s - 2.0) / 0.1, f"UAV {sid} flew {sent_after} cycles from 2 s to {end_s:.1f} s"
         # telemetry is latest-wins: a state the port has not drained when the next cycle offers one is replaced, and
         # counted (a loaded machine: a fresh-clone CI run had 75 at the ground for 97 cycles); none may vanish uncounted
         superseded = m["scheduler_superseded_by_type"].get("UAVF_STATE_ENU", 0)

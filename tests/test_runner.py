@@ -2,7 +2,8 @@
 
 Each test runs the real command line as a subprocess and checks what it
 wrote (report, tlogs, logs), its exit status and that no process it
-started survives it.  The flights are shortened with ``--duration-s``.
+started survives it.  The flights that are judged fly their scenarios' full durations (sped up); the others are
+shortened with ``--duration-s`` or interrupted.
 """
 
 from __future__ import annotations
@@ -88,7 +89,7 @@ COPTER_SPEEDUP = 2
 
 @pytest.fixture(scope="module")
 def flights(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, object]]:
-    """The paper square (built-in fixed-wing, the full 120 s) and the copter square (PX4 and ArduPilot, 25 s).
+    """The paper square (built-in fixed-wing, the full 120 s) and the copter square (PX4 and ArduPilot, the full 40 s).
 
     The paper square flies with ``--speedup 4`` (then the copters, at 2, one flight at a time), so it flies its whole
     120 s with the scenario's own criteria (RMS error after forming <= 0.5 m; in real time this test had to
@@ -99,7 +100,10 @@ def flights(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, obj
     runs = {"paper": (tmp / "paper_square", [str(paper), "--out", str(tmp / "paper_square"), "--no-plots",
                                              "--speedup", str(SPEEDUP)])}
     for pers in ("px4", "ardupilot"):
-        runs[pers] = (tmp / pers, [str(_copter(tmp, pers)), "--out", str(tmp / pers), "--duration-s", "25", "--no-plots",
+        # the scenario's own 40 s: its RMS criterion is over the flight after forming (about 11.5 s), and a flight cut
+        # to 25 s weighs the end of the convergence more (PX4 personality: 0.30 m at 25 s, 0.21 m at 40 s, limit 0.4;
+        # two fresh-clone CI runs failed at 25 s with 0.401 / 0.431 m)
+        runs[pers] = (tmp / pers, [str(_copter(tmp, pers)), "--out", str(tmp / pers), "--no-plots",
                                    "--speedup", str(COPTER_SPEEDUP)])
     # one flight at a time: three multi-process flights at once starved each other's onboard loops on the
     # 2-core machine (a clean-clone CI run measured 0.3 m between two ArduCopters; alone they keep 2.6 m)
@@ -169,8 +173,8 @@ def test_copter_square_passes(copters: dict[str, dict[str, object]], personality
 
 def _loop_record(out: Path) -> dict[str, object]:
     """What the onboard loops recorded (cycles late and skipped, stale neighbours, stalls, re-engagements, events):
-    for the failure message of a flight whose criteria failed (one fresh-clone CI run failed copter_square on PX4
-    at RMS 0.401 m against 0.4, which runs beside four CPU hogs did not reproduce: 0.283-0.294 m)."""
+    for the failure message of a flight whose criteria failed (two fresh-clone CI runs failed copter_square on PX4 at
+    RMS 0.401 / 0.431 m against 0.4 when the flight was cut to 25 s: the RMS then weighs the end of the convergence)."""
     rec: dict[str, object] = {}
     try:
         rec["cycles"] = json.loads((out / "timing.json").read_text()).get("onboard_cycles")
