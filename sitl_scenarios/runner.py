@@ -58,6 +58,8 @@ _log = logging.getLogger(__name__)
 
 PERSONALITIES = ("px4", "ardupilot")
 AIRFRAMES = ("multicopter", "fixedwing")
+#: The start announced this long ahead for ground starts, s (>= uavf onboard's ENGAGE_LEAD_S, the mode switch's lead).
+ENGAGE_START_DELAY_S = 2.0
 #: (personality, airframe) -> adapter profile.
 PROFILE_FOR = {
     ("px4", "multicopter"): "px4-copter",
@@ -462,7 +464,11 @@ class ScenarioRun:
                                bring, log_dir,
                                speedup=self.opt.speedup)
             operator = self._operator_port(proc_dir)
-            procs.gcs_extra = operator
+            # copters taken off from the ground hover until the start: announce it far enough ahead that each onboard
+            # process enters the guided / offboard mode before it (uavf onboard's ENGAGE_LEAD_S), not in its first
+            # flying cycle (airborne built-in vehicles wait paused until commanded: the default short announcement)
+            ahead = ["--start-delay", f"{ENGAGE_START_DELAY_S:g}"] if self.start_mode == "ground" else []
+            procs.gcs_extra = operator + ahead
             procs.start()
             assert procs.gcs is not None and procs.links is not None
             self.children.append(_Child("link", None, procs.links.process, None))

@@ -140,3 +140,50 @@ def test_a_drifted_wiring_is_caught(flight: Any, tmp_path: Path) -> None:
     differ = len(vehicle.commands) != len(sim) or any(
         not np.array_equal(a, b) for (_, a), (_, b) in zip(vehicle.commands, sim, strict=False))
     assert differ
+
+
+class _EngageRecordingVehicle(ReplayVehicle):
+    """The replayed vehicle, recording the clock at each ``start_offboard``."""
+
+    def __init__(self, states: list[Any], clock: ManualClock) -> None:
+        super().__init__(states)
+        self._engage_clock, self.engaged_s = clock, []
+
+    def start_offboard(self, hold_altitude_m: float | None = None, timeout_s: float = 5.0) -> None:
+        self.engaged_s.append(self._engage_clock.t_s)
+        super().start_offboard(hold_altitude_m, timeout_s)
+
+
+def test_the_driver_engages_an_external_autopilot_ahead_of_the_start(flight: Any, tmp_path: Path) -> None:
+    """``uavf onboard`` on an external multicopter (``NodeOptions.engage_lead_s``): its loop waits for the start
+    without cycles (re-phased on it), and enters the stream between them, the lead before the start, once; the
+    commands are still uavf sim's."""
+    from onboard.core.node import NodeOptions
+    from onboard.program.process import ENGAGE_LEAD_S
+
+    res, trace, mission = flight
+    rec = trace[1]
+    key = tmp_path / "link.key"
+    key.write_bytes(rec["key"])
+    key.chmod(0o600)
+    clock = ManualClock(0.0)
+    vehicle = _EngageRecordingVehicle(rec["states"], clock)
+    cfg = load_onboard_config(None, {"serial_device": "/dev/null", "system_id": 1, "mission_file": str(mission),
+                                     "key_file": str(key), "log_dir": str(tmp_path), "simulate_sensor": True})
+    proc = OnboardProcess(cfg, vehicle=vehicle, link=ReplayLink(rec["rx"], clock), clock=clock)
+    assert proc.node.options.engage_lead_s == 0.0  # a vehicle given by the caller: released at the start, as in sim
+    proc.node.options = NodeOptions(engage_lead_s=ENGAGE_LEAD_S)
+    try:
+        for t in rec["ticks"]:
+            clock.set(t)
+            proc.step()
+    finally:
+        proc.shutdown()
+    t0 = proc.core.t_start_s
+    assert t0 is not None and len(vehicle.engaged_s) == 1
+    # at most the lead before the start (one 10 ms tick late), and before the start by most of the announcement
+    # (uavf sim's ground announces it 1 s ahead here: the engagement is at its acceptance)
+    assert t0 - ENGAGE_LEAD_S - 0.011 <= vehicle.engaged_s[0] < t0 - 0.5, (vehicle.engaged_s, t0)
+    sim = res.commands[1]
+    assert len(vehicle.commands) == len(sim)
+    assert all(t_a == t_b and np.array_equal(a, b) for (t_a, a), (t_b, b) in zip(vehicle.commands, sim, strict=True))

@@ -48,6 +48,12 @@ class NodeOptions:
     """
 
     prestream: bool = False
+    #: External autopilots: enter the guided / offboard stream this long before the mission start, s (0: at the
+    #: start).  The mode switch waits for the autopilot's confirmation (PX4: a setpoint stream first, then the
+    #: mode; 0.7-1.2 s measured against the built-in PX4 vehicle), and inside the first flying cycle that wait was
+    #: a stall of every UAV at the start: no command, no state offered to the fleet.  Not for in-process
+    #: vehicles, whose ``start_offboard`` releases them (they would fly before the start).
+    engage_lead_s: float = 0.0
 
 
 class OnboardNode:
@@ -81,6 +87,8 @@ class OnboardNode:
         self._gave_up = False
         #: the node itself stopped the stream (a failsafe hold, RTL/LAND): not re-engaged before the start
         self._stopped_by_node = False
+        #: the stream was entered ahead of the start (:attr:`NodeOptions.engage_lead_s`), once
+        self._engaged_ahead = False
 
     def cycle(self, now_s: float) -> Command:
         """One control cycle at ``now_s`` (the driver's clock)."""
@@ -91,6 +99,8 @@ class OnboardNode:
             for oid, poly in self.sensor.sense(state.position_enu_m):
                 core.on_detection(poly, now_s, oid)
         cmd = core.step(state, now_s)
+        if not started:
+            self.engage_ahead(now_s)
         if cmd.hold:
             # the failsafe's notice leaves first: against a dead autopilot the hold below can take
             # the adapter's retries (seconds) and fail
@@ -125,6 +135,23 @@ class OnboardNode:
             if self.vehicle.streaming:
                 self.vehicle.send_acceleration(np.zeros(core.dim), now_s)
         return cmd
+
+    def engage_ahead(self, now_s: float) -> None:
+        """Enter the stream :attr:`NodeOptions.engage_lead_s` before an accepted start (once; a failure is reported
+        and the start tries again).  :meth:`cycle` calls it before the start; a driver whose cycles wait for the start
+        (re-phased on it) calls it between them."""
+        lead = self.options.engage_lead_s
+        t0 = self.core.t_start_s
+        if lead <= 0.0 or t0 is None or self._engaged_ahead or now_s < t0 - lead:
+            return
+        self._engaged_ahead = True
+        if self.vehicle.streaming or self._stopped_by_node:
+            return
+        try:
+            self.vehicle.start_offboard()
+        except AutopilotError as exc:
+            _log.error("UAV %d: could not enter the stream before the start: %s", self.core.system_id, exc)
+            self.core.notice(f"engage failed: {exc}"[:50], now_s, mavlink.MAV_SEVERITY_WARNING)
 
     def _vehicle_mode(self, mode: str, now_s: float) -> None:
         """The operator's RTL / LAND: the vehicle's :meth:`~onboard.ports.Vehicle.return_to_launch` / ``land``

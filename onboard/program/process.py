@@ -41,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from onboard.autopilot.profiles import PROFILES
 from onboard.core.autonomy import AutonomyCore
 from onboard.core.node import NodeOptions, OnboardNode
 from onboard.core.sensor import SimulatedSensor
@@ -63,6 +64,9 @@ _log = logging.getLogger(__name__)
 FAKE_CLOCK_EPOCH_UNIX_S = 1_767_225_600.0
 #: A cycle is due this close to its deadline (float sums of dt_s on a simulated clock), s.
 DEADLINE_TOL_S = 1e-6
+#: An external autopilot's guided / offboard mode is entered this long before the mission start, s
+#: (:attr:`onboard.core.node.NodeOptions.engage_lead_s`; the ground announces the start 2 s ahead)
+ENGAGE_LEAD_S = 1.5
 
 
 @dataclass
@@ -126,7 +130,14 @@ class OnboardProcess:
             self._tlog.close()
             raise
         sensor = SimulatedSensor.popups_of(self.mission) if c.simulate_sensor else None
-        self.node = OnboardNode(self.core, self.vehicle, self.port, sensor, NodeOptions(prestream=c.prestream))
+        # an external multicopter autopilot's mode switch is made before the start (its handover stream continues
+        # what the copter does until the first command); the in-process model (and a vehicle given by the caller) is
+        # released at the start, as in uavf sim; fixed wings keep their bring-up's prestream or engage at the start
+        prof = PROFILES.get(c.autopilot_profile)
+        external_copter = vehicle is None and c.autopilot != "direct" and prof is not None and prof.airframe == "multicopter"
+        lead = ENGAGE_LEAD_S if external_copter else 0.0
+        self.node = OnboardNode(self.core, self.vehicle, self.port, sensor,
+                                NodeOptions(prestream=c.prestream, engage_lead_s=lead))
         self.stats = CycleStats()
         self._stop = False
         self._stopping = False
@@ -168,6 +179,8 @@ class OnboardProcess:
         if not self._rephased and self.core.t_start_s is not None:
             self._rephased = True  # the first flying cycle at mission time 0
             self._deadline = self.core.t_start_s if self.core.t_start_s > now else self._deadline
+        if self._rephased and now < self._deadline - DEADLINE_TOL_S:
+            self.node.engage_ahead(now)  # no cycle until the start: the mode switch ahead of it, when due
         if now >= self._deadline - DEADLINE_TOL_S:
             if now - self._deadline > 0.5 * dt:
                 self.stats.late += 1
