@@ -39,9 +39,10 @@ ROOT = Path(__file__).resolve().parents[1]
 UAVF = [sys.executable, "-m", "onboard.program.cli"]
 TMUX = shutil.which("tmux")
 SPEEDUP = 2
-#: the flight (mission s): the 30 m square reformed at 86 s idle and at 118 s beside four CPU hogs (the stream
-#: re-engagements and stale neighbour cycles of a loaded machine), so 120 s left it 2 s; the last 10 s are judged
-DURATION_S = 150.0
+#: the flight (mission s): the 30 m square reformed at 86 s idle (85 s again on 2026-12-17) and at 118 s beside four
+#: CPU hogs (the stream re-engagements and stale neighbour cycles of a loaded machine), so 120 s left it 2 s; a
+#: fresh-clone CI run had not reformed by 150 s; the last 10 s are judged
+DURATION_S = 200.0
 
 
 def _free_udp_port() -> int:

@@ -109,14 +109,16 @@ def test_formation_error_fell(flown: dict[str, Any]) -> None:
         # many depends on the machine's load (a run beside the unit tier: 7 states, 0.7 s, behind at 4x)
         end_s = min(FLIGHT_S - 0.5, float(stamps_s.max()))
         assert end_s > 0.5 * FLIGHT_S, f"UAV {sid}: the last state at the ground is from {end_s:.1f} s"
-        sent_after = int(np.sum((flew >= 2.0) & (flew <= end_s)))
+        # distinct state times: a cycle that read the same autopilot state as the one before (telemetry and the loop
+        # both at 10 Hz, beating under load) flies it again but offers nothing new (a CI run: 96 cycles, 93 states)
+        sent_after = int(np.unique(flew[(flew >= 2.0) & (flew <= end_s)]).size)
         got = int(np.sum((stamps_s >= 2.0) & (stamps_s <= end_s)))
-        assert sent_after > 0.5 * (end_s - 2.0) / 0.1, f"UAV {sid} flew {sent_after} cycles from 2 s to {end_s:.1f} s"
+        assert sent_after > 0.5 * (end_s - 2.0) / 0.1, f"UAV {sid} flew {sent_after} states from 2 s to {end_s:.1f} s"
         # telemetry is latest-wins: a state the port has not drained when the next cycle offers one is replaced, and
         # counted (a loaded machine: a fresh-clone CI run had 75 at the ground for 97 cycles); none may vanish uncounted
         superseded = m["scheduler_superseded_by_type"].get("UAVF_STATE_ENU", 0)
         assert got + superseded >= sent_after - 2, \
-            f"UAV {sid}: {got} states at the ground and {superseded} superseded for {sent_after} cycles flown"
+            f"UAV {sid}: {got} states at the ground and {superseded} superseded for {sent_after} distinct states flown"
     f = flown["mission"].formation_model()
     err = np.array([f.error_m(s[:, :2]) for s in st])
     assert err[0] > 4.0 and err[-1] < 0.5 * err[0], f"formation error {err[0]:.1f} m -> {err[-1]:.1f} m"
