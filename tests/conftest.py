@@ -54,25 +54,10 @@ def sped_up_process_run() -> type:
     return SpedUpProcessRun
 
 
-def _uses_module_fixture(item: pytest.Item) -> bool:
-    """Whether ``item`` uses a module-scoped fixture of its own module (built once per worker that runs the module)."""
-    info = getattr(item, "_fixtureinfo", None)
-    if info is None:
-        return False
-    for defs in info.name2fixturedefs.values():
-        for d in defs:
-            if d.scope in ("module", "package") and d.baseid and item.nodeid.startswith(d.baseid):
-                return True
-    return False
-
-
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """With pytest-xdist (``-n 2``, ``--dist loadgroup``): the tests that start real OS processes
     (``integration``) run one after another on one worker, so two multi-process flights never share the
-    two cores; the tests of a module with a module-scoped fixture run on one worker (the fixture is built
-    once); every other test goes to whichever worker is free (a long module no longer runs alone at the end)."""
+    two cores; every other file is one group (its module fixtures are built once)."""
     for item in items:
-        if item.get_closest_marker("integration"):
-            item.add_marker(pytest.mark.xdist_group("processes"))
-        elif _uses_module_fixture(item):
-            item.add_marker(pytest.mark.xdist_group(item.module.__name__))
+        group = "processes" if item.get_closest_marker("integration") else item.module.__name__
+        item.add_marker(pytest.mark.xdist_group(group))
