@@ -17,6 +17,7 @@ trajectories keep out of the obstacle and end in a 30 m square, and ``uavf run``
 from __future__ import annotations
 
 import json
+import math
 import re
 import shutil
 import signal
@@ -269,8 +270,10 @@ def test_mavproxy_sees_every_uav_on_the_forwarded_telemetry(flight: dict[str, An
             pos[msg.get_srcSystem()] = msg
     assert {1, 2, 3, 4} <= hb
     assert sorted(pos) == [1, 2, 3, 4]
-    # plausible places: near the default origin (47.397742 N, 8.545594 E), a few km east at most
-    assert all(abs(m.lat / 1e7 - 47.3977) < 0.01 and 8.54 < m.lon / 1e7 < 8.60 for m in pos.values())
+    # plausible places: near the default origin (47.397742 N, 8.545594 E), east of it by at most the flight's length
+    # at the formation's 25 m/s plus 1 km
+    east_max_deg = (DURATION_S * 25.0 + 1000.0) / (111_320.0 * math.cos(math.radians(47.3977)))
+    assert all(abs(m.lat / 1e7 - 47.3977) < 0.01 and 8.54 < m.lon / 1e7 < 8.5456 + east_max_deg for m in pos.values())
 
 
 @pytest.mark.parametrize("name, wanted", [
