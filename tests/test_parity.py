@@ -89,25 +89,34 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> tuple[Any, dict[int, dic
     return res, trace, mission
 
 
-@pytest.mark.parametrize("uav", [1, 2])
-def test_the_onboard_program_commands_what_uavf_sim_commands(flight: Any, uav: int, tmp_path: Path) -> None:
-    res, trace, mission = flight
-    rec = trace[uav]
+def _config(rec: dict[str, Any], uav: int, mission: Path, tmp_path: Path, **extra: Any) -> Any:
+    """``uav``'s onboard configuration for a replay of ``rec`` (its signing key written to ``tmp_path``)."""
     key = tmp_path / "link.key"
     key.write_bytes(rec["key"])
     key.chmod(0o600)
-    clock = ManualClock(0.0)
-    link = ReplayLink(rec["rx"], clock)
-    vehicle = ReplayVehicle(rec["states"])
-    cfg = load_onboard_config(None, {"serial_device": "/dev/null", "system_id": uav, "mission_file": str(mission),
-                                     "key_file": str(key), "log_dir": str(tmp_path), "simulate_sensor": True})
-    proc = OnboardProcess(cfg, vehicle=vehicle, link=link, clock=clock)
+    return load_onboard_config(None, {"serial_device": "/dev/null", "system_id": uav, "mission_file": str(mission),
+                                      "key_file": str(key), "log_dir": str(tmp_path), "simulate_sensor": True, **extra})
+
+
+def _replay(proc: Any, clock: ManualClock, ticks: list[float]) -> None:
+    """Step ``proc`` at every recorded tick, then shut it down."""
     try:
-        for t in rec["ticks"]:
+        for t in ticks:
             clock.set(t)
             proc.step()
     finally:
         proc.shutdown()
+
+
+@pytest.mark.parametrize("uav", [1, 2])
+def test_the_onboard_program_commands_what_uavf_sim_commands(flight: Any, uav: int, tmp_path: Path) -> None:
+    res, trace, mission = flight
+    rec = trace[uav]
+    clock = ManualClock(0.0)
+    link = ReplayLink(rec["rx"], clock)
+    vehicle = ReplayVehicle(rec["states"])
+    _replay(OnboardProcess(_config(rec, uav, mission, tmp_path), vehicle=vehicle, link=link, clock=clock), clock,
+            rec["ticks"])
     sim = res.commands[uav]
     assert len(sim) > 250  # the flight: formation, danger mode, the pop-up
     assert any(e.uav_index == uav - 1 for e in res.plan_events)  # this UAV planned in danger mode
@@ -121,21 +130,10 @@ def test_a_drifted_wiring_is_caught(flight: Any, tmp_path: Path) -> None:
     """The comparison can fail: one setting changed on board (the MPC profile) changes the commands."""
     res, trace, mission = flight
     rec = trace[1]
-    key = tmp_path / "link.key"
-    key.write_bytes(rec["key"])
-    key.chmod(0o600)
     clock = ManualClock(0.0)
     vehicle = ReplayVehicle(rec["states"])
-    cfg = load_onboard_config(None, {"serial_device": "/dev/null", "system_id": 1, "mission_file": str(mission),
-                                     "key_file": str(key), "log_dir": str(tmp_path), "mpc_profile": "486",
-                                     "simulate_sensor": True})
-    proc = OnboardProcess(cfg, vehicle=vehicle, link=ReplayLink(rec["rx"], clock), clock=clock)
-    try:
-        for t in rec["ticks"]:
-            clock.set(t)
-            proc.step()
-    finally:
-        proc.shutdown()
+    _replay(OnboardProcess(_config(rec, 1, mission, tmp_path, mpc_profile="486"), vehicle=vehicle,
+                           link=ReplayLink(rec["rx"], clock), clock=clock), clock, rec["ticks"])
     sim = res.commands[1]
     differ = len(vehicle.commands) != len(sim) or any(
         not np.array_equal(a, b) for (_, a), (_, b) in zip(vehicle.commands, sim, strict=False))
@@ -163,22 +161,13 @@ def test_the_driver_engages_an_external_autopilot_ahead_of_the_start(flight: Any
 
     res, trace, mission = flight
     rec = trace[1]
-    key = tmp_path / "link.key"
-    key.write_bytes(rec["key"])
-    key.chmod(0o600)
     clock = ManualClock(0.0)
     vehicle = _EngageRecordingVehicle(rec["states"], clock)
-    cfg = load_onboard_config(None, {"serial_device": "/dev/null", "system_id": 1, "mission_file": str(mission),
-                                     "key_file": str(key), "log_dir": str(tmp_path), "simulate_sensor": True})
-    proc = OnboardProcess(cfg, vehicle=vehicle, link=ReplayLink(rec["rx"], clock), clock=clock)
+    proc = OnboardProcess(_config(rec, 1, mission, tmp_path), vehicle=vehicle, link=ReplayLink(rec["rx"], clock),
+                          clock=clock)
     assert proc.node.options.engage_lead_s == 0.0  # a vehicle given by the caller: released at the start, as in sim
     proc.node.options = NodeOptions(engage_lead_s=ENGAGE_LEAD_S)
-    try:
-        for t in rec["ticks"]:
-            clock.set(t)
-            proc.step()
-    finally:
-        proc.shutdown()
+    _replay(proc, clock, rec["ticks"])
     t0 = proc.core.t_start_s
     assert t0 is not None and len(vehicle.engaged_s) == 1
     # at most the lead before the start (one 10 ms tick late), and before the start by most of the announcement
