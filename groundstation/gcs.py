@@ -33,9 +33,10 @@ from groundstation.config import GcsConfig, LinkConfig, load_gcs_config
 from groundstation.core import GroundCore
 from groundstation.journal import MapJournal
 from onboard.errors import ConfigError, UavfError
+from onboard.link.jsonfile import write_json_atomic
 from onboard.link.keys import load_key, load_token
 from onboard.link.links import ReconnectingLink, SelectableLink, open_ground_link
-from onboard.link.tlog import TlogWriter, write_json_atomic
+from onboard.link.tlog import TlogWriter
 from onboard.ports import Clock, MonotonicClock, ScaledClock
 from onboard.program.paths import ensure_writable_dir
 

@@ -20,16 +20,15 @@ Nothing recorded is ever overwritten or lost to a late flush:
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import struct
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
-__all__ = ["TlogWriter", "FLUSH_PERIOD_S", "write_json_atomic"]
+__all__ = ["TlogWriter", "FLUSH_PERIOD_S"]
+
 
 _log = logging.getLogger(__name__)
 _TS = struct.Struct(">Q")
@@ -112,14 +111,3 @@ class TlogWriter:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-def write_json_atomic(path: Path, doc: Any) -> None:
-    """Write ``doc`` as JSON to ``path`` through a temporary file and ``os.replace`` (never half a file)."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "w", encoding="utf-8") as f:
-            json.dump(doc, f)  # no fsync: the loops must not block on the disk; atomic against a crash, not a power cut
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)

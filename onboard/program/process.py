@@ -47,10 +47,11 @@ from onboard.core.node import NodeOptions, OnboardNode
 from onboard.core.sensor import SimulatedSensor
 from onboard.errors import ConfigError, UavfError
 from onboard.link.codec import MavCodec
+from onboard.link.jsonfile import GrowingJsonFile
 from onboard.link.keys import load_key
 from onboard.link.links import ReconnectingLink, open_ground_link
 from onboard.link.replay import TLOG_SCHEME, TlogReplay
-from onboard.link.tlog import TlogWriter, write_json_atomic
+from onboard.link.tlog import TlogWriter
 from onboard.mission.schema import load_scenario
 from onboard.ports import Clock, GroundLink, ManualClock, MonotonicClock, ScaledClock, Vehicle
 from onboard.program.bringup import BringupSettings, open_vehicle
@@ -142,6 +143,7 @@ class OnboardProcess:
         self._stop = False
         self._stopping = False
         self._next_metrics_s = time.monotonic() + c.metrics_period_s
+        self._metrics_file = GrowingJsonFile(self.log_dir / f"uav{c.system_id}_metrics.json", ("trajectory", "events"))
 
     # ------------------------------------------------------------ loop
     def request_stop(self, *_: object) -> None:
@@ -264,11 +266,10 @@ class OnboardProcess:
 
     def write_metrics(self) -> Path:
         """Write ``uav<ID>_metrics.json`` into the log directory (atomic replace)."""
-        p = self.log_dir / f"uav{self.config.system_id}_metrics.json"
         m = self.metrics()
         m["link_port"] = self.port.status() if isinstance(self.port, ReconnectingLink) else None
-        write_json_atomic(p, m)
-        return p
+        self._metrics_file.write(m)  # in the loop every metrics_period_s: encodes only the rows and events since
+        return self._metrics_file.path
 
 
 
