@@ -1,7 +1,7 @@
 """``rtl 2`` from ``uavf console --cmd`` during a real ``uavf run`` (issue 14): every part a separate process.
 
 copter_square (the copters' mission: 5 m/s, the 5 m square) for 90 s with built-in ArduCopter vehicles at
-``--speedup 4``: once the mission runs, the console sends ``rtl 2``; its reply says UAV 2 acknowledged it.
+``--speedup 2`` (SPEEDUP): once the mission runs, the console sends ``rtl 2``; its reply says UAV 2 acknowledged it.
 Afterwards the vehicle's own tlog shows what the autopilot did (HEARTBEAT custom_mode GUIDED 4 -> RTL 6 ->
 LAND 9, then disarmed), the report's trajectory has UAV 2 back at its start position and stopped, the other
 three still flying east at the formation's speed and at three corners of the square, and UAV 2's onboard
@@ -30,6 +30,11 @@ UAVF = [sys.executable, "-m", "onboard.program.cli"]
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]
 
+#: The processes' clock factor.  Every wall-clock delay of a loaded machine is this many times longer in mission time:
+#: at 4, beside one CPU-bound process, the loops' late cycles (50 ms wall, 0.2 mission s) swung the three copters
+#: +-1 m along the track (their own tlogs' positions against time_boot_ms: residual 0.34 m rms, 1.07 m at most;
+#: idle 0.08 m), and the 5 m square's diagonal read 6.2 m; at 2 the same delays are half as long in mission time.
+SPEEDUP = 2
 #: mission time from which the console sends ``rtl 2``, s (it lands later by the console's start-up)
 RTL_AFTER_S = 20.0
 #: mission seconds from UAV 2's first westward cycle (its RTL under way) after which the other three must
@@ -71,7 +76,7 @@ def _started(gcs: str, token: str, mission_s: float, timeout_s: float = 60.0) ->
 def test_console_rtl_takes_one_copter_home_and_lands_it(tmp_path: Path) -> None:
     out = tmp_path / "copter_square"
     run = subprocess.Popen(UAVF + ["run", str(ROOT / "sitl_scenarios" / "copter_square.yaml"), "--out", str(out),
-                                   "--no-plots", "--speedup", "4", "--duration-s", "90", "--personality", "ardupilot",
+                                   "--no-plots", "--speedup", str(SPEEDUP), "--duration-s", "90", "--personality", "ardupilot",
                                    "--airframe", "multicopter"],
                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
