@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from onboard.link.keys import write_new_key
+from onboard.program.records import load_uav_metrics
 from sitl_scenarios.serial_link import LinkProcess, LinkSettings, spawn_link_process
 
 __all__ = ["ProcessRun", "read_tlog", "fleet_track", "window_peak_b_s"]
@@ -195,7 +196,7 @@ class ProcessRun:
         for sid in self.ids:
             p = Path(self.workdir) / f"uav{sid}_metrics.json"
             if p.exists():
-                out[sid] = json.loads(p.read_text())
+                out[sid] = load_uav_metrics(p)  # with its trajectory rows (uav<ID>_trajectory.jsonl)
         return out
 
     def gcs_metrics(self) -> dict[str, Any]:

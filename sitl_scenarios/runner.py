@@ -44,6 +44,7 @@ from onboard.autopilot.bringup_params import ACCEL_HEADROOM
 from onboard.autopilot.frames import GeoOrigin
 from onboard.errors import ConfigError, UavfError
 from onboard.mission.schema import Scenario, parse_scenario
+from onboard.program.records import load_uav_metrics
 from sitl_scenarios.fasttime.fixedwing import ALTITUDE_M as FIXEDWING_ALTITUDE_M
 from sitl_scenarios.fasttime.fixedwing import max_airspeed_m_s, stall_speed_m_s
 from sitl_scenarios.fasttime.simulator import SimResult
@@ -609,7 +610,7 @@ class ScenarioRun:
             p = proc_dir / f"uav{v.id}_metrics.json"
             if not p.exists():
                 self._finish_failed(work, out, f"UAV {v.id}: onboard process wrote no metrics (no telemetry recorded)")
-            doc = onboard[v.id] = json.loads(p.read_text())
+            doc = onboard[v.id] = load_uav_metrics(p)  # with its rows (uav<ID>_trajectory.jsonl)
             tracks[v.id] = np.asarray(doc["trajectory"], dtype=float)
             reports[v.id] = list(doc.get("reports", []))
         try:

@@ -12,6 +12,7 @@ time base, a setting one of them forgets) fails it.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -176,3 +177,37 @@ def test_the_driver_engages_an_external_autopilot_ahead_of_the_start(flight: Any
     sim = res.commands[1]
     assert len(vehicle.commands) == len(sim)
     assert all(t_a == t_b and np.array_equal(a, b) for (t_a, a), (t_b, b) in zip(vehicle.commands, sim, strict=True))
+
+
+def test_the_onboard_program_keeps_no_trajectory_rows_between_metrics_writes(flight: Any, tmp_path: Path) -> None:
+    """``uavf onboard`` moves its trajectory rows to ``uav<ID>_trajectory.jsonl`` at every metrics write
+    (onboard/program/records.py): none stay in memory, the file holds one row per flying cycle, in order, and
+    the metrics file names it and counts them."""
+    from onboard.program.records import load_uav_metrics, read_trajectory
+
+    res, trace, mission = flight
+    rec = trace[1]
+    clock = ManualClock(0.0)
+    vehicle = ReplayVehicle(rec["states"])
+    proc = OnboardProcess(_config(rec, 1, mission, tmp_path, metrics_period_s=0.0), vehicle=vehicle,
+                          link=ReplayLink(rec["rx"], clock), clock=clock)
+    rows_file = tmp_path / "uav1_trajectory.jsonl"
+    held = []
+    try:
+        for k, t in enumerate(rec["ticks"]):
+            clock.set(t)
+            proc.step()
+            if k % 97 == 96:
+                held.append(len(proc.core.trajectory))
+                proc.write_metrics()
+                assert proc.core.trajectory == []
+    finally:
+        proc.shutdown()
+    assert max(held) > 0 and proc.core.trajectory == []
+    rows = read_trajectory(rows_file)
+    assert len(rows) == len(vehicle.commands) == len(res.commands[1])  # one per flying cycle, the whole flight
+    assert [r[0] for r in rows] == sorted(r[0] for r in rows)
+    m = load_uav_metrics(tmp_path / "uav1_metrics.json")
+    assert m["trajectory_file"] == rows_file.name and m["trajectory_rows"] == len(rows) and m["trajectory"] == rows
+    assert m["trajectory_first_t_s"] == rows[0][0] and m["trajectory_last_t_s"] == rows[-1][0]
+    assert "trajectory" not in json.loads((tmp_path / "uav1_metrics.json").read_text())

@@ -17,6 +17,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from onboard.program.records import load_uav_metrics
+
 pytest.importorskip("mavsdk")
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
 
@@ -58,7 +60,7 @@ def test_copter_square_passes_through_mavsdk(mavsdk_flight: dict[str, object]) -
 def test_every_uav_was_driven_through_mavsdk(mavsdk_flight: dict[str, object]) -> None:
     out = Path(str(mavsdk_flight["out"]))
     for sid in (1, 2, 3, 4):
-        um = json.loads((out / "processes" / f"uav{sid}_metrics.json").read_text())
+        um = load_uav_metrics(out / "processes" / f"uav{sid}_metrics.json")
         assert um["vehicle_backend"] == "MavsdkLink"
         assert um["stream_reengagements"] == 0 and um["hold_failures"] == 0
         log = (out / "logs" / f"onboard{sid}.log").read_text()
@@ -75,7 +77,7 @@ def test_metrics_json_counts_the_onboard_mpc_fallbacks(mavsdk_flight: dict[str, 
     total = 0
     interventions = 0
     for sid in (1, 2, 3, 4):
-        um = json.loads((out / "processes" / f"uav{sid}_metrics.json").read_text())
+        um = load_uav_metrics(out / "processes" / f"uav{sid}_metrics.json")
         col = um["trajectory_columns"].index("mpc_solved")
         unsolved = [row[0] for row in um["trajectory"] if row[col] < 0.5]
         assert len(unsolved) == um["mpc_fallbacks"]  # the cycle log agrees with the counter

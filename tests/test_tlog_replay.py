@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import struct
 import subprocess
 import sys
@@ -14,6 +13,7 @@ import yaml
 
 from onboard.link.replay import read_tlog
 from onboard.mission.schema import load_scenario
+from onboard.program.records import load_uav_metrics
 from sitl_scenarios.fasttime.simulator import SIM_EPOCH_UNIX_S, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -77,7 +77,7 @@ def test_replay_is_deterministic_and_flies_the_mission(recording: dict[str, Any]
         out = tmp_path / f"run{k}"
         p = _replay(recording, out)
         assert p.returncode == 0, p.stderr[-2000:]
-        runs.append(json.loads((out / "uav1_metrics.json").read_text()))
+        runs.append(load_uav_metrics(out / "uav1_metrics.json"))
     a, b = runs
     assert a["map_version"] == 1 and a["gains_version"] == 1  # map and gains came from the recording
     assert a["t_start_s"] is not None  # so did MISSION_START

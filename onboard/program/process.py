@@ -18,7 +18,10 @@ It writes ``uav<ID>.tlog`` (the ground link; appended, never overwritten, flushe
 at most 0.25 s after each record: :mod:`onboard.link.tlog`) and
 ``uav<ID>_metrics.json``: every ``metrics_period_s`` of real time while it
 runs, before the shutdown's ``hold()`` and at exit, each time by an atomic
-replace (a reader sees the old or the new file, never half of one).
+replace (a reader sees the old or the new file, never half of one); at the same
+times the trajectory rows since the last write go to ``uav<ID>_trajectory.jsonl``
+(:mod:`onboard.program.records`: the program keeps none, its memory does not grow
+with the flight).
 
 SIGTERM/SIGINT stop the loop; the handlers stay installed until the shutdown
 (hold, close, metrics) has completed, so a second signal during the hold's
@@ -57,6 +60,7 @@ from onboard.ports import Clock, GroundLink, ManualClock, MonotonicClock, Scaled
 from onboard.program.bringup import BringupSettings, open_vehicle
 from onboard.program.config import OnboardConfig, load_onboard_config
 from onboard.program.paths import ensure_writable_dir
+from onboard.program.records import TrajectoryLog, trajectory_path
 
 __all__ = ["OnboardConfig", "load_onboard_config", "OnboardProcess", "CycleStats", "config_dict"]
 
@@ -143,7 +147,10 @@ class OnboardProcess:
         self._stop = False
         self._stopping = False
         self._next_metrics_s = time.monotonic() + c.metrics_period_s
-        self._metrics_file = GrowingJsonFile(self.log_dir / f"uav{c.system_id}_metrics.json", ("trajectory", "events"))
+        metrics_path = self.log_dir / f"uav{c.system_id}_metrics.json"
+        self._metrics_file = GrowingJsonFile(metrics_path, ("events",))
+        #: the core's trajectory rows go to disk at every metrics write (none kept: onboard/program/records.py)
+        self._trajectory = TrajectoryLog(trajectory_path(metrics_path))
 
     # ------------------------------------------------------------ loop
     def request_stop(self, *_: object) -> None:
@@ -249,7 +256,10 @@ class OnboardProcess:
         finally:
             self.port.close()
             self._tlog.close()
-            self.write_metrics()
+            try:
+                self.write_metrics()
+            finally:
+                self._trajectory.close()
 
     def _write_metrics_safely(self) -> None:
         try:
@@ -266,9 +276,12 @@ class OnboardProcess:
 
     def write_metrics(self) -> Path:
         """Write ``uav<ID>_metrics.json`` into the log directory (atomic replace)."""
+        self._trajectory.drain(self.core.trajectory)  # the rows since the last write, to disk; none kept
         m = self.metrics()
+        del m["trajectory"]
+        m.update(self._trajectory.summary())
         m["link_port"] = self.port.status() if isinstance(self.port, ReconnectingLink) else None
-        self._metrics_file.write(m)  # in the loop every metrics_period_s: encodes only the rows and events since
+        self._metrics_file.write(m)  # in the loop every metrics_period_s: encodes only the events since the last
         return self._metrics_file.path
 
 

@@ -89,10 +89,10 @@ def _mission(wd: Path, duration_s: float) -> tuple[Path, Scenario]:
 def _mission_time_s(wd: Path, sid: int) -> float:
     """Latest mission time in UAV ``sid``'s metrics file (-1: none yet)."""
     try:
-        tr = json.loads((wd / f"uav{sid}_metrics.json").read_text()).get("trajectory") or []
+        last = json.loads((wd / f"uav{sid}_metrics.json").read_text()).get("trajectory_last_t_s")
     except (OSError, ValueError):
         return -1.0
-    return float(tr[-1][0]) if tr else -1.0
+    return -1.0 if last is None else float(last)
 
 
 def _wait(cond: Any, what: str, run: ProcessRun, timeout_s: float = WAIT_S) -> None:
@@ -194,10 +194,11 @@ def _operator_port(wd: Path) -> tuple[int, str, list[str]]:
 def _new_process_flown_s(wd: Path) -> float:
     """Mission seconds UAV 2's metrics file spans (after its restart: those of the new process)."""
     try:
-        tr = json.loads((wd / "uav2_metrics.json").read_text()).get("trajectory") or []
+        m = json.loads((wd / "uav2_metrics.json").read_text())
     except (OSError, ValueError):
         return -1.0
-    return float(tr[-1][0]) - float(tr[0][0]) if tr and float(tr[0][0]) > T_FAULT_S else -1.0
+    first, last = m.get("trajectory_first_t_s"), m.get("trajectory_last_t_s")
+    return float(last) - float(first) if first is not None and last is not None and float(first) > T_FAULT_S else -1.0
 
 
 # ====================================================================== a: onboard process killed, restarted
