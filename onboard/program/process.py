@@ -44,7 +44,6 @@ from typing import Any
 
 import numpy as np
 
-from onboard.autopilot.profiles import PROFILES
 from onboard.core.autonomy import AutonomyCore
 from onboard.core.node import NodeOptions, OnboardNode
 from onboard.core.sensor import SimulatedSensor
@@ -138,8 +137,12 @@ class OnboardProcess:
         # an external multicopter autopilot's mode switch is made before the start (its handover stream continues
         # what the copter does until the first command); the in-process model (and a vehicle given by the caller) is
         # released at the start, as in uavf sim; fixed wings keep their bring-up's prestream or engage at the start
-        prof = PROFILES.get(c.autopilot_profile)
-        external_copter = vehicle is None and c.autopilot != "direct" and prof is not None and prof.airframe == "multicopter"
+        external_copter = False
+        if vehicle is None and c.autopilot != "direct":
+            from onboard.autopilot.profiles import PROFILES  # imports the autopilot's dialect (2 MB): not for direct
+
+            prof = PROFILES.get(c.autopilot_profile)
+            external_copter = prof is not None and prof.airframe == "multicopter"
         lead = ENGAGE_LEAD_S if external_copter else 0.0
         self.node = OnboardNode(self.core, self.vehicle, self.port, sensor,
                                 NodeOptions(prestream=c.prestream, engage_lead_s=lead))
