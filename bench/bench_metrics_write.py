@@ -4,7 +4,7 @@
 (measured in the same run): the whole document rewritten by ``json.dump`` with every trajectory row in it, as
 before 2026-12-17.  Now: the rows since the last write appended to ``uav<ID>_trajectory.jsonl``
 (:class:`onboard.program.records.TrajectoryLog`) and the rest rewritten by
-:class:`onboard.link.jsonfile.GrowingJsonFile` (events encoded only once).  Rows are those of a 2-D flight at
+:func:`onboard.link.jsonfile.write_json_atomic`.  Rows are those of a 2-D flight at
 10 Hz (10 columns, as :func:`onboard.core.autonomy.trajectory_columns`), 50 rows (5 s) added between writes.
 
 Prints the median write time at each flight length and the ratio baseline / now; writes
@@ -28,7 +28,7 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from onboard.link.jsonfile import GrowingJsonFile  # noqa: E402
+from onboard.link.jsonfile import write_json_atomic  # noqa: E402
 from onboard.program.records import TrajectoryLog  # noqa: E402
 
 ROWS_PER_WRITE = 50  # 5 s at 10 Hz
@@ -65,17 +65,15 @@ def measure(minutes: list[float], repeats: int, seed: int = 0) -> dict[str, Any]
             summary = _summary(rng)
             old_s, new_s = [], []
             # the new path: a file and a log that have seen the flight so far, then one more period
-            f = GrowingJsonFile(base / "uav1_metrics.json", ("events",))
             log = TrajectoryLog(base / "uav1_trajectory.jsonl")
             log.drain(list(rows))
-            f.write({**summary, "events": events})
             for r in range(repeats):
                 more = [_row(rng, n_rows + r * ROWS_PER_WRITE + k) for k in range(ROWS_PER_WRITE)]
                 rows.extend(more)
                 buf = list(more)
                 t0 = time.perf_counter()
                 log.drain(buf)
-                f.write({**summary, **log.summary(), "events": events})
+                write_json_atomic(base / "uav1_metrics.json", {**summary, **log.summary(), "events": events})
                 new_s.append(time.perf_counter() - t0)
                 t0 = time.perf_counter()
                 _old_write(base / "old_metrics.json", {**summary, "events": events, "trajectory": rows})

@@ -49,7 +49,7 @@ from onboard.core.node import NodeOptions, OnboardNode
 from onboard.core.sensor import SimulatedSensor
 from onboard.errors import ConfigError, UavfError
 from onboard.link.codec import MavCodec
-from onboard.link.jsonfile import GrowingJsonFile
+from onboard.link.jsonfile import write_json_atomic
 from onboard.link.keys import load_key
 from onboard.link.links import ReconnectingLink, open_ground_link
 from onboard.link.replay import TLOG_SCHEME, TlogReplay
@@ -150,10 +150,9 @@ class OnboardProcess:
         self._stop = False
         self._stopping = False
         self._next_metrics_s = time.monotonic() + c.metrics_period_s
-        metrics_path = self.log_dir / f"uav{c.system_id}_metrics.json"
-        self._metrics_file = GrowingJsonFile(metrics_path, ("events",))
+        self._metrics_path = self.log_dir / f"uav{c.system_id}_metrics.json"
         #: the core's trajectory rows go to disk at every metrics write (none kept: onboard/program/records.py)
-        self._trajectory = TrajectoryLog(trajectory_path(metrics_path))
+        self._trajectory = TrajectoryLog(trajectory_path(self._metrics_path))
 
     # ------------------------------------------------------------ loop
     def request_stop(self, *_: object) -> None:
@@ -284,8 +283,8 @@ class OnboardProcess:
         del m["trajectory"]
         m.update(self._trajectory.summary())
         m["link_port"] = self.port.status() if isinstance(self.port, ReconnectingLink) else None
-        self._metrics_file.write(m)  # in the loop every metrics_period_s: encodes only the events since the last
-        return self._metrics_file.path
+        write_json_atomic(self._metrics_path, m)  # in the loop every metrics_period_s: no rows, a few kB
+        return self._metrics_path
 
 
 
